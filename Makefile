@@ -1,0 +1,41 @@
+# Two commands do all the set-up: `make demo` (the main job) and `make test`.
+# Both create .venv/ when missing and install into it; re-running is quick when nothing changed.
+
+PYTHON ?= python3
+VENV ?= .venv
+PIP := $(VENV)/bin/pip
+# The cheap CPU wheel by default; a GPU user may pass e.g. TORCH_SPEC="torch==2.13.0" with a CUDA index
+# through PIP_EXTRA_INDEX_URL.
+TORCH_SPEC ?= torch==2.13.0
+STAMP := $(VENV)/.installed
+TEST_STAMP := $(VENV)/.installed-test
+PIP_QUIET := --quiet --disable-pip-version-check
+
+.PHONY: setup setup-test demo test lint clean
+
+setup: $(STAMP)
+setup-test: $(TEST_STAMP)
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP): $(VENV)/bin/python setup.py setup.cfg package.xml Makefile
+	$(PIP) install $(PIP_QUIET) "$(TORCH_SPEC)"
+	$(PIP) install $(PIP_QUIET) -e ".[ros]"
+	touch $@
+
+$(TEST_STAMP): $(STAMP)
+	$(PIP) install $(PIP_QUIET) -e ".[ros,test]"
+	touch $@
+
+demo: $(STAMP)
+	$(VENV)/bin/mvpose --help
+
+lint: $(TEST_STAMP)
+	$(VENV)/bin/ruff check .
+
+test: lint
+	$(VENV)/bin/python -m pytest -q
+
+clean:
+	rm -rf $(VENV) build install log *.egg-info

@@ -1,0 +1,56 @@
+"""`mvpose`: the one command-line tool for humans.
+
+Each subcommand lives in its own module under ``mvpose_ros.cli`` and exposes
+``register(subparsers)``, which adds its parser and sets ``func`` to a
+callable taking the parsed arguments and returning an exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from mvpose_ros import __version__
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["main", "build_parser"]
+
+#: Subcommand modules, in the order `mvpose --help` lists them.
+SUBCOMMAND_MODULES = (
+    "mvpose_ros.cli.calib",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every registered subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="mvpose",
+        description="Multi-view 3D human pose: cross-view fusion and recursive pictorial structures.",
+    )
+    parser.add_argument("--version", action="version", version=f"mvpose {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for module_name in SUBCOMMAND_MODULES:
+        importlib.import_module(module_name).register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run one subcommand; user errors print one line and exit 2."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except MvposeError as exc:
+        print(f"mvpose {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

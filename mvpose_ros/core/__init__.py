@@ -1,0 +1,1 @@
+"""Pure numpy/torch science: never imports rclpy."""
