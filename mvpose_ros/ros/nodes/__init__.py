@@ -1,0 +1,1 @@
+"""Thin rclpy nodes, one module each, every one with a ``main`` entry point."""
