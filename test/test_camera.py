@@ -171,3 +171,19 @@ def test_pose_in_world_round_trip_and_quaternions():
         np.testing.assert_allclose(again.t, cam.t, atol=1e-10)
     for R in (np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])):
         np.testing.assert_allclose(quaternion_to_rotation(rotation_to_quaternion(R)), R, atol=1e-12)
+
+
+def test_far_outside_field_of_view_is_nan_not_folded_back(shared_dir):
+    cam = h36m_camera(h36m_json(shared_dir), "S11", "54138969")
+    # Millimetre-sized coordinates mistaken for metres: far outside the view, must not land in the image.
+    far = np.array([[1200.0, -300.0, 900.0], [-2000.0, 4000.0, 1500.0]])
+    assert np.isnan(cam.project(far)).all()
+    near = cam.project(np.array([0.0, 0.0, 1.0]))
+    assert np.isfinite(near).all() and bool(cam.in_image(near))
+
+
+def test_rational_coefficients_are_refused():
+    good = dict(K=np.eye(3), R=np.eye(3), t=np.zeros(3), width=10, height=10, dist_model="plumb_bob")
+    assert Camera(**good, dist=[0.1, 0, 0, 0, 0, 0, 0, 0]).dist.size == 5
+    with pytest.raises(MvposeError, match="'dist'"):
+        Camera(**good, dist=[0.1, 0, 0, 0, 0, 0.2, 0, 0])

@@ -25,6 +25,8 @@ __all__ = ["Camera", "CameraRig", "DISTORTION_MODELS", "rotation_to_quaternion",
 DISTORTION_MODELS = {"none": 0, "plumb_bob": 5, "h36m": 5}
 
 _UNDISTORT_ITERATIONS = 30
+#: Projections beyond this multiple of the image corners' normalized radius are NaN.
+_VALID_RADIUS_FACTOR = 2.0
 
 
 def _as_matrix(value: object, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -76,8 +78,10 @@ class Camera:
             )
         dist = np.asarray(self.dist, dtype=np.float64).ravel()
         expected = DISTORTION_MODELS[self.dist_model]
-        if self.dist_model == "plumb_bob" and dist.size in (4, 5, 8):
-            dist = np.concatenate([dist, np.zeros(max(0, 5 - dist.size))])[:5]
+        if self.dist_model == "plumb_bob" and dist.size == 8 and not np.any(dist[5:]):
+            dist = dist[:5]
+        if self.dist_model == "plumb_bob" and dist.size == 4:
+            dist = np.concatenate([dist, [0.0]])
         if dist.size != expected and not (self.dist_model == "none" and not np.any(dist)):
             raise MvposeError(
                 f"camera '{self.name}': field 'dist' needs {expected} coefficients for "
@@ -94,6 +98,9 @@ class Camera:
             raise MvposeError(f"camera '{self.name}': image size {self.width}x{self.height} is not positive")
         set_(self, "width", int(self.width))
         set_(self, "height", int(self.height))
+        corners = self.pixels_to_normalized(np.array([[0, 0], [self.width, 0], [0, self.height],
+                                                      [self.width, self.height]], dtype=np.float64))
+        set_(self, "_valid_radius", _VALID_RADIUS_FACTOR * float(np.linalg.norm(corners, axis=-1).max()))
         if not self.frame_id:
             set_(self, "frame_id", f"{self.name}_optical_frame")
 
@@ -148,14 +155,21 @@ class Camera:
     def project(self, points: np.ndarray, return_depth: bool = False):
         """Project (..., 3) world points (metres) to (..., 2) pixels through the full model.
 
-        Points at or behind the camera come out NaN. With ``return_depth`` also
+        Points at or behind the camera come out NaN, and so do points with distortion far outside
+        the field of view (normalized radius beyond twice the image corners'), where the distortion
+        polynomial folds back into the image. With ``return_depth`` also
         returns the (...) camera-frame depth z in metres.
         """
         cam = self.world_to_camera(points)
         z = cam[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             xy = cam[..., :2] / z[..., None]
-        xy = np.where((z > 0)[..., None], xy, np.nan)
+        valid = z > 0
+        if self.dist_model != "none":
+            # Polynomial distortion folds far-off points back into the image: refuse them.
+            with np.errstate(invalid="ignore"):
+                valid &= np.linalg.norm(xy, axis=-1) <= self._valid_radius
+        xy = np.where(valid[..., None], xy, np.nan)
         uv = self.normalized_to_pixels(self.distort(xy))
         return (uv, z) if return_depth else uv
 

@@ -1,0 +1,142 @@
+# Limb-length priors of skeleton 'h36m17', metres, keyed by bone 'parent-child'.
+# lengths/std: the prior; subjects: per-subject lengths for LimbPriors.for_subject.
+skeleton: h36m17
+units: m
+source: 'h36m_bone_lengths.json: mean of S1, S5, S7, S8 (absent: S6); std over subjects (ddof 1)'
+lengths:
+  pelvis-r_hip: 0.13367
+  r_hip-r_knee: 0.442986
+  r_knee-r_ankle: 0.443324
+  pelvis-l_hip: 0.133669
+  l_hip-l_knee: 0.442985
+  l_knee-l_ankle: 0.443323
+  pelvis-spine: 0.236313
+  spine-thorax: 0.254391
+  thorax-neck_nose: 0.116465
+  neck_nose-head: 0.115001
+  thorax-l_shoulder: 0.150791
+  l_shoulder-l_elbow: 0.277235
+  l_elbow-l_wrist: 0.247957
+  thorax-r_shoulder: 0.15079
+  r_shoulder-r_elbow: 0.277239
+  r_elbow-r_wrist: 0.247956
+std:
+  pelvis-r_hip: 0.011211
+  r_hip-r_knee: 0.010515
+  r_knee-r_ankle: 0.007515
+  pelvis-l_hip: 0.011211
+  l_hip-l_knee: 0.010515
+  l_knee-l_ankle: 0.007516
+  pelvis-spine: 0.017065
+  spine-thorax: 0.002563
+  thorax-neck_nose: 0.006455
+  neck_nose-head: 2.0e-06
+  thorax-l_shoulder: 0.01323
+  l_shoulder-l_elbow: 0.010427
+  l_elbow-l_wrist: 0.003132
+  thorax-r_shoulder: 0.01323
+  r_shoulder-r_elbow: 0.010427
+  r_elbow-r_wrist: 0.00313
+subjects:
+  S1:
+    pelvis-r_hip: 0.132949
+    r_hip-r_knee: 0.442895
+    r_knee-r_ankle: 0.454206
+    pelvis-l_hip: 0.132949
+    l_hip-l_knee: 0.442894
+    l_knee-l_ankle: 0.454207
+    pelvis-spine: 0.233478
+    spine-thorax: 0.257078
+    thorax-neck_nose: 0.121135
+    neck_nose-head: 0.115002
+    thorax-l_shoulder: 0.151034
+    l_shoulder-l_elbow: 0.278883
+    l_elbow-l_wrist: 0.251733
+    thorax-r_shoulder: 0.151031
+    r_shoulder-r_elbow: 0.278893
+    r_elbow-r_wrist: 0.251729
+  S5:
+    pelvis-r_hip: 0.119314
+    r_hip-r_knee: 0.428286
+    r_knee-r_ankle: 0.442444
+    pelvis-l_hip: 0.119313
+    l_hip-l_knee: 0.428286
+    l_knee-l_ankle: 0.442444
+    pelvis-spine: 0.224307
+    spine-thorax: 0.254056
+    thorax-neck_nose: 0.117118
+    neck_nose-head: 0.114999
+    thorax-l_shoulder: 0.143096
+    l_shoulder-l_elbow: 0.264585
+    l_elbow-l_wrist: 0.24862
+    thorax-r_shoulder: 0.143098
+    r_shoulder-r_elbow: 0.264584
+    r_elbow-r_wrist: 0.24862
+  S7:
+    pelvis-r_hip: 0.135879
+    r_hip-r_knee: 0.448615
+    r_knee-r_ankle: 0.43801
+    pelvis-l_hip: 0.135879
+    l_hip-l_knee: 0.448614
+    l_knee-l_ankle: 0.438009
+    pelvis-spine: 0.22625
+    spine-thorax: 0.255408
+    thorax-neck_nose: 0.107148
+    neck_nose-head: 0.115003
+    thorax-l_shoulder: 0.139718
+    l_shoulder-l_elbow: 0.275564
+    l_elbow-l_wrist: 0.247299
+    thorax-r_shoulder: 0.139714
+    r_shoulder-r_elbow: 0.275572
+    r_elbow-r_wrist: 0.247298
+  S8:
+    pelvis-r_hip: 0.146538
+    r_hip-r_knee: 0.452148
+    r_knee-r_ankle: 0.438633
+    pelvis-l_hip: 0.146537
+    l_hip-l_knee: 0.452146
+    l_knee-l_ankle: 0.438633
+    pelvis-spine: 0.261216
+    spine-thorax: 0.251024
+    thorax-neck_nose: 0.120459
+    neck_nose-head: 0.115
+    thorax-l_shoulder: 0.169316
+    l_shoulder-l_elbow: 0.289909
+    l_elbow-l_wrist: 0.244177
+    thorax-r_shoulder: 0.169316
+    r_shoulder-r_elbow: 0.289907
+    r_elbow-r_wrist: 0.244177
+  S9:
+    pelvis-r_hip: 0.124075
+    r_hip-r_knee: 0.472193
+    r_knee-r_ankle: 0.468624
+    pelvis-l_hip: 0.124075
+    l_hip-l_knee: 0.472194
+    l_knee-l_ankle: 0.468624
+    pelvis-spine: 0.256286
+    spine-thorax: 0.250357
+    thorax-neck_nose: 0.120553
+    neck_nose-head: 0.114997
+    thorax-l_shoulder: 0.183292
+    l_shoulder-l_elbow: 0.29632
+    l_elbow-l_wrist: 0.249015
+    thorax-r_shoulder: 0.183293
+    r_shoulder-r_elbow: 0.29632
+    r_elbow-r_wrist: 0.249015
+  S11:
+    pelvis-r_hip: 0.138184
+    r_hip-r_knee: 0.46194
+    r_knee-r_ankle: 0.460224
+    pelvis-l_hip: 0.138185
+    l_hip-l_knee: 0.46194
+    l_knee-l_ankle: 0.460224
+    pelvis-spine: 0.254379
+    spine-thorax: 0.249947
+    thorax-neck_nose: 0.111085
+    neck_nose-head: 0.114999
+    thorax-l_shoulder: 0.166331
+    l_shoulder-l_elbow: 0.283172
+    l_elbow-l_wrist: 0.248311
+    thorax-r_shoulder: 0.166331
+    r_shoulder-r_elbow: 0.283171
+    r_elbow-r_wrist: 0.248315
