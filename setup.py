@@ -25,6 +25,7 @@ TEST_REQUIRES = ["pytest", "ruff", "colcon-core", "colcon-ros", "colcon-python-s
 #: Console entry points: the CLI, then one per node as they land.
 ENTRY_POINTS = [
     "mvpose = mvpose_ros.cli:main",
+    "sync_node = mvpose_ros.ros.nodes.sync_node:main",
 ]
 
 setup(

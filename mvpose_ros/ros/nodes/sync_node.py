@@ -1,0 +1,119 @@
+"""sync_node: approximate-time synchronization of N cameras (Image + CameraInfo each).
+
+Subscribes ``<cam>/image_raw`` + ``<cam>/camera_info`` for every entry of parameter ``cameras``. Each
+synchronized set is re-published per camera on ``<cam>/sync/image_raw`` + ``<cam>/sync/camera_info``
+under ONE shared stamp: the earliest capture stamp of the set (so latency measured from it is the
+age of the oldest image). The original capture stamps, the skew and the cameras left out go on
+``sync/sets`` (std_msgs/String JSON, one per set); counters on ``sync/status`` (JSON, latched, every
+``status_period`` s: sets emitted/dropped, per-camera drops and invalid messages, last skew, and the
+'degraded' cameras silent for more than ``camera_timeout`` s). Bad messages are logged naming their
+topic, counted, and skipped.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from functools import partial
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import String
+
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.params import declare_parameters, reject_invalid_updates
+from mvpose_ros.ros.qos import input_qos, output_qos, status_qos, use_shm_profile
+from mvpose_ros.ros.sync import (
+    SYNC_PARAMS,
+    CameraSynchronizer,
+    SyncSet,
+    camera_topics,
+    check_camera_info,
+    check_image,
+    ns_to_stamp,
+    set_report,
+    stamp_ns,
+)
+
+__all__ = ["SyncNode", "main"]
+
+
+class SyncNode(Node):
+    """Thin rclpy shell around CameraSynchronizer; see the module docstring for topics."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("sync_node", **kwargs)
+        p = declare_parameters(self, SYNC_PARAMS)
+        self.cameras = tuple(p["cameras"])
+        topics = {cam: camera_topics(cam) for cam in self.cameras}
+        self.sync = CameraSynchronizer(self.cameras, p["slop"], p["queue_size"], p["min_cameras"] or None,
+                                       p["camera_timeout"], p["jump_back"])
+        reject_invalid_updates(self, SYNC_PARAMS, self._on_params)
+        self.invalid = {cam: 0 for cam in self.cameras}
+        self.outputs = {}
+        qos_in, qos_out = input_qos(p["input_qos"], p["queue_size"]), output_qos(p["queue_size"])
+        for cam, names in topics.items():
+            for kind, name in ((Image, names["image"]), (CameraInfo, names["info"])):
+                topic = self.resolve_topic_name(name)
+                self.create_subscription(kind, name, partial(self._on_msg, cam, topic), qos_in)
+            self.outputs[cam] = (self.create_publisher(Image, names["sync_image"], qos_out),
+                                 self.create_publisher(CameraInfo, names["sync_info"], qos_out))
+        self.set_pub = self.create_publisher(String, "sync/sets", qos_out)
+        self.status_pub = self.create_publisher(String, "sync/status", status_qos())
+        self.sync.register_callback(self._publish_set)
+        self.create_timer(min(0.1, p["camera_timeout"] / 4), lambda: self.sync.poll(time.monotonic()))
+        self.create_timer(p["status_period"], self.publish_status)
+
+    def _on_params(self, changed: dict) -> None:
+        if "slop" in changed:
+            self.sync.set_slop(changed["slop"])
+
+    def _on_msg(self, cam: str, topic: str, msg) -> None:
+        is_image = isinstance(msg, Image)
+        try:
+            check_image(msg, topic) if is_image else check_camera_info(msg, topic)
+        except MvposeError as exc:
+            self.invalid[cam] += 1
+            self.get_logger().warning(f"skipping message: {exc}", throttle_duration_sec=1.0)
+            return
+        add = self.sync.add_image if is_image else self.sync.add_info
+        add(cam, stamp_ns(msg), msg, time.monotonic())
+
+    def _publish_set(self, sync_set: SyncSet) -> None:
+        stamp = ns_to_stamp(sync_set.stamp_ns)
+        for cam, pair in zip(self.cameras, sync_set.items):
+            if pair is not None:
+                image, info = pair
+                image.header.stamp = info.header.stamp = stamp
+                self.outputs[cam][0].publish(image)
+                self.outputs[cam][1].publish(info)
+        self.set_pub.publish(String(data=json.dumps(set_report(sync_set, self.cameras))))
+
+    def publish_status(self) -> None:
+        status = self.sync.stats() | {"cameras": list(self.cameras), "invalid": dict(self.invalid)}
+        self.status_pub.publish(String(data=json.dumps(status)))
+
+
+def main(args=None) -> int:
+    """Run sync_node until Ctrl-C or shutdown; returns 2 on a parameter error."""
+    use_shm_profile()
+    try:
+        with rclpy.init(args=args):
+            node = SyncNode()
+            try:
+                rclpy.spin(node)
+            finally:
+                node.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except MvposeError as exc:
+        print(f"sync_node: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

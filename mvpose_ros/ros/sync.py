@@ -1,0 +1,88 @@
+"""Message-level helpers of the sync node: stamps, checks, topic names, set reports, parameters.
+
+The matching itself is the pure ``mvpose_ros.core.sync_policy`` (re-exported here); this module only
+turns messages into what it needs and its results into what the graph publishes.
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+
+from mvpose_ros.core.camera import Camera
+from mvpose_ros.core.sync_policy import CameraSynchronizer, SyncSet
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.params import ParamSpec
+from mvpose_ros.ros.qos import QOS_CHOICES
+
+__all__ = ["CameraSynchronizer", "SyncSet", "SYNC_PARAMS", "stamp_ns", "ns_to_stamp", "camera_topics",
+           "check_image", "check_camera_info", "set_report"]
+
+#: Parameters of sync_node (see config/graph.yaml).
+SYNC_PARAMS = (
+    ParamSpec("cameras", "str_list", ["cam_0", "cam_1", "cam_2", "cam_3"],
+              "camera namespaces; inputs <cam>/image_raw + <cam>/camera_info", min_items=1),
+    ParamSpec("slop", "float", 0.010, "largest spread of capture stamps within one set (s)", 0.0, 1.0,
+              read_only=False),
+    ParamSpec("queue_size", "int", 10, "messages kept per input while waiting for partners", 1, 1000),
+    ParamSpec("min_cameras", "int", 0, "fewest cameras a set may have once others go silent (0 = all)", 0, 1024),
+    ParamSpec("camera_timeout", "float", 1.0, "a camera without messages this long is 'degraded' (s)",
+              0.001, 3600.0),
+    ParamSpec("jump_back", "float", 1.0, "a stamp this far back (s) means a restarted bag: queues reset",
+              0.001, 1e9),
+    ParamSpec("status_period", "float", 1.0, "period of the JSON status on sync/status (s)", 0.01, 3600.0),
+    ParamSpec("input_qos", "str", "sensor_data", "QoS of the camera subscriptions", choices=QOS_CHOICES),
+)
+
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+def stamp_ns(msg) -> int:
+    """A message's ``header.stamp`` as integer nanoseconds."""
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def ns_to_stamp(ns: int):
+    """Integer nanoseconds -> builtin_interfaces/Time."""
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def camera_topics(camera: str) -> dict[str, str]:
+    """Relative topic names of one camera: inputs ``image``/``info``, outputs ``sync_image``/``sync_info``.
+
+    Raises MvposeError when ``camera`` is not a valid ROS namespace (parameter 'cameras').
+    """
+    if not _NAME.match(camera):
+        raise MvposeError(f"parameter 'cameras': '{camera}' is not a valid ROS namespace")
+    return {"image": f"{camera}/image_raw", "info": f"{camera}/camera_info",
+            "sync_image": f"{camera}/sync/image_raw", "sync_info": f"{camera}/sync/camera_info"}
+
+
+def check_image(msg, topic: str) -> None:
+    """Raise MvposeError naming ``topic`` when an Image's encoding or size is inconsistent with its data."""
+    from mvpose_ros.ros.convert import image_to_array
+
+    image_to_array(msg, topic)
+
+
+def check_camera_info(msg, topic: str) -> None:
+    """Raise MvposeError naming ``topic`` when a CameraInfo has bad size, K or distortion fields."""
+    info = {"width": msg.width, "height": msg.height, "distortion_model": msg.distortion_model,
+            "d": list(msg.d), "k": list(msg.k)}
+    if msg.width == 0 or msg.height == 0:
+        raise MvposeError(f"{topic}: CameraInfo has zero image size ({msg.width}x{msg.height})")
+    Camera.from_camera_info(info, np.eye(3), np.zeros(3), source=topic)
+
+
+def set_report(sync_set: SyncSet, cameras: tuple[str, ...]) -> dict:
+    """JSON-ready description of a set: shared stamp, original capture stamps per camera, skew, missing."""
+    return {
+        "stamp_ns": sync_set.stamp_ns,
+        "cameras": [c for c, s in zip(cameras, sync_set.stamps_ns) if s is not None],
+        "missing": [c for c, s in zip(cameras, sync_set.stamps_ns) if s is None],
+        "capture_stamps_ns": {c: s for c, s in zip(cameras, sync_set.stamps_ns) if s is not None},
+        "skew_s": sync_set.skew_ns * 1e-9,
+    }
