@@ -1,0 +1,148 @@
+"""`mvpose convert`: write datasets as ROS 2 bags in the mvpose layout (``mvpose_ros.io.bag_schema``).
+
+mvpose convert synthetic --motion builtin|FILE.npz --rig h36m:S9|FILE --frames N --stride K --scale 0.5
+[--occluders N] --out BAG [--storage sqlite3|mcap] [--compression ...]
+mvpose convert video --calibration FILE --videos A.mp4 B.mp4 ... --out BAG [--offsets 0,0,3,0]
+[--max-frames N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["register", "run"]
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _offsets(text: str) -> list[int]:
+    try:
+        return [int(part) for part in text.split(",")]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected comma-separated frame counts, got '{text}'") from exc
+
+
+def _add_bag_options(parser: argparse.ArgumentParser) -> None:
+    from mvpose_ros.io.bag_writer import COMPRESSIONS, STORAGES
+
+    parser.add_argument("--out", required=True, help="output bag folder (must not exist)")
+    parser.add_argument("--storage", choices=list(STORAGES), default="sqlite3", help="bag storage (default sqlite3)")
+    parser.add_argument("--compression", choices=list(COMPRESSIONS), default="none",
+                        help="zstd compression: per message, whole file, or mcap chunks ('storage'); default none")
+    parser.add_argument("--start-time", type=float, default=0.0, help="stamp of the first frame, seconds")
+    parser.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``convert`` with its ``synthetic`` and ``video`` sources."""
+    parser = subparsers.add_parser("convert", help="convert datasets (synthetic scenes, videos) to ROS 2 bags",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sources = parser.add_subparsers(dest="convert_source", metavar="SOURCE", required=True)
+
+    synthetic = sources.add_parser("synthetic", help="render a motion clip through a calibrated rig")
+    synthetic.add_argument("--motion", default="builtin", help="motion .npz (joints_3d_mm) or 'builtin'")
+    synthetic.add_argument("--rig", default="h36m:S9", help="calibration file or shipped rig (default h36m:S9)")
+    synthetic.add_argument("--frames", type=_positive_int, help="number of frames to write (default all)")
+    synthetic.add_argument("--stride", type=_positive_int, default=1, help="use every K-th motion frame")
+    synthetic.add_argument("--start", type=int, default=0, help="first motion frame")
+    synthetic.add_argument("--scale", type=float, default=1.0, help="image size scale, e.g. 0.5 (default 1)")
+    synthetic.add_argument("--occluders", type=int, default=0, help="number of box occluders (default 0)")
+    synthetic.add_argument("--seed", type=int, default=0, help="seed for occluder placement")
+    _add_bag_options(synthetic)
+
+    video = sources.add_parser("video", help="synchronized videos plus their calibration")
+    video.add_argument("--calibration", required=True, help="calibration file of any supported format")
+    video.add_argument("--videos", nargs="+", required=True, help="one video per camera, in the rig's order")
+    video.add_argument("--offsets", type=_offsets, help="per-video frames to skip, e.g. 0,0,3,0")
+    video.add_argument("--max-frames", type=_positive_int, help="stop after N frames")
+    video.add_argument("--fps", type=float, help="frame rate (default: the first video's)")
+    _add_bag_options(video)
+
+    tc = sources.add_parser("totalcapture", help="Total Capture videos, calibration.cal and gt_skel_gbl_pos.txt")
+    tc.add_argument("--calibration", required=True, help="the dataset's calibration.cal")
+    tc.add_argument("--videos", nargs="+", required=True, help="one video per camera, in --cameras order")
+    tc.add_argument("--gt", help="gt_skel_gbl_pos.txt (inches); omit for no ground truth")
+    tc.add_argument("--cameras", type=lambda text: text.split(","), help="camera names the videos show (cam1,...)")
+    tc.add_argument("--gt-offset", type=int, default=0, help="ground-truth row of bag frame 0 (default 0)")
+    tc.add_argument("--y-up", action="store_true", help="keep Total Capture's Y-up world (default: Z up)")
+    tc.add_argument("--offsets", type=_offsets, help="per-video frames to skip")
+    tc.add_argument("--max-frames", type=_positive_int, help="stop after N frames")
+    _add_bag_options(tc)
+
+    h36m = sources.add_parser("h36m", help="Human3.6M as laid out by the official cross-view fusion code")
+    h36m.add_argument("--root", required=True, help="folder holding images/ (and annot/)")
+    h36m.add_argument("--annotation", help="annotation pickle (default ROOT/annot/h36m_validation.pkl)")
+    h36m.add_argument("--subject", type=int, help="subject number (needed when the pickle holds several)")
+    h36m.add_argument("--actions", type=_offsets, help="action numbers to keep (2..16), e.g. 2,15")
+    h36m.add_argument("--max-frames", type=_positive_int, help="stop after N frames")
+    _add_bag_options(h36m)
+    parser.set_defaults(func=run)
+
+
+def _run_synthetic(args: argparse.Namespace) -> int:
+    from mvpose_ros.io.synthetic import SyntheticScene, load_motion, place_occluders, resolve_rig, write_synthetic_bag
+
+    if not (0.0 < args.scale <= 4.0):
+        raise MvposeError(f"parameter '--scale' must be in (0, 4], got {args.scale}")
+    if args.occluders < 0:
+        raise MvposeError(f"parameter '--occluders' must be >= 0, got {args.occluders}")
+    rig = resolve_rig(args.rig)
+    if args.scale != 1.0:
+        rig = rig.scaled(args.scale)
+    motion = load_motion(args.motion)
+    scene = SyntheticScene(rig, motion, place_occluders(args.occluders, motion, rig, seed=args.seed),
+                           start_time=args.start_time)
+    count = write_synthetic_bag(args.out, scene, args.frames, args.stride, args.start, storage=args.storage,
+                                compression=args.compression, progress=not args.quiet)
+    print(f"wrote {count} frames x {len(rig)} cameras to {args.out}", file=sys.stderr)
+    return 0
+
+
+def _run_video(args: argparse.Namespace) -> int:
+    from mvpose_ros.io.video import convert_videos
+
+    count, rig = convert_videos(args.calibration, args.videos, args.out, offsets=args.offsets,
+                                max_frames=args.max_frames, fps=args.fps, start_time=args.start_time,
+                                storage=args.storage, compression=args.compression, progress=not args.quiet)
+    print(f"wrote {count} frames x {len(rig)} cameras to {args.out}", file=sys.stderr)
+    return 0
+
+
+def _run_h36m(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from mvpose_ros.io.h36m import convert_h36m
+
+    annotation = args.annotation or Path(args.root) / "annot" / "h36m_validation.pkl"
+    count = convert_h36m(args.root, annotation, args.out, subject=args.subject, actions=args.actions,
+                         max_frames=args.max_frames, storage=args.storage, compression=args.compression,
+                         progress=not args.quiet)
+    print(f"wrote {count} frames to {args.out}", file=sys.stderr)
+    return 0
+
+
+def _run_totalcapture(args: argparse.Namespace) -> int:
+    from mvpose_ros.io.totalcapture import convert_totalcapture
+
+    count = convert_totalcapture(args.calibration, args.videos, args.gt, args.out, cameras=args.cameras,
+                                 z_up=not args.y_up, gt_offset=args.gt_offset, offsets=args.offsets,
+                                 max_frames=args.max_frames, storage=args.storage, compression=args.compression,
+                                 progress=not args.quiet)
+    print(f"wrote {count} frames to {args.out}", file=sys.stderr)
+    return 0
+
+
+_RUNNERS = {"synthetic": _run_synthetic, "video": _run_video, "totalcapture": _run_totalcapture, "h36m": _run_h36m}
+
+
+def run(args: argparse.Namespace) -> int:
+    """Dispatch to the chosen source."""
+    return _RUNNERS[args.convert_source](args)

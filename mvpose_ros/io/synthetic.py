@@ -1,0 +1,197 @@
+"""Synthetic multi-camera scenes: real motion capture seen and rendered by a calibrated rig.
+
+A motion clip (``.npz`` with ``joints_3d_mm`` (F, 17, 3) world millimetres,
+Z up, H36M joint order, optional ``fps`` and ``source``) is converted to metres
+and drawn in every camera of a rig (``render.render_view``), with optional box
+occluders placed between the person and the cameras. Every frame comes with
+full ground truth: 3D joints, their 2D projections and per-view visibility.
+
+The built-in clip (``load_motion('builtin')``) is 500 frames (10 s at 50 fps)
+of Human3.6M subject S11 "walking 1", recovered from the public Human3.6M
+exponential-map release (Human3.6M terms apply: research use; see
+``mvpose_ros/data/motion/README.md``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mvpose_ros.core.calibration import load_rig, load_shipped_rig
+from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.skeleton import H36M17, Skeleton
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.io.bag_writer import BagWriter
+from mvpose_ros.io.render import BodyStyle, Occluder, joint_visibility, render_view
+
+__all__ = [
+    "BUILTIN_MOTION",
+    "Motion",
+    "SyntheticFrame",
+    "SyntheticScene",
+    "load_motion",
+    "resolve_rig",
+    "place_occluders",
+    "write_synthetic_bag",
+]
+
+BUILTIN_MOTION = Path(__file__).resolve().parents[1] / "data" / "motion" / "h36m_S11_walking_1_500.npz"
+_NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class Motion:
+    """A motion clip: joints (F, J, 3) world metres (Z up), frame rate (Hz), source text, name."""
+
+    joints: np.ndarray
+    fps: float
+    source: str
+    name: str
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.joints.shape[0])
+
+
+def load_motion(path: str | Path = "builtin", skeleton: Skeleton = H36M17) -> Motion:
+    """Read a motion ``.npz`` (``joints_3d_mm`` (F, J, 3) mm) as metres; ``'builtin'`` is the shipped clip.
+
+    Raises MvposeError naming the file for a missing file, a missing or malformed field.
+    """
+    path = BUILTIN_MOTION if str(path) == "builtin" else Path(path)
+    if not path.is_file():
+        raise MvposeError(f"motion file '{path}' does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if "joints_3d_mm" not in data:
+                raise MvposeError(f"motion file '{path}' has no field 'joints_3d_mm' (has {', '.join(data.files)})")
+            joints_mm = np.asarray(data["joints_3d_mm"], dtype=np.float64)
+            fps = float(data["fps"]) if "fps" in data else 50.0
+            source = str(data["source"]) if "source" in data else path.name
+    except (OSError, ValueError) as exc:
+        raise MvposeError(f"motion file '{path}' is not a readable .npz ({exc})") from exc
+    if joints_mm.ndim != 3 or joints_mm.shape[1:] != (skeleton.num_joints, 3) or joints_mm.shape[0] == 0:
+        raise MvposeError(f"motion file '{path}': field 'joints_3d_mm' must be (F, {skeleton.num_joints}, 3), "
+                          f"got {joints_mm.shape}")
+    if not np.isfinite(fps) or fps <= 0:
+        raise MvposeError(f"motion file '{path}': field 'fps' must be positive, got {fps}")
+    return Motion(joints_mm / 1000.0, fps, source, path.stem)
+
+
+def resolve_rig(spec: str | Path) -> CameraRig:
+    """A rig from a calibration file of any supported format, or ``h36m:S9`` (shipped ``h36m_S9``)."""
+    text = str(spec)
+    if text.startswith("h36m:"):
+        return load_shipped_rig(f"h36m_{text.split(':', 1)[1]}")
+    if not Path(text).exists() and ":" not in text and "/" not in text:
+        return load_shipped_rig(text)
+    return load_rig(text)
+
+
+def place_occluders(count: int, motion: Motion, rig: CameraRig, seed: int = 0) -> tuple[Occluder, ...]:
+    """``count`` pillars standing between the person's walking area and the cameras (in turn).
+
+    Each pillar sits just outside the area the pelvis covers, on the floor line
+    to camera ``k % V``, so it hides the legs, sometimes more, in some views.
+    """
+    rng = np.random.default_rng(seed)
+    pelvis = motion.joints[:, 0, :2]
+    pelvis = pelvis[np.isfinite(pelvis).all(axis=1)]
+    centre = pelvis.mean(axis=0) if len(pelvis) else np.zeros(2)
+    reach = float(np.linalg.norm(pelvis - centre, axis=1).max()) if len(pelvis) else 0.0
+    occluders = []
+    for k in range(count):
+        towards = rig[k % len(rig)].center[:2] - centre
+        towards /= max(np.linalg.norm(towards), 1e-9)
+        side = np.array([-towards[1], towards[0]])
+        xy = centre + towards * (reach + 0.5 + rng.uniform(0.0, 0.6)) + side * rng.uniform(-0.4, 0.4)
+        width, depth, height = rng.uniform(0.25, 0.4), rng.uniform(0.25, 0.4), rng.uniform(0.5, 1.1)
+        occluders.append(Occluder((float(xy[0]), float(xy[1]), height / 2), (width, depth, height)))
+    return tuple(occluders)
+
+
+@dataclass
+class SyntheticFrame:
+    """One rendered capture: stamp (ns), V images (H, W, 3) uint8, joints (J, 3) m, uv (V, J, 2), visible (V, J)."""
+
+    stamp_ns: int
+    images: list[np.ndarray]
+    joints_3d: np.ndarray
+    keypoints_2d: np.ndarray
+    visibility: np.ndarray
+
+
+@dataclass
+class SyntheticScene:
+    """A motion clip seen by a rig, with optional occluders and a body style."""
+
+    rig: CameraRig
+    motion: Motion
+    occluders: tuple[Occluder, ...] = ()
+    style: BodyStyle = field(default_factory=BodyStyle)
+    skeleton: Skeleton = H36M17
+    start_time: float = 0.0
+
+    def frame_indices(self, num_frames: int | None = None, stride: int = 1, start: int = 0) -> np.ndarray:
+        """Motion frame indices used: ``start``, ``start + stride``, ... (at most ``num_frames``)."""
+        if stride < 1 or start < 0:
+            raise MvposeError(f"synthetic scene: stride must be >= 1 and start >= 0 (got {stride}, {start})")
+        indices = np.arange(start, self.motion.num_frames, stride)
+        if len(indices) == 0:
+            raise MvposeError(f"synthetic scene: start {start} is past the motion's {self.motion.num_frames} frames")
+        return indices if num_frames is None else indices[: max(0, int(num_frames))]
+
+    def ground_truth(self, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(joints (F, J, 3) m, uv (F, V, J, 2) px, visible (F, V, J) bool) for motion frames ``indices``."""
+        joints = self.motion.joints[np.asarray(indices)]
+        uv, visible = joint_visibility(self.rig, joints, self.occluders)
+        return joints, np.moveaxis(uv, 0, 1), np.moveaxis(visible, 0, 1)
+
+    def stamp_ns(self, index: int) -> int:
+        """Capture time of motion frame ``index`` (ns)."""
+        return int(round((self.start_time + index / self.motion.fps) * _NS))
+
+    def render(self, joints: np.ndarray) -> list[np.ndarray]:
+        """V images of the body at ``joints`` (J, 3)."""
+        return [render_view(cam, joints, self.skeleton, self.occluders, self.style) for cam in self.rig]
+
+    def frames(self, num_frames: int | None = None, stride: int = 1, start: int = 0,
+               chunk: int = 64) -> Iterator[SyntheticFrame]:
+        """Rendered frames in time order; ground truth is computed ``chunk`` frames at a time."""
+        indices = self.frame_indices(num_frames, stride, start)
+        for begin in range(0, len(indices), chunk):
+            part = indices[begin:begin + chunk]
+            joints, uv, visible = self.ground_truth(part)
+            for k, index in enumerate(part):
+                yield SyntheticFrame(self.stamp_ns(int(index)), self.render(joints[k]), joints[k], uv[k], visible[k])
+
+
+def write_synthetic_bag(
+    out: str | Path,
+    scene: SyntheticScene,
+    num_frames: int | None = None,
+    stride: int = 1,
+    start: int = 0,
+    storage: str = "sqlite3",
+    compression: str = "none",
+    progress: bool = False,
+    metadata: Mapping[str, object] | None = None,
+) -> int:
+    """Render ``scene`` into a bag at ``out`` (layout: ``bag_schema``); returns the frame count.
+
+    The bag holds images, camera infos, 3D and 2D ground truth (visibility as
+    z of the 2D poses), the rig and ``/dataset/metadata``.
+    """
+    total = len(scene.frame_indices(num_frames, stride, start))
+    info = {"subject": "synthetic", "action": scene.motion.name, "subaction": "", "fps": scene.motion.fps / stride,
+            "source": f"synthetic render of {scene.motion.source}", "occluders": len(scene.occluders)}
+    info.update(metadata or {})
+    with BagWriter(out, scene.rig, storage=storage, compression=compression, with_3d=True, with_2d=True,
+                   progress=progress, total_frames=total) as writer:
+        for frame in scene.frames(num_frames, stride, start):
+            writer.write_frame(frame.stamp_ns, frame.images, frame.joints_3d, frame.keypoints_2d,
+                               frame.visibility.astype(np.float64), metadata=info)
+        return writer.frames_written
