@@ -25,6 +25,7 @@ ROSDEP_TO_PIP = {
     "python3-yaml": "pyyaml",
     "python3-torch": "torch",
     "python3-rosbags-pip": "rosbags",
+    "python3-matplotlib": "matplotlib",
 }
 
 

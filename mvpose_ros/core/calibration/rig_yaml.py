@@ -46,7 +46,7 @@ from mvpose_ros.core.calibration._fields import (
 from mvpose_ros.core.camera import DISTORTION_MODELS, Camera, CameraRig
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["load_rig_yaml", "save_rig_yaml", "rig_from_dict", "rig_to_dict", "is_rig_dict"]
+__all__ = ["load_rig_yaml", "save_rig_yaml", "rig_from_dict", "rig_to_dict", "is_rig_dict", "rig_yaml_text"]
 
 _TOP_KEYS = ("world_frame", "cameras")
 _REQUIRED = ("name", "width", "height", "K", "R_world_to_cam", "t_world_to_cam")
