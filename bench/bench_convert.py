@@ -20,19 +20,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import shutil
 import sys
 import tempfile
 import time
 from dataclasses import replace
-from datetime import UTC, datetime
 from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
-import torch
+from _common import environment
 
 from mvpose_ros.core.calibration import load_rig, with_image_sizes
 from mvpose_ros.errors import MvposeError
@@ -150,12 +148,7 @@ def main() -> int:
         case["speed_vs_raw"] = round(case["frames_per_s"] / baseline, 3)
     report = {
         "benchmark": "convert synthetic: 4 cameras 1000x1000, H36M S9 rig, built-in walking clip, 2 occluders",
-        "date": datetime.now(UTC).isoformat(timespec="seconds"),
-        "machine": platform.node(),
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "torch": torch.__version__,
+        **environment(),
         "rosbags": version("rosbags"),
         "frames": args.frames,
         "note": "1000 frames would write 12 GB per bag; default run is 200 frames" if args.frames < 1000 else "",

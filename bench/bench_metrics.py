@@ -11,16 +11,11 @@ Run: ``.venv/bin/python bench/bench_metrics.py`` (a few seconds). Writes ``bench
 from __future__ import annotations
 
 import json
-import os
-import platform
 import sys
-import time
-from collections.abc import Callable
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
-import torch
+from _common import best_time, environment
 
 from mvpose_ros.core.joint_maps import COCO17_TO_H36M17
 from mvpose_ros.core.metrics import head_size_from_joints, jdr, mpjpe, pa_mpjpe, procrustes_align
@@ -32,13 +27,6 @@ SEED = 7
 REPEATS = 3
 
 
-def best_time(fn: Callable[[], object]) -> float:
-    times = []
-    for _ in range(REPEATS):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def procrustes_loop(pred: np.ndarray, gt: np.ndarray) -> np.ndarray:
@@ -87,7 +75,7 @@ def main() -> None:
         ("coco17_to_h36m17", lambda: COCO17_TO_H36M17(coco), lambda: joint_map_loop(coco)),
         ("jdr", lambda: jdr(pred_2d, gt_2d, head), lambda: jdr_loop(pred_2d, gt_2d, head)),
     ):
-        t_fast, t_slow = best_time(fast), best_time(slow)
+        t_fast, t_slow = best_time(fast, REPEATS), best_time(slow, REPEATS)
         results[name] = {"vectorized_s": t_fast, "loop_s": t_slow, "speedup": t_slow / t_fast}
     agreement = {
         "pa_mpjpe_m": pa_mpjpe(pred, gt),
@@ -97,12 +85,7 @@ def main() -> None:
         "jdr_max_diff": float(np.abs(jdr(pred_2d, gt_2d, head) - jdr_loop(pred_2d, gt_2d, head)).max()),
     }
     report = {
-        "date": datetime.now(UTC).isoformat(timespec="seconds"),
-        "machine": platform.node(),
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "torch": torch.__version__,
+        **environment(),
         "frames": int(gt.shape[0]),
         "clips": [c.name for c in clips],
         "coco_shape": list(coco.shape),

@@ -19,16 +19,12 @@ Writes ``bench/results/triangulation_noise.json``.
 from __future__ import annotations
 
 import json
-import os
-import platform
 import sys
-import time
-from datetime import UTC, datetime
 from itertools import combinations
 from pathlib import Path
 
 import numpy as np
-import torch
+from _common import best_time, environment
 
 from mvpose_ros.core.calibration.h36m import load_h36m
 from mvpose_ros.core.camera import CameraRig
@@ -144,13 +140,6 @@ def dlt_naive(points_2d: np.ndarray, projections: np.ndarray) -> np.ndarray:
     return out
 
 
-def best_time(fn, repeats: int = 3) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def throughput(poses: np.ndarray, rig: CameraRig) -> dict:
@@ -189,12 +178,7 @@ def main() -> int:
     poses, clips = load_poses()
     result = {
         "name": "triangulation_noise",
-        "date": datetime.now(UTC).isoformat(timespec="seconds"),
-        "machine": platform.node(),
-        "cpu_count": os.cpu_count(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "torch": torch.__version__,
+        **environment(),
         "data": {"clips": clips, "frames": int(poses.shape[0]), "joints": int(poses.shape[1]), "subject": "S11",
                  "cameras": rig.names, "image_sizes": [[c.width, c.height] for c in rig]},
         "noise_model": ("per detection N(0, (sigma*s)^2) px per axis, s log-uniform in [0.5, 2], confidence 1/s; "
