@@ -1,0 +1,370 @@
+"""Offline evaluation, pure: the graph's 2D and 3D stages run over recorded frames, and paper-style tables.
+
+``evaluate`` takes frames (anything with ``stamp_ns``, ``joints_3d`` (J, 3) metres, a ``metadata``
+dict, optionally ``visibility`` (V, J) and ``keypoints_2d`` (V, J, 2), e.g. ``io.bag_reader.BagFrame``)
+and the rig, renders each set's heatmaps the way fusion_node does (``heatmap_sources.render_ground_truth``
+on the same grids, or its seeded corruption ``heatmap_corruption``; or at the bag's 2D keypoints) and
+lifts them with the same core calls as rpsm_node (``heatmap_pose.estimate_pose`` for triangulation,
+``pictorial.estimate_psm`` batched for the PSM and RPSM: per frame it gives the same numbers as the
+per-set call). No DDS.
+
+Tables (millimetres): ``h36m_table`` (the paper's Table 1 columns), ``passes_table`` (Table 2, MPJPE
+after RPSM pass t), ``jdr_table`` (Table 3, the 2D stage's joint detection rate), ``totalcapture_table``
+(Table 5: W2, FS3, A3 for seen subjects 1-3 and unseen 4-5) and ``summary`` (all of them, JSON-ready).
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.heatmap_corruption import Corruption, render_corrupted, render_points_corrupted
+from mvpose_ros.core.heatmap_pose import estimate_pose
+from mvpose_ros.core.heatmap_sources import heatmap_camera
+from mvpose_ros.core.heatmaps import argmax_subpixel
+from mvpose_ros.core.metrics import head_size_from_joints, jdr, jdr_report, mpjpe, mpjpe_per_joint
+from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm
+from mvpose_ros.core.skeleton import H36M17, Skeleton
+from mvpose_ros.errors import MvposeError
+
+__all__ = [
+    "METHODS", "DATASETS", "SOURCES", "PASS_STEPS", "H36M_COLUMNS", "TC_ACTIONS", "TC_GROUPS",
+    "EvalOptions", "EvalResult", "evaluate", "merge_results", "h36m_column", "totalcapture_labels",
+    "h36m_table", "passes_table", "jdr_table", "totalcapture_table", "per_action_table", "summary",
+]
+
+#: 3D methods, named as rpsm_node's ``method`` parameter.
+METHODS = ("triangulation", "psm", "rpsm")
+DATASETS = ("h36m", "totalcapture", "generic")
+#: 2D stages: Gaussians at the 3D ground truth's projections (fusion_node's ``ground_truth``), or at the
+#: bag's 2D keypoints (``/cam_<i>/keypoints_2d_gt`` or recorded detections; amplitude = visibility).
+SOURCES = ("ground_truth", "keypoints")
+#: RPSM passes reported in the passes table (the paper's Table 2).
+PASS_STEPS = (0, 1, 3, 5, 10)
+#: The paper's Table 1 columns, then the mean over the actions present.
+H36M_COLUMNS = ("Direction", "Discuss", "Eating", "Greet", "Phone", "Photo", "Posing", "Purchase", "Sitting",
+                "SittingDown", "Smoke", "Wait", "WalkDog", "Walking", "WalkTogether")
+#: Normalized H36M action names (lower case, no digits, spaces or punctuation) -> Table 1 column.
+_H36M_ALIASES = {
+    "direction": "Direction", "directions": "Direction", "discuss": "Discuss", "discussion": "Discuss",
+    "eating": "Eating", "eat": "Eating", "greet": "Greet", "greeting": "Greet", "phone": "Phone",
+    "phoning": "Phone", "photo": "Photo", "takingphoto": "Photo", "posing": "Posing", "pose": "Posing",
+    "purchase": "Purchase", "purchases": "Purchase", "sitting": "Sitting", "sittingdown": "SittingDown",
+    "smoke": "Smoke", "smoking": "Smoke", "wait": "Wait", "waiting": "Wait", "walkdog": "WalkDog",
+    "walkingdog": "WalkDog", "walking": "Walking", "walk": "Walking", "walktogether": "WalkTogether",
+    "walkingtogether": "WalkTogether",
+}
+#: Total Capture test sequences of the paper's Table 5 and their subject groups.
+TC_ACTIONS = ("W2", "FS3", "A3")
+TC_GROUPS = {"S1,2,3": ("S1", "S2", "S3"), "S4,5": ("S4", "S5")}
+_TC_ACTION_ALIASES = {"walking2": "W2", "w2": "W2", "freestyle3": "FS3", "fs3": "FS3", "acting3": "A3", "a3": "A3"}
+_UNLABELLED = "(none)"
+Progress = Callable[[int], None]
+
+
+@dataclass(frozen=True)
+class EvalOptions:
+    """How to evaluate: 3D methods, 2D stage, PSM settings.
+
+    methods : among ``METHODS``; source : among ``SOURCES``; heatmap_size (w, h) and sigma (heatmap
+    px) as fusion_node's ``heatmap_width``/``heatmap_height``/``sigma``; corruption of the 2D stage;
+    config : the PSM/RPSM settings (its ``passes`` is the RPSM's); chunk : frames solved at once.
+    """
+
+    methods: tuple[str, ...] = METHODS
+    source: str = "ground_truth"
+    heatmap_size: tuple[int, int] = (64, 64)
+    sigma: float = 2.0
+    corruption: Corruption = field(default_factory=Corruption)
+    config: RpsmConfig = field(default_factory=RpsmConfig)
+    chunk: int = 32
+
+    def __post_init__(self) -> None:
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad or not self.methods:
+            raise MvposeError(f"evaluation methods must be among {list(METHODS)}, got {list(self.methods)}")
+        if self.source not in SOURCES:
+            raise MvposeError(f"evaluation source must be one of {list(SOURCES)}, got '{self.source}'")
+        if self.chunk < 1 or min(self.heatmap_size) < 2 or not self.sigma > 0:
+            raise MvposeError(f"evaluation: chunk >= 1, heatmap size >= 2 and sigma > 0 needed, got chunk={self.chunk}"
+                              f" heatmap_size={self.heatmap_size} sigma={self.sigma}")
+
+
+@dataclass
+class EvalResult:
+    """Per-frame outcome of ``evaluate`` (F frames, J joints, V views, metres).
+
+    gt (F, J, 3); predictions {method: (F, J, 3)}; history (T + 1, F, J, 3) the RPSM estimate after
+    each pass (None without rpsm); actions, subjects (F,) labels from the metadata; uv_2d / uv_gt
+    (F, V, J, 2) heatmap-grid peaks of the 2D stage and true projections, head (F, V) head sizes,
+    visible (F, V, J); seconds {method: compute s}, plus 'heatmaps' (2D stage s).
+    """
+
+    skeleton: Skeleton
+    stamps_ns: np.ndarray
+    gt: np.ndarray
+    predictions: dict[str, np.ndarray]
+    history: np.ndarray | None
+    actions: np.ndarray
+    subjects: np.ndarray
+    uv_2d: np.ndarray
+    uv_gt: np.ndarray
+    head: np.ndarray
+    visible: np.ndarray
+    seconds: dict[str, float]
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.gt.shape[0])
+
+
+def h36m_column(action: object) -> str | None:
+    """The Table 1 column of an H36M action name ('Directions 1', 'TakingPhoto', 'WalkingDog_2', ...), or None."""
+    key = re.sub(r"[^a-z]", "", str(action).lower())
+    return _H36M_ALIASES.get(key)
+
+
+def totalcapture_labels(subject: object, action: object) -> tuple[str | None, str | None]:
+    """('S1'..'S5' or None, 'W2'/'FS3'/'A3' or None) from metadata or a bag name such as 's1_acting3'."""
+    text = f"{subject} {action}".lower()
+    found = re.search(r"(?:^|[^a-z0-9])(?:s|subject)[ _]?([1-5])(?![0-9])", " " + text)
+    subj = f"S{found.group(1)}" if found else None
+    act = None
+    for alias, name in _TC_ACTION_ALIASES.items():
+        if re.search(rf"(?:^|[^a-z0-9]){alias}(?![0-9])", text):
+            act = name
+            break
+    return subj, act
+
+
+def _labels(frame: object) -> tuple[str, str]:
+    meta = getattr(frame, "metadata", None) or {}
+    action = str(meta.get("action", "")) or _UNLABELLED
+    sub = meta.get("subaction", "")
+    if sub not in ("", None) and not str(action).endswith(str(sub)):
+        action = f"{action} {sub}"
+    return action, str(meta.get("subject", "")) or _UNLABELLED
+
+
+class _Accumulator:
+    """Chunks of frames -> heatmaps -> estimates; kept per chunk, joined at the end."""
+
+    def __init__(self, rig: CameraRig, options: EvalOptions, priors: object, skeleton: Skeleton) -> None:
+        self.rig, self.options, self.priors, self.skeleton = rig, options, priors, skeleton
+        w, h = options.heatmap_size
+        self.grids = [heatmap_camera(camera, w, h) for camera in rig]
+        self.parts: dict[str, list[np.ndarray]] = {}
+        self.seconds = dict.fromkeys(("heatmaps",) + tuple(options.methods), 0.0)
+
+    def _keep(self, name: str, value: np.ndarray) -> None:
+        self.parts.setdefault(name, []).append(value)
+
+    def _grid_points(self, frame: object) -> np.ndarray:
+        """The frame's 2D keypoints (V, J, 2) image pixels -> heatmap-grid pixels (centres stay centres)."""
+        uv = getattr(frame, "keypoints_2d", None)
+        if uv is None:
+            raise MvposeError(f"evaluation source 'keypoints': the frame at stamp {frame.stamp_ns} ns has no 2D "
+                              "keypoints (topics /cam_<i>/keypoints_2d_gt)")
+        scale = np.array([[g.width / c.width, g.height / c.height] for g, c in zip(self.grids, self.rig)])
+        return (np.asarray(uv, dtype=np.float64) + 0.5) * scale[:, None, :] - 0.5
+
+    def add(self, frames: list) -> None:
+        o, J, V = self.options, self.skeleton.num_joints, len(self.rig)
+        gt = np.stack([np.asarray(f.joints_3d, dtype=np.float64).reshape(J, 3) for f in frames])
+        start = time.perf_counter()
+        if o.source == "keypoints":
+            maps = np.stack([render_points_corrupted(self._grid_points(f), getattr(f, "visibility", None),
+                                                     o.heatmap_size, o.sigma, o.corruption, f.stamp_ns, self.skeleton)
+                             for f in frames])
+        else:
+            maps = np.stack([render_corrupted(g, list(self.rig), o.heatmap_size, o.sigma, o.corruption, f.stamp_ns,
+                                              self.skeleton) for g, f in zip(gt, frames)])  # (B, V, J, h, w)
+        self.seconds["heatmaps"] += time.perf_counter() - start
+        uv_gt = np.stack([grid.project(gt) for grid in self.grids], axis=1)  # (B, V, J, 2)
+        self._keep("uv_2d", argmax_subpixel(maps, o.config.peak_method)[0])
+        self._keep("uv_gt", uv_gt)
+        self._keep("head", head_size_from_joints(uv_gt, self.skeleton))
+        vis = [np.asarray(f.visibility, dtype=bool) if getattr(f, "visibility", None) is not None
+               else np.ones((V, J), bool) for f in frames]
+        self._keep("visible", np.stack(vis))
+        self._keep("gt", gt)
+        self._keep("stamps", np.array([int(f.stamp_ns) for f in frames], dtype=np.int64))
+        labels = [_labels(f) for f in frames]
+        self._keep("actions", np.array([a for a, _ in labels], dtype=object))
+        self._keep("subjects", np.array([s for _, s in labels], dtype=object))
+        for method in o.methods:
+            start = time.perf_counter()
+            if method == "triangulation":
+                joints = np.stack([estimate_pose(m, self.grids, method, o.config, self.priors, self.skeleton)[0]
+                                   for m in maps])
+            else:
+                config = replace(o.config, passes=0) if method == "psm" else o.config
+                result = estimate_psm(maps, self.grids, self.priors, config, self.skeleton)
+                joints = result.joints
+                if method == "rpsm":
+                    self._keep("history", np.moveaxis(result.history, 1, 0))  # (B, T + 1, J, 3)
+            self.seconds[method] += time.perf_counter() - start
+            self._keep(f"pred:{method}", joints)
+
+    def result(self) -> EvalResult:
+        if "gt" not in self.parts:
+            raise MvposeError("evaluation: no frame with 3D ground truth to evaluate")
+        cat = {name: np.concatenate(parts) for name, parts in self.parts.items()}
+        history = np.moveaxis(cat["history"], 0, 1) if "history" in cat else None
+        preds = {m: cat[f"pred:{m}"] for m in self.options.methods}
+        return EvalResult(self.skeleton, cat["stamps"], cat["gt"], preds, history, cat["actions"], cat["subjects"],
+                          cat["uv_2d"], cat["uv_gt"], cat["head"], cat["visible"], dict(self.seconds))
+
+
+def evaluate(
+    frames: Iterable,
+    rig: CameraRig,
+    options: EvalOptions,
+    priors: object,
+    skeleton: Skeleton = H36M17,
+    progress: Progress | None = None,
+) -> EvalResult:
+    """Run the 2D stage and ``options.methods`` over ``frames`` of ``rig``; frames without 3D GT are skipped.
+
+    priors : ``LimbPriors`` or (E,) lengths (metres). progress(frames done) is called after each chunk.
+    Raises MvposeError when no frame has ground truth, or a frame's views disagree with the rig.
+    """
+    acc = _Accumulator(rig, options, priors, skeleton)
+    chunk, done = [], 0
+    for frame in frames:
+        if getattr(frame, "joints_3d", None) is None:
+            continue
+        chunk.append(frame)
+        if len(chunk) == options.chunk:
+            acc.add(chunk)
+            done, chunk = done + len(chunk), []
+            if progress is not None:
+                progress(done)
+    if chunk:
+        acc.add(chunk)
+        if progress is not None:
+            progress(done + len(chunk))
+    return acc.result()
+
+
+def merge_results(results: Sequence[EvalResult]) -> EvalResult:
+    """Join the results of several bags (same skeleton, methods and view count) into one."""
+    if not results:
+        raise MvposeError("evaluation: nothing to merge")
+    if len(results) == 1:
+        return results[0]
+    methods = set(results[0].predictions)
+    views = results[0].uv_2d.shape[1]
+    if any(set(r.predictions) != methods or r.uv_2d.shape[1] != views for r in results):
+        raise MvposeError("evaluation: bags differ in methods or camera count and cannot be pooled")
+
+    def cat(name: str) -> np.ndarray:
+        return np.concatenate([getattr(r, name) for r in results])
+
+    history = None
+    if all(r.history is not None for r in results):
+        history = np.concatenate([r.history for r in results], axis=1)
+    seconds = {k: float(sum(r.seconds.get(k, 0.0) for r in results)) for k in results[0].seconds}
+    return EvalResult(results[0].skeleton, cat("stamps_ns"), cat("gt"),
+                      {m: np.concatenate([r.predictions[m] for r in results]) for m in results[0].predictions},
+                      history, cat("actions"), cat("subjects"), cat("uv_2d"), cat("uv_gt"), cat("head"),
+                      cat("visible"), seconds)
+
+
+def _mm(value: float) -> float | None:
+    return round(float(value) * 1000.0, 2) if np.isfinite(value) else None
+
+
+def _mean_mm(values: Iterable[float | None]) -> float | None:
+    kept = [v for v in values if v is not None]
+    return round(float(np.mean(kept)), 2) if kept else None
+
+
+def per_action_table(result: EvalResult, method: str) -> dict[str, float | None]:
+    """MPJPE (mm) of ``method`` per action label (first-appearance order) and 'Average' over the actions."""
+    pred, table = result.predictions[method], {}
+    for action in dict.fromkeys(result.actions):
+        rows = result.actions == action
+        table[str(action)] = _mm(mpjpe(pred[rows], result.gt[rows]))
+    table["Average"] = _mean_mm(table.values())
+    return table
+
+
+def h36m_table(result: EvalResult, method: str) -> tuple[dict[str, float | None], list[str]]:
+    """Table 1 row of ``method`` and the action labels that map to no column (left out of the row).
+
+    The row: MPJPE (mm) per column, None where no frame has that action, 'Average' over the columns present.
+    """
+    columns = np.array([h36m_column(a) for a in result.actions], dtype=object)
+    pred, row = result.predictions[method], {}
+    for column in H36M_COLUMNS:
+        rows = columns == column
+        row[column] = _mm(mpjpe(pred[rows], result.gt[rows])) if np.any(rows) else None
+    row["Average"] = _mean_mm(row.values())
+    unmapped = sorted({str(a) for a, c in zip(result.actions, columns) if c is None})
+    return row, unmapped
+
+
+def totalcapture_table(result: EvalResult, method: str) -> dict[str, dict[str, float | None] | float | None]:
+    """Table 5 row: {'S1,2,3': {W2, FS3, A3}, 'S4,5': {...}} MPJPE (mm), and 'Mean' over every frame."""
+    labels = [totalcapture_labels(s, a) for s, a in zip(result.subjects, result.actions)]
+    subjects = np.array([s for s, _ in labels], dtype=object)
+    actions = np.array([a for _, a in labels], dtype=object)
+    pred, table = result.predictions[method], {}
+    for group, members in TC_GROUPS.items():
+        table[group] = {}
+        for action in TC_ACTIONS:
+            rows = np.isin(subjects, members) & (actions == action)
+            table[group][action] = _mm(mpjpe(pred[rows], result.gt[rows])) if np.any(rows) else None
+    table["Mean"] = _mm(mpjpe(pred, result.gt))
+    return table
+
+
+def passes_table(result: EvalResult, steps: Sequence[int] = PASS_STEPS) -> dict[str, float | None]:
+    """MPJPE (mm) of the RPSM after pass t for each t in ``steps`` that was run ({} without rpsm)."""
+    if result.history is None:
+        return {}
+    return {str(t): _mm(mpjpe(result.history[t], result.gt)) for t in steps if t < result.history.shape[0]}
+
+
+def jdr_table(result: EvalResult, threshold: float = 0.5) -> dict[str, float | None]:
+    """JDR (%) of the 2D stage's heatmap peaks per joint group (Table 3), visible joints only."""
+    rates = jdr(result.uv_2d, result.uv_gt, result.head, result.visible, threshold)
+    report = jdr_report(rates, result.skeleton)
+    return {k: (round(100.0 * v, 2) if np.isfinite(v) else None) for k, v in report.items()}
+
+
+def summary(result: EvalResult, dataset: str, options: EvalOptions) -> dict:
+    """Every table of ``result`` for ``dataset`` (``DATASETS``) as one JSON-ready dict (mm, %, s)."""
+    if dataset not in DATASETS:
+        raise MvposeError(f"option --dataset must be one of {list(DATASETS)}, got '{dataset}'")
+    F = result.num_frames
+    methods = {}
+    for method, pred in result.predictions.items():
+        seconds = result.seconds.get(method, 0.0)
+        methods[method] = {
+            "mpjpe_mm": _mm(mpjpe(pred, result.gt)),
+            "per_joint_mm": {n: _mm(v) for n, v in zip(result.skeleton.joint_names, mpjpe_per_joint(pred, result.gt))},
+            "missing": int(np.sum(~np.all(np.isfinite(pred), axis=-1))),
+            "seconds": round(seconds, 4),
+            "frames_per_second": round(F / seconds, 2) if seconds > 0 else None,
+        }
+    out = {"dataset": dataset, "frames": F, "methods": methods, "passes_mm": passes_table(result),
+           "jdr_percent": jdr_table(result), "heatmap_seconds": round(result.seconds.get("heatmaps", 0.0), 4),
+           "options": {"source": options.source, "heatmap_size": list(options.heatmap_size), "sigma": options.sigma,
+                       "corruption": options.corruption.as_dict(), "rpsm_passes": options.config.passes,
+                       "bins": options.config.bins}}
+    if dataset == "h36m":
+        rows = {m: h36m_table(result, m) for m in result.predictions}
+        out["table1_mm"] = {m: row for m, (row, _) in rows.items()}
+        out["unmapped_actions"] = next(iter(rows.values()))[1]
+    elif dataset == "totalcapture":
+        out["totalcapture_mm"] = {m: totalcapture_table(result, m) for m in result.predictions}
+    else:
+        out["per_action_mm"] = {m: per_action_table(result, m) for m in result.predictions}
+    return out
