@@ -19,13 +19,20 @@ setup-test: $(TEST_STAMP)
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
 
+# BlazePose (MediaPipe 0.10.14) comes without its opencv-contrib dependency so exactly one cv2 is installed;
+# `make demo BLAZEPOSE=0` skips it.
+BLAZEPOSE ?= 1
+COMMA := ,
+EXTRAS := ros$(if $(filter 1,$(BLAZEPOSE)),$(COMMA)blazepose)
+
 $(STAMP): $(VENV)/bin/python setup.py setup.cfg package.xml Makefile
 	$(PIP) install $(PIP_QUIET) "$(TORCH_SPEC)"
-	$(PIP) install $(PIP_QUIET) -e ".[ros]"
+	$(if $(filter 1,$(BLAZEPOSE)),$(PIP) install $(PIP_QUIET) --no-deps mediapipe==0.10.14)
+	$(PIP) install $(PIP_QUIET) -e ".[$(EXTRAS)]"
 	touch $@
 
 $(TEST_STAMP): $(STAMP)
-	$(PIP) install $(PIP_QUIET) -e ".[ros,test]"
+	$(PIP) install $(PIP_QUIET) -e ".[$(EXTRAS),test]"
 	touch $@
 
 demo: $(STAMP)

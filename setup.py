@@ -20,12 +20,20 @@ ROS_REQUIRES = [
     "ros-std-msgs",
     "ros-rosgraph-msgs",
 ]
+#: MediaPipe 0.10.14 (the last release that ships the BlazePose models) depends on opencv-contrib-python, a
+#: second cv2 beside opencv-python-headless. Install it with `pip install --no-deps mediapipe==0.10.14` and
+#: take the rest of what its pose solution needs from this extra (the Makefile does both).
+BLAZEPOSE_REQUIRES = ["absl-py", "attrs", "flatbuffers", "protobuf<5", "matplotlib"]
 TEST_REQUIRES = ["pytest", "ruff", "colcon-core", "colcon-ros", "colcon-python-setup-py"]
 
 #: Console entry points: the CLI, then one per node as they land.
 ENTRY_POINTS = [
     "mvpose = mvpose_ros.cli:main",
     "sync_node = mvpose_ros.ros.nodes.sync_node:main",
+    "replay_node = mvpose_ros.ros.nodes.replay_node:main",
+    "fusion_node = mvpose_ros.ros.nodes.fusion_node:main",
+    "rpsm_node = mvpose_ros.ros.nodes.rpsm_node:main",
+    "eval_node = mvpose_ros.ros.nodes.eval_node:main",
 ]
 
 setup(
@@ -40,7 +48,7 @@ setup(
         (f"share/{PACKAGE}/launch", glob("launch/*.py")),
     ],
     install_requires=INSTALL_REQUIRES,
-    extras_require={"ros": ROS_REQUIRES, "test": TEST_REQUIRES},
+    extras_require={"ros": ROS_REQUIRES, "test": TEST_REQUIRES, "blazepose": BLAZEPOSE_REQUIRES},
     python_requires=">=3.10",
     zip_safe=True,
     maintainer="mvpose_ros maintainers",

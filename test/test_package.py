@@ -92,3 +92,12 @@ def test_core_imports_without_rclpy():
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert result.returncode == 0, result.stderr
+
+
+def test_exactly_one_opencv_distribution():
+    """MediaPipe must not bring a second cv2 (opencv-contrib-python) beside opencv-python-headless."""
+    from importlib.metadata import distributions
+
+    names = {d.metadata["Name"].lower() for d in distributions()}
+    opencv = sorted(n for n in names if n.startswith("opencv"))
+    assert opencv == ["opencv-python-headless"], opencv
