@@ -36,7 +36,7 @@ $(TEST_STAMP): $(STAMP)
 	touch $@
 
 demo: $(STAMP)
-	$(VENV)/bin/mvpose --help
+	$(VENV)/bin/mvpose demo
 
 lint: $(TEST_STAMP)
 	$(VENV)/bin/ruff check .
