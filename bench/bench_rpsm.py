@@ -1,0 +1,169 @@
+"""Speed of the fast exact PSM / RPSM against the dense reference, and of `mvpose lift` end to end.
+
+Scene (``rpsm_scene``): real H36M S11 walking frames through the real H36M S11 calibration, 4 views,
+17 joints, 64x64 crop heatmaps (5 px jitter). Cases (medians over frames, wall clock; CPU time beside):
+
+- ``psm16_rpsm10``: PSM on 16^3 bins + 10 RPSM passes (3x3x3), one frame per call (latency) and 32
+  frames per call (throughput, per frame);
+- ``psm32``: PSM on 32^3 bins, no passes, one frame per call;
+- ``dense16_rpsm10``: the same as ``psm16_rpsm10`` with the dense reference solver
+  (``pictorial_dense.max_product_dense_grid``: M x M tables per limb) on a few frames: the ratio baseline;
+- kernels alone (t = 0 max-product, ``max_product_grid`` vs dense) at 8^3, 12^3 and 16^3; the dense
+  kernel's 32^3 time is extrapolated from those as ~N^6 (its tables would need 1 GiB per limb), and so is
+  ``psm32``'s ratio;
+- ``lift``: `mvpose lift` on 1,000 frames (keypoints with 2 px noise, K/R/t/dist cameras with the
+  OpenCV-order H36M distortion) in a subprocess, per method; its ratio baseline is the dense pipeline's
+  per-frame time (estimated: a dense lift of 1,000 frames would take hours).
+
+The machine is shared with other jobs: the load average is recorded, and wall times carry that noise.
+Run: ``.venv/bin/python bench/bench_rpsm.py``. Writes ``bench/results/rpsm_speed.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import rpsm_scene as scene  # noqa: E402
+
+from mvpose_ros.core.heatmap_views import HeatmapViews  # noqa: E402
+from mvpose_ros.core.limb_priors import LimbPriors  # noqa: E402
+from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm  # noqa: E402
+from mvpose_ros.core.pictorial_dense import max_product_dense_grid  # noqa: E402
+from mvpose_ros.core.pictorial_dp import max_product_grid  # noqa: E402
+from mvpose_ros.core.skeleton import H36M17  # noqa: E402
+
+
+def per_frame(run, frames: list[np.ndarray]) -> dict:
+    """Median wall and CPU ms per frame of ``run(frame_indices)`` over the given index batches."""
+    wall, cpu = [], []
+    for idx in frames:
+        w, c = time.perf_counter(), time.process_time()
+        run(idx)
+        wall.append((time.perf_counter() - w) / len(idx))
+        cpu.append((time.process_time() - c) / len(idx))
+    return {"ms_per_frame": round(1000 * float(np.median(wall)), 3),
+            "cpu_ms_per_frame": round(1000 * float(np.median(cpu)), 3),
+            "calls": len(frames), "frames_per_call": len(frames[0])}
+
+
+def lift_case(poses: np.ndarray, method: str, workdir: Path) -> dict:
+    from mvpose_ros.core.calibration import load_rig
+
+    rig = load_rig(scene.H36M_JSON, subject="S11", distortion="plumb_bob")
+    rng = np.random.default_rng(0)
+    keypoints = np.moveaxis(rig.project(poses), 0, 1) + rng.normal(scale=2.0, size=(len(poses), len(rig), 17, 2))
+    cams = list(rig)
+    path = workdir / "lift_in.npz"
+    np.savez(path, keypoints_2d=keypoints, K=np.stack([c.K for c in cams]), R=np.stack([c.R for c in cams]),
+             t=np.stack([c.t for c in cams]), dist=np.stack([c.dist for c in cams]),
+             image_sizes=np.array([[c.width, c.height] for c in cams]), keypoints_3d_gt=poses)
+    start, children = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
+    done = subprocess.run([sys.executable, "-m", "mvpose_ros.cli", "lift", str(path), "--method", method,
+                           "--out", str(workdir / "lift_out.npz"), "--json"], capture_output=True, text=True,
+                          check=True, cwd=scene.ROOT)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime + after.ru_stime) - (children.ru_utime + children.ru_stime)
+    report = json.loads(done.stdout)
+    return {"frames": report["frames"], "frames_per_second": report["frames_per_second"],
+            "seconds_in_command": report["seconds"], "process_wall_seconds": round(wall, 3),
+            "frames_per_second_with_process_start": round(report["frames"] / wall, 2),
+            "process_cpu_seconds": round(cpu, 3), "frames_per_cpu_second": round(report["frames"] / cpu, 2),
+            "mpjpe_mm": report.get("mpjpe_mm")}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=40, help="frames for the fast timings (default 40)")
+    parser.add_argument("--dense-frames", type=int, default=2, help="frames for the dense 16^3 run (default 2)")
+    parser.add_argument("--out", default=str(scene.RESULTS / "rpsm_speed.json"))
+    args = parser.parse_args()
+    scene.require_shared()
+    rig = scene.load_rig("S11")
+    walk = np.load(scene.MOCAP / "h36m_S11_walking_1.npz", allow_pickle=False)["joints_3d_mm"] / 1000.0
+    poses = walk[np.linspace(0, len(walk) - 1, args.frames).astype(int)]
+    views = scene.crops(rig, poses, seed=1)
+    maps = scene.render(views, jitter_px=5.0, seed=2)
+    priors = LimbPriors.default()
+    report = {**scene.machine(), "benchmark": "rpsm_speed", "scene": "H36M S11 walking, S11 cameras, 4 views, "
+              "17 joints, 64x64 crop heatmaps (5 px jitter)", "load_average_start": scene.machine()["load_average"]}
+
+    def estimator(config: RpsmConfig, solver=None):
+        def run(idx: np.ndarray) -> None:
+            estimate_psm(maps[idx], HeatmapViews.from_rig(rig, views.to_heatmap[idx]), priors, config, solver=solver)
+        return run
+
+    singles = [np.array([f]) for f in range(args.frames)]
+    batches = [np.arange(b, b + 32) % args.frames for b in range(0, 4 * 32, 32)]
+    rpsm = RpsmConfig()
+    estimator(rpsm)(singles[0])  # warm-up (imports, caches)
+    cases = {
+        "psm16_rpsm10_single": per_frame(estimator(rpsm), singles),
+        "psm16_rpsm10_batch32": per_frame(estimator(rpsm), batches),
+        "psm16_single": per_frame(estimator(RpsmConfig(passes=0)), singles),
+        "psm32_single": per_frame(estimator(RpsmConfig(bins=32, passes=0)), singles[:10]),
+    }
+    print(json.dumps(cases, indent=1), flush=True)
+    cases["dense16_rpsm10_single"] = per_frame(estimator(rpsm, max_product_dense_grid), singles[:args.dense_frames])
+    print(cases["dense16_rpsm10_single"], flush=True)
+
+    rng = np.random.default_rng(3)
+    kernels = {}
+    for n in (8, 12, 16):
+        unary = rng.normal(size=(1, 17, n, n, n)).astype(np.float32)
+        b = 2.0 / (n - 1)
+        fast = per_frame(lambda _, u=unary, b=b: max_product_grid(u, H36M17, priors.lengths, 0.15, b),
+                         [np.zeros(1)] * 5)
+        dense = per_frame(lambda _, u=unary, b=b: max_product_dense_grid(u, H36M17, priors.lengths, 0.15, b),
+                          [np.zeros(1)] * (2 if n < 16 else 1))
+        kernels[f"{n}^3"] = {"fast_ms": fast["ms_per_frame"], "dense_ms": dense["ms_per_frame"],
+                             "ratio_dense_over_fast": round(dense["ms_per_frame"] / fast["ms_per_frame"], 1)}
+        print(n, kernels[f"{n}^3"], flush=True)
+    unary32 = rng.normal(size=(1, 17, 32, 32, 32)).astype(np.float32)
+    fast32 = per_frame(lambda _: max_product_grid(unary32, H36M17, priors.lengths, 0.15, 2.0 / 31), [np.zeros(1)] * 5)
+    sizes = np.array([8, 12, 16], float)
+    dense_ms = np.array([kernels[f"{n}^3"]["dense_ms"] for n in (8, 12, 16)])
+    exponent = float(np.polyfit(np.log(sizes[1:]), np.log(dense_ms[1:]), 1)[0])
+    dense32 = float(dense_ms[-1] * 2.0 ** 6)  # the M^2 = N^6 table cost, from the measured 16^3
+    kernels["32^3"] = {"fast_ms": fast32["ms_per_frame"], "dense_ms_extrapolated": round(dense32, 1),
+                       "ratio_dense_over_fast": round(dense32 / fast32["ms_per_frame"], 1),
+                       "note": f"dense not run at 32^3 (1 GiB boolean table per limb); extrapolated as 16^3 x 2^6; "
+                               f"measured 12^3 -> 16^3 exponent {exponent:.2f}"}
+    report["kernels_t0"] = kernels
+
+    dense_frame_ms = cases["dense16_rpsm10_single"]["ms_per_frame"]
+    dense_cpu_ms = cases["dense16_rpsm10_single"]["cpu_ms_per_frame"]
+    for name in ("psm16_rpsm10_single", "psm16_rpsm10_batch32"):
+        cases[name]["ratio_dense_over_fast"] = round(dense_frame_ms / cases[name]["ms_per_frame"], 1)
+        cases[name]["cpu_ratio_dense_over_fast"] = round(dense_cpu_ms / cases[name]["cpu_ms_per_frame"], 1)
+    psm32_dense = dense32 + cases["psm32_single"]["ms_per_frame"] - fast32["ms_per_frame"]
+    cases["psm32_single"]["ratio_dense_over_fast"] = round(psm32_dense / cases["psm32_single"]["ms_per_frame"], 1)
+    cases["psm32_single"]["ratio_note"] = "dense 32^3 pipeline estimated: extrapolated dense kernel + the rest"
+    report["cases"] = cases
+
+    with tempfile.TemporaryDirectory() as tmp:
+        lift = {m: lift_case(walk[:1000], m, Path(tmp)) for m in ("triangulate", "psm", "rpsm")}
+    for m in ("psm", "rpsm"):
+        lift[m]["ratio_over_dense_estimate"] = round(lift[m]["frames_per_second"] * dense_frame_ms / 1000.0, 1)
+    lift["note"] = ("dense lift on 1,000 frames would take ~1000 x the dense per-frame time; the ratio is "
+                    "fps x dense seconds per frame")
+    report["lift_1000_frames"] = lift
+    report["targets"] = {"psm16_rpsm10_ms": 20, "psm32_ms": 300, "lift_rpsm_fps": 50}
+    report["load_average_end"] = scene.machine()["load_average"]
+    Path(args.out).write_text(json.dumps(report, indent=1) + "\n")
+    print(json.dumps(lift, indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,144 @@
+"""`mvpose lift`: 3D joints from multi-view 2D keypoints or heatmaps (triangulation, PSM or RPSM).
+
+    mvpose lift INPUT.npz --method {triangulate,psm,rpsm} [--iterations T] [--bins N] [--limb-prior FILE]
+                [--subject NAME] [--calibration FILE] --out OUT.npz [--json]
+
+INPUT fields (F frames, V >= 2 views, J joints; see ``mvpose_ros.core.lift`` for every detail):
+``keypoints_2d`` (F, V, J, 2) pixels (NaN: missing) with optional ``confidences`` (F, V, J), or ``heatmaps``
+(F, V, J, H, W) with optional ``heatmap_to_image`` (F, V, 2, 3); cameras as ``projections`` (V or F,V, 3, 4),
+or ``K``, ``dist``, ``R``, ``t`` (x_cam = R x + t), or --calibration; optional ``image_sizes`` (V, 2),
+``keypoints_3d_gt`` (F, J, 3), ``world_unit`` ('m' or 'mm'), ``joint_names`` (default H36M 17).
+OUT holds ``keypoints_3d`` (F, J, 3) in the input's world unit, ``scores`` (F, J) (psm/rpsm: mean heatmap
+value at the estimate; triangulate: mean confidence of the views used), ``joint_names``, ``world_unit``.
+Limb priors default to the shipped H36M training-subject priors; --limb-prior takes a priors YAML
+(`mvpose priors`) or a bone-length JSON (training subjects), --subject picks a subject's own lengths.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["register", "run", "load_npz"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``lift``."""
+    parser = subparsers.add_parser("lift", help="lift multi-view 2D keypoints or heatmaps to 3D (triangulate/PSM/RPSM)",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("input", help="input .npz (see above)")
+    parser.add_argument("--method", choices=["triangulate", "psm", "rpsm"], default="rpsm", help="default rpsm")
+    parser.add_argument("--iterations", type=int, default=10, help="RPSM refinement passes (default 10)")
+    parser.add_argument("--bins", type=int, default=16, help="PSM grid points per axis (default 16)")
+    parser.add_argument("--cube-size", type=float, default=2.0, help="PSM cube edge around the root, m (default 2)")
+    parser.add_argument("--epsilon", type=float, default=0.15, help="limb-length tolerance, m (default 0.15)")
+    parser.add_argument("--grid", type=int, choices=[2, 3], default=3, help="RPSM candidates per axis (default 3)")
+    parser.add_argument("--outside-policy", choices=["zero", "visible"], default="zero",
+                        help="a view missing a point counts 0 (default) or is left out of the mean")
+    parser.add_argument("--sigma", type=float, default=2.0, help="heatmaps rendered from keypoints: sigma, px")
+    parser.add_argument("--heatmap-size", type=int, default=64, help="heatmaps rendered from keypoints: size, px")
+    parser.add_argument("--limb-prior", help="limb priors: YAML (mvpose priors) or bone-length JSON")
+    parser.add_argument("--subject", help="use this subject's own limb lengths from the priors")
+    parser.add_argument("--calibration", help="camera calibration file in any supported format (overrides INPUT)")
+    parser.add_argument("--out", required=True, help="output .npz")
+    parser.add_argument("--json", action="store_true", help="print one JSON object with timing and errors")
+    parser.set_defaults(func=run)
+
+
+def load_npz(path: str | Path) -> dict[str, np.ndarray]:
+    """Every array of an .npz (no pickles); MvposeError naming the file or the field that cannot be read."""
+    path = Path(path)
+    try:
+        archive = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        raise MvposeError(f"input {path}: cannot read as .npz ({exc})") from exc
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise MvposeError(f"input {path}: is a single array, not an .npz archive of named fields")
+    arrays = {}
+    with archive:
+        for name in archive.files:
+            try:
+                arrays[name] = archive[name]
+            except (ValueError, OSError, zipfile.BadZipFile) as exc:
+                raise MvposeError(f"input {path}: field '{name}' cannot be read without pickle ({exc})") from exc
+    return arrays
+
+
+def _priors(args: argparse.Namespace, skeleton):
+    from mvpose_ros.core.limb_priors import LimbPriors
+
+    if args.limb_prior:
+        path = Path(args.limb_prior)
+        priors = LimbPriors.from_bone_length_file(path) if path.suffix == ".json" else LimbPriors.load(path)
+    elif skeleton.name == "h36m17":
+        priors = LimbPriors.default()
+    else:
+        raise MvposeError(f"skeleton '{skeleton.name}' has no shipped limb priors: give --limb-prior")
+    if args.subject:
+        if args.subject not in priors.subjects:
+            raise MvposeError(f"option --subject: the priors hold no subject '{args.subject}' "
+                              f"(have {', '.join(sorted(priors.subjects)) or 'none'})")
+        priors = priors.for_subject(args.subject)
+    return priors
+
+
+def _finite_or_none(value: float) -> float | None:
+    return round(float(value), 3) if np.isfinite(value) else None
+
+
+def run(args: argparse.Namespace) -> int:
+    """Load, lift, save, report."""
+    from mvpose_ros.core.lift import UNITS, LiftOptions, lift, lift_input
+    from mvpose_ros.core.pictorial import RpsmConfig
+
+    start = time.perf_counter()
+    rig = None
+    if args.calibration:
+        from mvpose_ros.core.calibration import load_rig
+
+        rig = load_rig(args.calibration)
+    inp = lift_input(load_npz(args.input), source=f"input {args.input}", rig=rig)
+    try:
+        config = RpsmConfig(bins=args.bins, cube_size=args.cube_size, epsilon=args.epsilon, passes=args.iterations,
+                            refine_grid=args.grid, outside_policy=args.outside_policy)
+    except MvposeError as exc:
+        raise MvposeError(f"{exc} (set by --bins, --cube-size, --epsilon, --iterations, --grid)") from exc
+    if args.sigma <= 0 or args.heatmap_size < 2:
+        raise MvposeError("options --sigma must be > 0 and --heatmap-size >= 2")
+    priors = None if args.method == "triangulate" else _priors(args, inp.skeleton)
+    options = LiftOptions(method=args.method, config=config, sigma=args.sigma, heatmap_size=args.heatmap_size)
+    result = lift(inp, options, priors)
+    scale = UNITS[inp.unit]
+    try:
+        np.savez(args.out, keypoints_3d=result.keypoints_3d / scale, scores=result.scores.astype(np.float32),
+                 joint_names=np.array(inp.skeleton.joint_names), world_unit=np.array(inp.unit),
+                 method=np.array(args.method))
+    except OSError as exc:
+        raise MvposeError(f"output {args.out}: cannot write ({exc})") from exc
+    seconds = time.perf_counter() - start
+    report = {"method": args.method, "frames": inp.num_frames, "seconds": round(seconds, 4),
+              "compute_seconds": round(result.seconds, 4),
+              "frames_per_second": round(inp.num_frames / seconds, 2) if seconds > 0 else None,
+              "output": str(args.out)}
+    if inp.keypoints_3d_gt is not None:
+        from mvpose_ros.core.metrics import mpjpe, mpjpe_per_joint
+
+        report["mpjpe_mm"] = _finite_or_none(1000 * mpjpe(result.keypoints_3d, inp.keypoints_3d_gt))
+        per_joint = mpjpe_per_joint(result.keypoints_3d, inp.keypoints_3d_gt)
+        names = inp.skeleton.joint_names
+        report["mpjpe_mm_per_joint"] = {n: _finite_or_none(1000 * e) for n, e in zip(names, per_joint)}
+    if args.json:
+        print(json.dumps(report))
+    else:
+        extra = f", MPJPE {report['mpjpe_mm']} mm" if "mpjpe_mm" in report else ""
+        print(f"lifted {inp.num_frames} frames with {args.method} in {seconds:.2f} s "
+              f"({report['frames_per_second']} frames/s){extra} -> {args.out}", file=sys.stderr)
+    return 0

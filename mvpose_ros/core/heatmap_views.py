@@ -1,0 +1,163 @@
+"""How world points reach each view's heatmap grid, and the per-joint unary scores of the PSM.
+
+A ``HeatmapViews`` holds, for V views over F frames, the cameras (a ``CameraRig`` with its full lens
+model, shared by all frames, or per-frame linear (F, V, 3, 4) projections) and the affine from image
+pixels to heatmap pixels ((V, 2, 3) or per frame (F, V, 2, 3), e.g. one crop per frame).
+
+Unary (``mean_heatmap``): the mean over a frame's usable views of heatmap j sampled bilinearly at the
+point's projection. Outside policies, for a point whose projection misses a view's heatmap grid (or
+lies behind that camera):
+
+- ``zero`` (default): the view contributes 0 and still counts in the mean. A location that only some
+  views can see scores lower; the heatmaps are taken as evidence of absence outside their grid.
+- ``visible``: the mean runs over the views whose grid contains the projection; a point inside fewer
+  than 2 usable views' grids scores 0 (with one view, any point on a ray through a peak would score
+  as high as the true joint).
+
+A view is unusable for joint j in a frame where its heatmap holds NaN (a missing view or detection):
+it is left out of the mean under both policies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.heatmaps import apply_affine, invert_affine, sample_torch
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["HeatmapViews", "OUTSIDE_POLICIES", "mean_heatmap", "usable_views"]
+
+OUTSIDE_POLICIES = ("zero", "visible")
+_MIN_VISIBLE_VIEWS = 2
+_FAR_OUTSIDE = -1.0e4  # heatmap pixels: where points behind a camera are sampled (value 0)
+
+
+@dataclass(frozen=True)
+class HeatmapViews:
+    """World -> heatmap-pixel mapping for V views over F frames (see module docstring).
+
+    rig : cameras with their full model (image pixels), or None when ``projections`` is given.
+    projections : (F or 1, V, 3, 4) linear world -> image pixel matrices, no distortion.
+    image_to_heatmap : (F or 1, V, 2, 3) affines image pixels -> heatmap pixels.
+    """
+
+    rig: CameraRig | None
+    projections: np.ndarray | None
+    image_to_heatmap: np.ndarray
+
+    @classmethod
+    def from_rig(cls, rig: CameraRig | list[Camera], image_to_heatmap: np.ndarray | None = None) -> HeatmapViews:
+        """Views from a rig; ``image_to_heatmap`` (V or F,V, 2, 3), default identity (heatmap-grid cameras)."""
+        rig = rig if isinstance(rig, CameraRig) else CameraRig(tuple(rig))
+        return cls(rig, None, _affines(image_to_heatmap, len(rig)))
+
+    @classmethod
+    def from_projections(cls, projections: np.ndarray, image_to_heatmap: np.ndarray | None = None) -> HeatmapViews:
+        """Views from (V, 3, 4) or (F, V, 3, 4) linear projection matrices (world -> image pixels)."""
+        P = np.asarray(projections, dtype=np.float64)
+        if P.ndim == 3:
+            P = P[None]
+        if P.ndim != 4 or P.shape[-2:] != (3, 4) or not np.all(np.isfinite(P)):
+            raise MvposeError(f"field 'projections' must be finite with shape (V, 3, 4) or (F, V, 3, 4), got {P.shape}")
+        return cls(None, P, _affines(image_to_heatmap, P.shape[1]))
+
+    @property
+    def num_views(self) -> int:
+        return len(self.rig) if self.rig is not None else self.projections.shape[1]
+
+    @property
+    def num_frames(self) -> int | None:
+        """Frames the geometry is specific to, None when it is the same for every frame."""
+        counts = {a.shape[0] for a in (self.projections, self.image_to_heatmap) if a is not None and a.shape[0] > 1}
+        if len(counts) > 1:
+            raise MvposeError(f"per-frame cameras and heatmap affines disagree on the frame count: {sorted(counts)}")
+        return counts.pop() if counts else None
+
+    def _pick(self, array: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        return array[frames] if array.shape[0] > 1 else np.broadcast_to(array[0], (len(frames),) + array.shape[1:])
+
+    def project(self, points: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        """(B, M, 3) world points of frames ``frames`` (B,) -> (B, V, M, 2) heatmap pixels (NaN behind)."""
+        if self.rig is not None:
+            uv = np.stack([cam.project(points) for cam in self.rig], axis=1)
+        else:
+            P = self._pick(self.projections, frames)  # (B, V, 3, 4)
+            h = np.einsum("bvij,bmj->bvmi", P[..., :3], points) + P[:, :, None, :, 3]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv = h[..., :2] / h[..., 2:]
+            uv = np.where(h[..., 2:] > 0, uv, np.nan)
+        return apply_affine(self._pick(self.image_to_heatmap, frames), uv)
+
+    def ideal_image_points(self, uv_heatmap: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        """(B, V, N, 2) heatmap pixels -> ideal-pinhole image pixels (undistorted) for DLT."""
+        uv = apply_affine(invert_affine(self._pick(self.image_to_heatmap, frames)), uv_heatmap)
+        if self.rig is not None:
+            uv = np.stack([cam.undistort_points(uv[:, v]) for v, cam in enumerate(self.rig)], axis=1)
+        return uv
+
+    def projection_matrices(self, frames: np.ndarray) -> np.ndarray:
+        """(B, V, 3, 4) linear image projections of frames ``frames``."""
+        if self.rig is not None:
+            return np.broadcast_to(self.rig.projection_matrices, (len(frames), self.num_views, 3, 4))
+        return self._pick(self.projections, frames)
+
+
+def _affines(image_to_heatmap: np.ndarray | None, num_views: int) -> np.ndarray:
+    if image_to_heatmap is None:
+        return np.broadcast_to(np.eye(2, 3), (1, num_views, 2, 3)).copy()
+    A = np.asarray(image_to_heatmap, dtype=np.float64)
+    if A.ndim == 3:
+        A = A[None]
+    if A.ndim != 4 or A.shape[1:] != (num_views, 2, 3) or not np.all(np.isfinite(A)):
+        raise MvposeError(
+            f"field 'image_to_heatmap' must be finite with shape (V, 2, 3) or (F, V, 2, 3) with V={num_views}, "
+            f"got {A.shape}"
+        )
+    invert_affine(A)  # raises when singular
+    return A
+
+
+def usable_views(heatmaps: np.ndarray) -> np.ndarray:
+    """(B, V, J, H, W) maps -> (B, V, J) float32 1/0: the map holds no NaN."""
+    return np.all(np.isfinite(heatmaps), axis=(-2, -1)).astype(np.float32)
+
+
+def mean_heatmap(
+    heatmaps: np.ndarray | torch.Tensor,
+    usable: np.ndarray,
+    uv: np.ndarray,
+    policy: str = "zero",
+    mode: str = "bilinear",
+) -> np.ndarray:
+    """Mean over views of each joint's heatmap at projected points (the PSM unary, linear scale).
+
+    heatmaps : (B, V, J, H, W) float32 with NaN maps already zeroed; usable : (B, V, J) 1/0
+    (``usable_views``). uv : (B, V, 1, M, 2) points shared by all joints, or (B, V, J, M, 2) per joint,
+    heatmap pixels, NaN for a point behind the camera. policy : one of ``OUTSIDE_POLICIES``;
+    mode : one of ``heatmaps.INTERPOLATIONS``. Returns (B, J, M) float32.
+    """
+    if policy not in OUTSIDE_POLICIES:
+        raise MvposeError(f"parameter 'outside_policy' must be one of {OUTSIDE_POLICIES}, got {policy!r}")
+    maps = heatmaps if isinstance(heatmaps, torch.Tensor) else torch.from_numpy(np.ascontiguousarray(heatmaps))
+    H, W = maps.shape[-2:]
+    finite = np.all(np.isfinite(uv), axis=-1)
+    points = np.where(finite[..., None], uv, _FAR_OUTSIDE).astype(np.float32)  # behind: off every grid
+    values = sample_torch(maps, torch.from_numpy(points), mode)  # (B, V, J, M)
+    weight = torch.from_numpy(np.ascontiguousarray(usable, dtype=np.float32))
+    if policy == "zero":
+        if bool(torch.all(weight == 1.0)):  # every view usable: a plain mean
+            return values.mean(dim=1).numpy()
+        total = (values * weight[..., None]).sum(dim=1)
+        count = weight.sum(dim=1)[..., None]
+    else:
+        u, v = points[..., 0], points[..., 1]
+        inside = torch.from_numpy(((u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)).astype(np.float32))
+        seen = inside * weight[..., None]  # (B, V, J, M)
+        total = (values * seen).sum(dim=1)
+        count = seen.sum(dim=1)
+        total = torch.where(count >= _MIN_VISIBLE_VIEWS, total, torch.zeros_like(total))
+    return (total / count.clamp(min=1.0)).numpy()

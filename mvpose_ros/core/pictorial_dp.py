@@ -1,0 +1,216 @@
+"""Exact max-product kernels of the pictorial structure model (PSM) and its recursive refinement (RPSM).
+
+The model (Qiu et al. 2019, section 4, as the project's issue 3 specifies; driven by ``pictorial``):
+
+- root: the root joint is triangulated from the argmax of its heatmaps in every view (peak-weighted DLT);
+- t = 0: a cube of edge ``cube_size`` centred there is sampled by ``bins``^3 grid points (corners
+  included, bin size b = cube_size / (bins - 1)), shared by all joints. log unary of joint j at a point:
+  log of the mean heatmap value over views (``heatmap_views.mean_heatmap``, floored at ``unary_floor``);
+  pairwise: 0 when | |x_p - x_c| - L_pc | <= epsilon, else -inf. Exact max-product over the skeleton tree;
+- t >= 1: around each joint's estimate a cube of edge s_t (s_1 = b, then halving each pass) holds
+  ``refine_grid``^3 candidates (``refine_candidates``); all joints are re-solved jointly on them (exact
+  DP on C x C tables per edge). ``refine_grid=2`` is the paper's 2x2x2 (sub-cell centres at +-s_t/4:
+  it never keeps the current estimate, and all passes together reach only +-b/2, the t = 0 cell);
+  3 is the 3x3x3 lattice at 0, +-s_t/2 (keeps the estimate, reaches +-b: a neighbouring bin too).
+
+Fast messages: on a regular grid the limb constraint depends only on the integer offset between bins,
+so the message to a parent is a max of the child's score volume over a spherical shell of offsets.
+The shell is split into runs along z; a run of length l is one slice of a sliding-window max table
+W_l (built once per l with one np.maximum each), so each run costs one np.maximum over the batch.
+Exact: no candidate pruning. Backtracking re-evaluates the child's shell at the chosen parent bin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from mvpose_ros.core.skeleton import Skeleton
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["limb_shell", "max_product_grid", "grid_offsets", "refine_candidates", "refine_pass"]
+
+
+@lru_cache(maxsize=256)
+def limb_shell(bin_size: float, length: float, epsilon: float) -> np.ndarray:
+    """(K, 3) integer bin offsets d with | b |d| - length | <= epsilon, in lexicographic order."""
+    radius = int(np.floor((length + epsilon) / bin_size)) + 1
+    r = np.arange(-radius, radius + 1)
+    d = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+    dist = bin_size * np.sqrt(np.sum(d * d, axis=-1))
+    offsets = d[np.abs(dist - length) <= epsilon]
+    offsets.setflags(write=False)
+    return offsets
+
+
+@dataclass(frozen=True)
+class _ShellRuns:
+    """A shell as runs along z: (dx, dy, z_start, run_length) per run, and its padding radius."""
+
+    radius: int
+    runs: tuple[tuple[int, int, int, int], ...]
+    lengths: tuple[int, ...]
+
+
+@lru_cache(maxsize=256)
+def _shell_runs(bin_size: float, length: float, epsilon: float) -> _ShellRuns:
+    offsets = limb_shell(bin_size, length, epsilon)
+    if len(offsets) == 0:
+        return _ShellRuns(0, (), ())
+    radius = int(np.max(np.abs(offsets)))
+    runs = []
+    # Offsets are lexicographic, so each (dx, dy) column is a sorted block of dz values.
+    keys = offsets[:, 0] * 100000 + offsets[:, 1]
+    starts = np.flatnonzero(np.r_[True, (np.diff(keys) != 0) | (np.diff(offsets[:, 2]) != 1)])
+    ends = np.r_[starts[1:], len(offsets)]
+    for s, e in zip(starts, ends):
+        runs.append((int(offsets[s, 0]), int(offsets[s, 1]), int(offsets[s, 2]), int(e - s)))
+    return _ShellRuns(radius, tuple(runs), tuple(sorted({r[3] for r in runs})))
+
+
+def _shell_max(score: np.ndarray, shell: _ShellRuns) -> np.ndarray:
+    """out[b, x] = max over shell offsets d of score[b, x + d] (-inf off the grid). score: (B, N, N, N)."""
+    B, N = score.shape[0], score.shape[1]
+    out = np.full(score.shape, -np.inf, dtype=score.dtype)
+    if not shell.runs:
+        return out
+    r = shell.radius
+    padded = np.full((B, N + 2 * r, N + 2 * r, N + 2 * r), -np.inf, dtype=score.dtype)
+    padded[:, r:r + N, r:r + N, r:r + N] = score
+    windows = {1: padded}
+    current = padded
+    for length in range(2, shell.lengths[-1] + 1):  # W_l[..., z] = max(padded[..., z : z + l])
+        current = np.maximum(current[..., :-1], padded[..., length - 1:])
+        if length in shell.lengths:
+            windows[length] = current
+    for dx, dy, dz, length in shell.runs:
+        x0, y0, z0 = r + dx, r + dy, r + dz
+        np.maximum(out, windows[length][:, x0:x0 + N, y0:y0 + N, z0:z0 + N], out=out)
+    return out
+
+
+def _edge_lengths(skeleton: Skeleton, lengths: np.ndarray) -> dict[int, float]:
+    """Child joint -> prior length of its edge to the parent."""
+    return {c: float(lengths[e]) for e, (_, c) in enumerate(skeleton.edges)}
+
+
+def max_product_grid(
+    log_unary: np.ndarray, skeleton: Skeleton, lengths: np.ndarray, epsilon: float, bin_size: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact max-product over a tree on a shared N^3 grid with 0/-inf shell pairwise terms.
+
+    log_unary : (B, J, N, N, N) scores (float32 or float64; -inf allowed), flat bin index
+    (i * N + j) * N + k for grid offsets (i, j, k); lengths : (E,) limb lengths in ``skeleton.edges``
+    order, same unit as ``bin_size``; epsilon : tolerance on the limb length.
+    Returns (bins (B, J) flat indices, score (B,) the max total); score is -inf where no
+    configuration satisfies every limb (bins then come from the unary alone).
+    """
+    B, J, N = log_unary.shape[0], log_unary.shape[1], log_unary.shape[2]
+    edge_len = _edge_lengths(skeleton, lengths)
+    totals: dict[int, np.ndarray] = {}
+    messages: dict[int, np.ndarray] = {}
+    for j in reversed(skeleton.topological_order):
+        total = log_unary[:, j].copy()
+        for c in skeleton.children(j):
+            total += messages.pop(c)
+        totals[j] = total
+        if j != skeleton.root:
+            messages[j] = _shell_max(total, _shell_runs(bin_size, edge_len[j], epsilon))
+    flat = {j: t.reshape(B, -1) for j, t in totals.items()}
+    bins = np.zeros((B, J), dtype=np.int64)
+    root = skeleton.root
+    bins[:, root] = np.argmax(flat[root], axis=1)
+    score = flat[root][np.arange(B), bins[:, root]]
+    for j in skeleton.topological_order:
+        parent = skeleton.parents[j]
+        if parent < 0:
+            continue
+        offsets = limb_shell(bin_size, edge_len[j], epsilon)
+        p = np.stack(np.unravel_index(bins[:, parent], (N, N, N)), axis=-1)  # (B, 3)
+        cand = p[:, None, :] + offsets[None]  # (B, K, 3)
+        inside = np.all((cand >= 0) & (cand < N), axis=-1)
+        idx = np.ravel_multi_index(tuple(np.clip(cand, 0, N - 1).transpose(2, 0, 1)), (N, N, N))
+        vals = np.where(inside, np.take_along_axis(flat[j], idx, axis=1), -np.inf)
+        if vals.shape[1]:
+            bins[:, j] = idx[np.arange(B), np.argmax(vals, axis=1)]
+    infeasible = ~np.isfinite(score)
+    if np.any(infeasible):
+        bins[infeasible] = np.argmax(log_unary[infeasible].reshape(int(infeasible.sum()), J, -1), axis=-1)
+    return bins, score
+
+
+def grid_offsets(bins: int, cube_size: float) -> np.ndarray:
+    """(bins^3, 3) grid point offsets from the cube's centre point, metres, in flat-index order.
+
+    Offsets are (i - bins // 2) * b, b = cube_size / (bins - 1): the centre (the triangulated root) is
+    always a grid point. For even ``bins`` the cube is thus shifted by half a bin towards -x, -y, -z;
+    a symmetric even grid would put the root half a bin diagonal (b * sqrt(3) / 2, 115 mm at 16^3)
+    from its nearest bin.
+    """
+    r = (np.arange(bins) - bins // 2) * (cube_size / (bins - 1))
+    return np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def refine_candidates(grid: int, edge: float) -> np.ndarray:
+    """(grid^3, 3) candidate offsets of one refinement pass over a cube of edge ``edge`` (metres).
+
+    grid 2: the centres of the cube's 2x2x2 sub-cells (+-edge/4; the paper's grid, never offset 0);
+    grid 3: the cube's 3x3x3 corner lattice (0, +-edge/2; keeps the current estimate). Each pass halves
+    the edge, so the offsets of all passes sum to at most edge/2 (grid 2) or edge (grid 3) per axis.
+    """
+    if grid == 2:
+        r = np.array([-0.25, 0.25]) * edge
+    elif grid == 3:
+        r = np.array([-0.5, 0.0, 0.5]) * edge
+    else:
+        raise MvposeError(f"RPSM parameter 'refine_grid' must be 2 or 3, got {grid!r}")
+    return np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+@lru_cache(maxsize=32)
+def _tree_levels(skeleton: Skeleton) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
+    """(children, parents, edge indices) per depth of the tree, deepest first (edges of one depth are independent)."""
+    depth = np.zeros(skeleton.num_joints, dtype=np.int64)
+    for j in skeleton.topological_order[1:]:
+        depth[j] = depth[skeleton.parents[j]] + 1
+    edges = np.array(skeleton.edges, dtype=np.int64).reshape(-1, 2)
+    levels = []
+    for d in range(int(depth.max()), 0, -1):
+        e = np.flatnonzero(depth[edges[:, 1]] == d)
+        levels.append((edges[e, 1], edges[e, 0], e))
+    return tuple(levels)
+
+
+def refine_pass(
+    candidates: np.ndarray, log_unary: np.ndarray, skeleton: Skeleton, lengths: np.ndarray, epsilon: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact max-product when every joint has its own C candidate positions (one RPSM pass).
+
+    The edges of one tree depth are solved together as (B, E, C, C) tables, deepest first.
+    candidates : (B, J, C, 3) metres; log_unary : (B, J, C); lengths : (E,) in edge order.
+    Returns (choice (B, J) candidate indices, score (B,)); score -inf where no choice fits every limb.
+    """
+    B, J, C = log_unary.shape
+    lengths = np.asarray(lengths, dtype=np.float64)
+    totals = np.array(log_unary, dtype=np.float64)
+    best = np.zeros((B, J, C), dtype=np.int64)
+    sq = np.sum(candidates * candidates, axis=-1)  # (B, J, C)
+    levels = _tree_levels(skeleton)
+    for ch, pa, e in levels:
+        p, c = candidates[:, pa], candidates[:, ch]  # (B, E, C, 3)
+        d2 = sq[:, pa, :, None] + sq[:, ch, None, :] - 2.0 * (p @ np.swapaxes(c, -1, -2))  # (B, E, Cp, Cc)
+        lo = np.maximum(lengths[e] - epsilon, 0.0)[:, None, None]
+        hi = (lengths[e] + epsilon)[:, None, None]
+        table = np.where((d2 >= lo * lo) & (d2 <= hi * hi), totals[:, ch, None, :], -np.inf)
+        best[:, ch] = np.argmax(table, axis=-1)  # (B, E, Cp)
+        np.add.at(totals, (slice(None), pa), np.max(table, axis=-1))
+    choice = np.zeros((B, J), dtype=np.int64)
+    root = skeleton.root
+    batch = np.arange(B)
+    choice[:, root] = np.argmax(totals[:, root], axis=1)
+    score = totals[batch, root, choice[:, root]]
+    for ch, pa, _ in reversed(levels):
+        choice[:, ch] = best[batch[:, None], ch[None, :], choice[:, pa]]
+    return choice, score
