@@ -187,3 +187,18 @@ def test_rational_coefficients_are_refused():
     assert Camera(**good, dist=[0.1, 0, 0, 0, 0, 0, 0, 0]).dist.size == 5
     with pytest.raises(MvposeError, match="'dist'"):
         Camera(**good, dist=[0.1, 0, 0, 0, 0, 0.2, 0, 0])
+
+
+def test_rig_projection_equals_per_camera_projection_for_mixed_models():
+    rng = np.random.default_rng(10)
+    cams = [dataclasses.replace(random_camera(rng, model), name=f"cam_{i}")
+            for i, model in enumerate(["plumb_bob", "h36m", "none", "plumb_bob", "h36m"])]
+    rig = CameraRig(tuple(cams))
+    points = rng.normal(0, 0.8, (6, 17, 3))
+    points[0, 3] = np.nan
+    points[1, 2] = cams[0].camera_to_world(np.array([0.0, 0.0, -1.0]))  # behind camera 0
+    points[2, 5] = cams[1].camera_to_world(np.array([40.0, -30.0, 1.0]))  # far outside camera 1's view
+    expected = np.stack([c.project(points) for c in cams])
+    np.testing.assert_allclose(rig.project(points), expected, atol=1e-9)
+    assert np.isnan(rig.project(points)[0, 1, 2]).all() and np.isnan(rig.project(points)[1, 2, 5]).all()
+    np.testing.assert_allclose(rig.project(points[0, 0]), expected[:, 0, 0], atol=1e-9)

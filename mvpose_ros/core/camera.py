@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -128,19 +129,7 @@ class Camera:
         xy = np.asarray(xy, dtype=np.float64)
         if self.dist_model == "none" or not np.any(self.dist):
             return xy.copy()
-        x, y = xy[..., 0], xy[..., 1]
-        r2 = x * x + y * y
-        if self.dist_model == "plumb_bob":
-            k1, k2, p1, p2, k3 = self.dist
-            radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-            yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        else:  # h36m
-            k1, k2, k3, p1, p2 = self.dist
-            scale = 1 + r2 * (k1 + r2 * (k2 + r2 * k3)) + p1 * y + p2 * x
-            xd = x * scale + p2 * r2
-            yd = y * scale + p1 * r2
-        return np.stack([xd, yd], axis=-1)
+        return _distort(xy, self.dist_model, self.dist)
 
     def undistort_normalized(self, xy_distorted: np.ndarray) -> np.ndarray:
         """Invert ``distort`` by fixed-point iteration (as OpenCV does), vectorized."""
@@ -316,6 +305,24 @@ class Camera:
         return cls(R=R, t=-R @ np.asarray(translation, dtype=np.float64), **kwargs)
 
 
+def _distort(xy: np.ndarray, model: str, coeffs: np.ndarray) -> np.ndarray:
+    """Distort (..., 2) normalized points; ``coeffs`` (5,) or broadcastable (..., 5) in ``model``'s order."""
+    x, y = xy[..., 0], xy[..., 1]
+    c = [np.asarray(coeffs)[..., i] for i in range(5)]
+    r2 = x * x + y * y
+    if model == "plumb_bob":
+        k1, k2, p1, p2, k3 = c
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    else:  # h36m
+        k1, k2, k3, p1, p2 = c
+        scale = 1 + r2 * (k1 + r2 * (k2 + r2 * k3)) + p1 * y + p2 * x
+        xd = x * scale + p2 * r2
+        yd = y * scale + p1 * r2
+    return np.stack([xd, yd], axis=-1)
+
+
 def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
     """(3, 3) rotation -> unit quaternion (x, y, z, w), w >= 0 (ROS order)."""
     R = np.asarray(R, dtype=np.float64)
@@ -390,8 +397,46 @@ class CameraRig:
         return np.stack([c.projection_matrix for c in self.cameras])
 
     def project(self, points: np.ndarray) -> np.ndarray:
-        """(..., 3) world points -> (V, ..., 2) pixels in every camera (full model)."""
-        return np.stack([c.project(points) for c in self.cameras])
+        """(..., 3) world points -> (V, ..., 2) pixels in every camera (full model, as Camera.project).
+
+        All cameras are projected at once: one einsum for the poses, one distortion call per model.
+        """
+        points = np.asarray(points, dtype=np.float64)
+        lead = points.shape[:-1]
+        p = self._stacked
+        cam = np.matmul(p["R"], points.reshape(-1, 3).T) + p["t"][:, :, None]  # (V, 3, N)
+        z = cam[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x, y = cam[:, 0] / z, cam[:, 1] / z
+            radius_ok = x * x + y * y <= (p["valid_radius"] ** 2)[:, None]
+        valid = (z > 0) & (radius_ok | p["undistorted"][:, None])
+        xy = np.where(valid[..., None], np.stack([x, y], axis=-1), np.nan)  # (V, N, 2)
+        for model, views in p["groups"].items():
+            if len(views) == len(self):  # one model for every view: no gather/scatter copies
+                xy = _distort(xy, model, p["dist"][:, None, :])
+            else:
+                xy[views] = _distort(xy[views], model, p["dist"][views][:, None, :])
+        K = p["K"][:, None]
+        u = K[..., 0, 0] * xy[..., 0] + K[..., 0, 1] * xy[..., 1] + K[..., 0, 2]
+        v = K[..., 1, 1] * xy[..., 1] + K[..., 1, 2]
+        return np.stack([u, v], axis=-1).reshape((len(self),) + lead + (2,))
+
+    @cached_property
+    def _stacked(self) -> dict:
+        """Camera parameters stacked over views, grouped by distortion model, for ``project``."""
+        groups: dict[str, list[int]] = {}
+        for i, c in enumerate(self.cameras):
+            if c.dist_model != "none" and np.any(c.dist):
+                groups.setdefault(c.dist_model, []).append(i)
+        return {
+            "R": np.stack([c.R for c in self.cameras]),
+            "t": np.stack([c.t for c in self.cameras]),
+            "K": np.stack([c.K for c in self.cameras]),
+            "dist": np.stack([c.dist if c.dist.size == 5 else np.zeros(5) for c in self.cameras]),
+            "valid_radius": np.array([c._valid_radius for c in self.cameras]),
+            "undistorted": np.array([c.dist_model == "none" for c in self.cameras]),
+            "groups": {m: np.array(v) for m, v in groups.items()},
+        }
 
     def subset(self, keys: Iterable[int | str]) -> CameraRig:
         """The rig restricted to the given camera indices or names, in that order."""

@@ -83,7 +83,7 @@ class HeatmapViews:
     def project(self, points: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """(B, M, 3) world points of frames ``frames`` (B,) -> (B, V, M, 2) heatmap pixels (NaN behind)."""
         if self.rig is not None:
-            uv = np.stack([cam.project(points) for cam in self.rig], axis=1)
+            uv = np.moveaxis(self.rig.project(points), 0, 1)
         else:
             P = self._pick(self.projections, frames)  # (B, V, 3, 4)
             h = np.einsum("bvij,bmj->bvmi", P[..., :3], points) + P[:, :, None, :, 3]
