@@ -13,3 +13,70 @@ sync_node:
     jump_back: 1.0         # s a stamp may go back before the queues reset (looping bag)
     status_period: 1.0     # s between JSON reports on /sync/status
     input_qos: sensor_data # or 'reliable'
+
+# 2D stage (mvpose_ros/ros/graph_params.py FUSION_PARAMS): per set, heatmaps per view.
+fusion_node:
+  ros__parameters:
+    cameras: ["cam_0", "cam_1", "cam_2", "cam_3"]
+    rig_file: ""           # empty: the latched /rig/calibration (a bag's rig); or a rig file / shipped rig name
+    source: ground_truth   # ground_truth: Gaussians at the projected /human_pose_3d/ground_truth (3D stage alone); network
+    checkpoint: ""         # network source: core.fusion checkpoint (.pt)
+    input_width: 256       # network source: the whole image is resized to this input
+    input_height: 256
+    heatmap_width: 64      # ground_truth source: heatmap grid (px) covering the whole image
+    heatmap_height: 64
+    sigma: 2.0             # heatmap px
+    epipolar: none         # none | sum | max | mean: training-free epipolar fusion on top of the source
+    min_cameras: 1         # fewest cameras of a set flushed after set_timeout
+    publish_preview: true  # <cam>/heatmaps/preview (rgb8)
+    set_timeout: 0.5       # s before an unfinished set is flushed
+    camera_timeout: 1.0    # s of silence before a camera is 'degraded' and not waited for
+    status_period: 1.0     # s between JSON reports on /heatmaps/status
+
+# 3D stage (RPSM_PARAMS): heatmaps of a set -> /human_pose_3d, markers, confidence.
+rpsm_node:
+  ros__parameters:
+    cameras: ["cam_0", "cam_1", "cam_2", "cam_3"]
+    rig_file: ""
+    method: rpsm           # triangulation | psm | rpsm
+    limb_priors: ""        # empty: shipped H36M priors (config/limb_priors_h36m.yaml)
+    min_views: 2
+    world_frame: world
+    bins: 16               # PSM grid points per axis at t = 0
+    cube_size: 2.0         # m, search cube around the triangulated root
+    epsilon: 0.15          # m, limb-length tolerance
+    passes: 10             # RPSM refinement passes
+    refine_grid: 3
+    outside_policy: zero
+    unary_floor: 1.0e-6
+    peak_method: gaussian
+    interpolation: bilinear
+    refine_interpolation: bicubic
+    set_timeout: 0.5
+    camera_timeout: 1.0
+    status_period: 1.0     # s between JSON reports on /human_pose_3d/status
+
+# Bag playback (REPLAY_PARAMS).
+replay_node:
+  ros__parameters:
+    bag: ""                # rosbag2 folder
+    rate: 1.0              # x real time; 0 = as fast as max_in_flight allows
+    loop: false
+    start_offset: 0.0      # s of bag time skipped at the start
+    remap: ""              # "FROM:=TO,FROM2:=TO2"
+    topics: ""             # comma-separated; empty = all
+    publish_clock: true
+    max_in_flight: 0       # 0 = paced by rate only
+    frame_topic: /cam_0/image_raw
+    wait_subscribers: ""   # "TOPIC=N,..." subscribers to wait for before playing (up to 30 s)
+    in_flight_timeout: 2.0
+    start_delay: 0.5
+
+# Evaluation (EVAL_PARAMS): MPJPE against ground truth, report at shutdown.
+eval_node:
+  ros__parameters:
+    output_dir: ""         # eval.json + eval.md written here at shutdown (empty: none)
+    pose_topic: /human_pose_3d
+    ground_truth_topic: /human_pose_3d/ground_truth
+    metadata_topic: /dataset/metadata
+    status_period: 1.0

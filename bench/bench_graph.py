@@ -1,0 +1,245 @@
+"""End-to-end latency and sustained rate of the graph: 4 cameras at 1000x1000, ground-truth heatmaps.
+
+A camera emulator publishes, at ``RATE`` Hz, 4 rgb8 images of the H36M S9 rig (1000x1002, the body
+rendered from the shipped real motion clip) + CameraInfo + the 3D ground truth, stamped with the
+wall clock at publication (the capture stamp). Messages are serialized once per distinct frame and
+only their stamps patched, as a C++ driver would cost next to nothing. The graph is sync_node ->
+fusion_node (ground_truth source, 64x64) -> rpsm_node; latency = receipt of /human_pose_3d minus its
+capture stamp. Modes: ``in_process`` (all nodes in one executor, the emulator in a thread) and
+``processes`` (sync, fusion, rpsm each a process, Fast DDS shared-memory profile). Baseline in the same
+process: the 3D stage alone (``estimate_pose`` on the same heatmaps), so ``graph_vs_core`` says what the
+ROS plumbing costs. Targets (2 cores): median latency <= 50 ms, >= 25 sets/s, no set dropped.
+
+Each method (rpsm, triangulation) runs at every offered rate in both modes; ``BENCH_EXECUTOR=single``
+uses rclpy's SingleThreadedExecutor in process instead of the EventsExecutor.
+
+Run: ``.venv/bin/python bench/bench_graph.py [--sets 150] [--rates 30,15]`` (about 3 minutes).
+Writes ``bench/results/graph.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import struct
+import subprocess
+import sys
+import threading
+import time
+import zlib
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import rclpy
+import torch
+from geometry_msgs.msg import PoseArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import CameraInfo, Image
+
+from mvpose_ros.core.calibration import load_shipped_rig
+from mvpose_ros.core.heatmap_pose import estimate_pose
+from mvpose_ros.core.heatmap_sources import heatmap_camera, render_ground_truth
+from mvpose_ros.core.limb_priors import LimbPriors
+from mvpose_ros.io.render import render_view
+from mvpose_ros.io.synthetic import load_motion
+from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info
+from mvpose_ros.ros.graph_params import rpsm_config
+from mvpose_ros.ros.markers import pose_array
+from mvpose_ros.ros.qos import shm_profile_path, use_shm_profile
+from mvpose_ros.ros.sync import ns_to_stamp, stamp_ns
+
+REPO = Path(__file__).resolve().parents[1]
+OUT = REPO / "bench" / "results" / "graph.json"
+CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
+DISTINCT = 8
+EXECUTOR = EventsExecutor if os.environ.get("BENCH_EXECUTOR", "events") == "events" else SingleThreadedExecutor
+PARAMS = {"sync_node": {"cameras": CAMS, "input_qos": "reliable", "slop": 0.005},
+          "fusion_node": {"cameras": CAMS, "rig_file": "h36m_S9"},
+          "rpsm_node": {"cameras": CAMS, "rig_file": "h36m_S9"}}
+
+
+def prepare() -> dict:
+    """Serialized messages of DISTINCT frames: per frame 4 images, 4 infos, 1 ground truth."""
+    rig, motion = load_shipped_rig("h36m_S9"), load_motion()
+    frames = []
+    for k in range(DISTINCT):
+        joints = motion.joints[k * 25]
+        msgs = [(f"/{c}/image_raw", Image, serialize_message(array_to_image(render_view(cam, joints), "rgb8",
+                                                                            cam.frame_id)))
+                for c, cam in zip(CAMS, rig)]
+        msgs += [(f"/{c}/camera_info", CameraInfo, serialize_message(camera_to_camera_info(cam)))
+                 for c, cam in zip(CAMS, rig)]
+        msgs.append(("/human_pose_3d/ground_truth", PoseArray, serialize_message(pose_array(joints, ns_to_stamp(0)))))
+        frames.append(msgs)
+    return {"rig": rig, "motion": motion, "frames": frames}
+
+
+def with_stamp(raw: bytes, ns: int) -> bytes:
+    """CDR bytes of a message whose first field is a Header, with its stamp replaced (little endian)."""
+    return raw[:4] + struct.pack("<iI", ns // 10**9, ns % 10**9) + raw[12:]
+
+
+class Emulator:
+    """Publishes the prepared frames at ``rate`` Hz from a thread; ``sent`` = capture stamps."""
+
+    def __init__(self, node, frames, rate: float, count: int) -> None:
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.pubs = {topic: node.create_publisher(kind, topic, qos) for topic, kind, _ in frames[0]}
+        self.frames, self.rate, self.count, self.sent = frames, rate, count, []
+        self.thread = threading.Thread(target=self.run, daemon=True)
+
+    def ready(self) -> bool:
+        return all(p.get_subscription_count() > 0 for p in self.pubs.values())
+
+    def run(self) -> None:
+        start = time.monotonic()
+        for k in range(self.count):
+            time.sleep(max(0.0, start + k / self.rate - time.monotonic()))
+            ns = time.time_ns()
+            for topic, _, raw in self.frames[k % len(self.frames)]:
+                self.pubs[topic].publish(with_stamp(raw, ns))
+            self.sent.append(ns)
+
+
+def collect(node, executor, emulator, procs=()) -> dict:
+    """Run the emulator once the graph is matched; gather latencies of the poses that come back."""
+    got = {}
+    node.create_subscription(PoseArray, "/human_pose_3d", lambda m: got.setdefault(stamp_ns(m), time.time_ns()),
+                             QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE))
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (emulator.ready() and node.count_publishers("/human_pose_3d")):
+        executor.spin_once(timeout_sec=0.05)
+        if any(p.poll() is not None for p in procs):
+            raise RuntimeError("a graph process exited early")
+    executor_spin(executor, 1.0)  # let every endpoint match
+    emulator.thread.start()
+    last = time.monotonic()
+    while emulator.thread.is_alive() or time.monotonic() - last < 2.0:
+        count = len(got)
+        executor.spin_once(timeout_sec=0.01)
+        if len(got) != count or emulator.thread.is_alive():
+            last = time.monotonic()
+    warm = emulator.sent[10:]  # the first sets pay for lazy imports and caches
+    latency = [(got[s] - s) / 1e6 for s in warm if s in got]
+    arrivals = sorted(got[s] for s in warm if s in got)
+    span = (arrivals[-1] - warm[0]) / 1e9 if arrivals else float("nan")  # first capture -> last pose
+    return {"sets_sent": len(emulator.sent), "poses_out": len(got), "sets_dropped": len(emulator.sent) - len(got),
+            "latency_ms_median": float(np.median(latency)) if latency else None,
+            "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
+            "latency_ms_max": float(np.max(latency)) if latency else None,
+            "sustained_sets_per_s": len(arrivals) / span if arrivals else None}
+
+
+def executor_spin(executor, seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.01)
+
+
+def free_domain() -> int:
+    return 1 + zlib.crc32(f"bench-graph-{os.getpid()}".encode()) % 101
+
+
+def in_process(prepared, rate, count, method) -> dict:
+    from mvpose_ros.ros.nodes.fusion_node import FusionNode
+    from mvpose_ros.ros.nodes.rpsm_node import RpsmNode
+    from mvpose_ros.ros.nodes.sync_node import SyncNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=free_domain())
+    params = PARAMS | {"rpsm_node": PARAMS["rpsm_node"] | {"method": method}}
+    nodes = [cls(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params[name].items()])
+             for cls, name in ((SyncNode, "sync_node"), (FusionNode, "fusion_node"), (RpsmNode, "rpsm_node"))]
+    bench = rclpy.create_node("bench", context=context)
+    executor = EXECUTOR(context=context)
+    for node in nodes + [bench]:
+        executor.add_node(node)
+    try:
+        return collect(bench, executor, Emulator(bench, prepared["frames"], rate, count))
+    finally:
+        for node in nodes + [bench]:
+            node.destroy_node()
+        context.try_shutdown()
+
+
+def processes(prepared, rate, count, method) -> dict:
+    did = free_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()))
+    procs = []
+    for name, values in (PARAMS | {"rpsm_node": PARAMS["rpsm_node"] | {"method": method}}).items():
+        args = [a for k, v in values.items() for a in ("-p", f"{k}:={json.dumps(v)}")]
+        procs.append(subprocess.Popen([sys.executable, "-m", f"mvpose_ros.ros.nodes.{name}", "--ros-args", *args],
+                                      env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=did)
+    bench = rclpy.create_node("bench", context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(bench)
+    try:
+        return collect(bench, executor, Emulator(bench, prepared["frames"], rate, count), procs)
+    finally:
+        bench.destroy_node()
+        context.try_shutdown()
+        for proc in procs:
+            proc.terminate()
+            proc.wait(timeout=10)
+
+
+def core_baseline(prepared, method: str, repeats: int = 40) -> float:
+    """Sets/s of the 3D stage alone (heatmap rendering + estimate_pose) on the same frames."""
+    grids = [heatmap_camera(c, 64, 64) for c in prepared["rig"]]
+    config = rpsm_config({"bins": 16, "cube_size": 2.0, "epsilon": 0.15, "passes": 10, "refine_grid": 3,
+                          "outside_policy": "zero", "unary_floor": 1e-6, "peak_method": "gaussian",
+                          "interpolation": "bilinear", "refine_interpolation": "bicubic"})
+    priors = LimbPriors.default()
+    joints = prepared["motion"].joints
+    start = time.perf_counter()
+    for k in range(repeats):
+        estimate_pose(render_ground_truth(joints[(k % DISTINCT) * 25], grids, 2.0), grids, method, config, priors)
+    return repeats / (time.perf_counter() - start)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sets", type=int, default=150)
+    parser.add_argument("--rates", default="30,15", help="offered set rates (Hz), comma-separated")
+    args = parser.parse_args()
+    use_shm_profile()
+    prepared = prepare()
+    results = {}
+    rates = [float(r) for r in args.rates.split(",")]
+    for method in ("rpsm", "triangulation"):
+        core = core_baseline(prepared, method)
+        results[f"core_{method}_sets_per_s"] = core
+        for offered in rates:
+            for mode, run in (("in_process", in_process), ("processes", processes)):
+                measured = run(prepared, offered, args.sets, method)
+                rate = measured["sustained_sets_per_s"]
+                measured["graph_vs_core"] = rate / core if rate else None
+                measured["meets_targets"] = bool(measured["latency_ms_median"] is not None
+                                                 and measured["latency_ms_median"] <= 50 and rate and rate >= 25
+                                                 and measured["sets_dropped"] == 0)
+                results[f"{mode}_{method}_{offered:g}hz"] = measured
+                print(mode, method, offered, json.dumps(measured), flush=True)
+    report = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "machine": platform.node(),
+              "cpu_count": os.cpu_count(), "load_average_at_end": os.getloadavg(),
+              "python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
+              "cameras": len(CAMS), "image_size": [prepared["rig"][0].width, prepared["rig"][0].height],
+              "heatmap_size": [64, 64], "source": "ground_truth", "offered_rates_hz": rates, "sets": args.sets,
+              "targets": {"latency_ms_median": 50, "sets_per_s": 25, "sets_dropped": 0}, "results": results}
+    OUT.parent.mkdir(parents=True, exist_ok=True)
+    OUT.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {OUT}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

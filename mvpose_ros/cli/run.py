@@ -1,0 +1,50 @@
+"""`mvpose run`: the whole graph (replay -> sync -> fusion -> rpsm -> eval) in one process on a bag.
+
+mvpose run --config config/graph.yaml --bag BAG [--record OUT_BAG] [--json] [--max-in-flight N]
+
+The bag plays as fast as the graph keeps up (at most N frames without a pose back, none dropped for
+speed). ``--json`` prints one JSON object: frames_in, poses_out, sets_dropped, latency_ms_median,
+latency_ms_p95 (replay's publication of a frame -> receipt of its /human_pose_3d), poses_per_s,
+and mpjpe_mm when the bag has /human_pose_3d/ground_truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``run``."""
+    parser = subparsers.add_parser("run", help="run the whole ROS graph on a bag in one process",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--config", default=None, help="ROS 2 parameter file (default: built-in defaults)")
+    parser.add_argument("--bag", required=True, help="input bag in the mvpose layout")
+    parser.add_argument("--record", default=None, help="record every output topic into this new bag")
+    parser.add_argument("--max-in-flight", type=int, default=2, help="frames out without a pose back (default 2)")
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the graph; print the summary. Returns 0."""
+    if args.config is not None and not Path(args.config).is_file():
+        raise MvposeError(f"--config: '{args.config}' does not exist")
+    if args.max_in_flight < 1:
+        raise MvposeError(f"--max-in-flight must be >= 1, got {args.max_in_flight}")
+    from mvpose_ros.ros.graph import run_graph
+
+    summary = run_graph(args.config, args.bag, args.record, args.max_in_flight)
+    if args.json:
+        print(json.dumps(summary))
+        return 0
+    mpjpe = summary.get("mpjpe_mm")
+    print(f"{summary['poses_out']}/{summary['frames_in']} frames -> poses, {summary['sets_dropped']} dropped, "
+          f"latency median {summary['latency_ms_median']:.1f} ms, p95 {summary['latency_ms_p95']:.1f} ms, "
+          f"{summary['poses_per_s']:.1f} poses/s" + (f", MPJPE {mpjpe:.1f} mm" if mpjpe is not None else ""))
+    return 0

@@ -1,0 +1,61 @@
+"""One set's 3D pose from its views' heatmaps: triangulated peaks, the PSM, or the recursive PSM.
+
+The node-facing wrapper of ``triangulation`` and ``pictorial``: heatmaps (V, J, h, w) on grids whose
+cameras are given (image camera + world pose, resized to the grid), returns joints (J, 3) world
+metres and a per-joint confidence in [0, 1] (the mean heatmap value at the estimate's projections,
+i.e. the unary of the PSM; for triangulation, the mean peak height of the views used).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.heatmaps import argmax_subpixel
+from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm
+from mvpose_ros.core.skeleton import H36M17, Skeleton
+from mvpose_ros.core.triangulation import triangulate
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["POSE_METHODS", "estimate_pose"]
+
+#: Values of rpsm_node's ``method`` parameter.
+POSE_METHODS = ("triangulation", "psm", "rpsm")
+
+
+def _triangulate_peaks(maps: np.ndarray, cameras: Sequence[Camera], config: RpsmConfig) -> tuple[np.ndarray, ...]:
+    finite = np.all(np.isfinite(maps), axis=(-2, -1))  # (V, J): a NaN map = view missing for that joint
+    uv, peak = argmax_subpixel(np.nan_to_num(maps, nan=0.0), config.peak_method)  # (V, J, 2), (V, J)
+    weight = np.where(finite, np.clip(peak, 0.0, None), 0.0)
+    uv = np.where((weight > 0)[..., None], uv, np.nan)
+    joints = triangulate(uv, CameraRig(tuple(cameras)), weight)
+    used = np.sum(weight > 0, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        confidence = np.where(used > 0, np.sum(weight, axis=0) / np.maximum(used, 1), 0.0)
+    return joints, confidence
+
+
+def estimate_pose(maps: np.ndarray, cameras: Sequence[Camera], method: str, config: RpsmConfig,
+                  priors: object, skeleton: Skeleton = H36M17) -> tuple[np.ndarray, np.ndarray]:
+    """(V, J, h, w) heatmaps -> (joints (J, 3) metres, confidence (J,) float32) by ``method``.
+
+    ``cameras`` are the heatmap-grid cameras in view order; ``priors`` are LimbPriors or (E,) lengths
+    (unused by triangulation); method 'psm' is ``config`` with no refinement pass. Joints no view
+    can support are NaN with confidence 0. Raises MvposeError on a bad method or shapes.
+    """
+    maps = np.asarray(maps, dtype=np.float32)
+    if method not in POSE_METHODS:
+        raise MvposeError(f"parameter 'method' must be one of {list(POSE_METHODS)}, got '{method}'")
+    if maps.ndim != 4 or maps.shape[0] != len(cameras) or maps.shape[1] != skeleton.num_joints:
+        raise MvposeError(f"heatmaps must be (V={len(cameras)}, J={skeleton.num_joints}, h, w), got {maps.shape}")
+    if method == "triangulation":
+        joints, confidence = _triangulate_peaks(maps, cameras, config)
+    else:
+        config = replace(config, passes=0) if method == "psm" else config
+        result = estimate_psm(maps, list(cameras), priors, config, skeleton)
+        joints, confidence = result.joints, result.scores
+    confidence = np.where(np.all(np.isfinite(joints), axis=-1), confidence, 0.0)
+    return joints, np.clip(confidence, 0.0, 1.0).astype(np.float32)

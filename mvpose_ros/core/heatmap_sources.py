@@ -1,0 +1,136 @@
+"""Heatmap sources of the graph's 2D stage, pure: ground truth rendered through the cameras, previews.
+
+A source turns one synchronized set (V images + their cameras, optionally 3D ground truth) into V
+heatmap stacks (J, h, w) on each view's heatmap grid. The grid's camera is the image camera resized
+(``heatmap_camera``), so the 3D stage projects world points straight into heatmap pixels.
+
+``ground_truth`` renders a Gaussian at the projection of every ground-truth joint: it exercises the
+3D stage alone (its error is the 3D method's, not a detector's). ``network`` runs a project checkpoint
+(``core.fusion``: pose ResNet + cross-view fusion) on the whole images resized to its input size (no
+person detector: fine when the person fills much of the view; crops are future work).
+``EpipolarFuser`` applies the training-free epipolar fusion (``core.fusion.EpipolarFusion``) on top
+of any source.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import torch
+
+from mvpose_ros.core.camera import Camera
+from mvpose_ros.core.heatmaps import render_gaussians
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["HEATMAP_SOURCES", "EPIPOLAR_REDUCTIONS", "heatmap_camera", "render_ground_truth", "preview_rgb",
+           "EpipolarFuser", "NetworkSource"]
+
+#: Values of fusion_node's ``source`` parameter.
+HEATMAP_SOURCES = ("ground_truth", "network")
+#: Values of fusion_node's ``epipolar`` parameter ('none' = no fusion).
+EPIPOLAR_REDUCTIONS = ("none", "sum", "max", "mean")
+
+
+def heatmap_camera(camera: Camera, width: int, height: int) -> Camera:
+    """The camera of a ``width`` x ``height`` heatmap grid covering the whole image of ``camera``."""
+    if width < 2 or height < 2:
+        raise MvposeError(f"heatmap grid must be at least 2x2 pixels, got {width}x{height}")
+    grid = camera.scaled(width / camera.width, height / camera.height)
+    if (grid.width, grid.height) != (width, height):  # rounding in Camera.scaled: pin the grid size
+        grid = replace(grid, width=width, height=height)
+    return grid
+
+
+def render_ground_truth(joints: np.ndarray, cameras: Sequence[Camera], sigma: float) -> np.ndarray:
+    """Gaussian heatmaps at the projections of ``joints`` (J, 3) world metres in each heatmap camera.
+
+    sigma in heatmap pixels. A joint that is NaN or behind a camera gives an all-zero map there.
+    Returns (V, J, h, w) float32 (all cameras share one grid size). Raises MvposeError otherwise.
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.ndim != 2 or joints.shape[1] != 3:
+        raise MvposeError(f"ground truth joints must be (J, 3), got {joints.shape}")
+    sizes = {(c.width, c.height) for c in cameras}
+    if len(sizes) != 1:
+        raise MvposeError(f"heatmap cameras must share one grid size, got {sorted(sizes)}")
+    width, height = sizes.pop()
+    uv = np.stack([camera.project(joints) for camera in cameras])  # (V, J, 2), NaN behind a camera
+    return render_gaussians(uv, width, height, sigma)
+
+
+def preview_rgb(maps: np.ndarray) -> np.ndarray:
+    """(J, h, w) heatmaps -> (h, w, 3) uint8 RGB: the max over joints, scaled to [0, 255], JET colours."""
+    peak = np.nan_to_num(np.max(np.asarray(maps, dtype=np.float32), axis=0), nan=0.0, posinf=0.0, neginf=0.0)
+    top = float(peak.max())
+    grey = np.zeros(peak.shape, np.uint8) if top <= 0 else np.clip(peak * (255.0 / top), 0, 255).astype(np.uint8)
+    return cv2.cvtColor(cv2.applyColorMap(grey, cv2.COLORMAP_JET), cv2.COLOR_BGR2RGB)
+
+
+class EpipolarFuser:
+    """Epipolar fusion of a set's heatmaps; the operator is built once per camera subset and cached."""
+
+    def __init__(self, reduce: str) -> None:
+        if reduce not in EPIPOLAR_REDUCTIONS[1:]:
+            raise MvposeError(f"epipolar reduction must be one of {list(EPIPOLAR_REDUCTIONS[1:])}, got '{reduce}'")
+        self.reduce = reduce
+        self._layers: dict[tuple, object] = {}
+
+    def __call__(self, maps: np.ndarray, cameras: Sequence[Camera]) -> np.ndarray:
+        """(V, J, h, w) heatmaps of ``cameras`` (heatmap grids) -> fused (V, J, h, w); V < 2 passes through."""
+        if len(cameras) < 2:
+            return maps
+        from mvpose_ros.core.fusion.geometric import EpipolarFusion
+
+        key = tuple((c.name, c.width, c.height, c.K.tobytes(), c.R.tobytes(), c.t.tobytes()) for c in cameras)
+        layer = self._layers.get(key)
+        if layer is None:
+            layer = self._layers[key] = EpipolarFusion.for_cameras(list(cameras), reduce=self.reduce)
+        with torch.no_grad():
+            fused = layer(torch.from_numpy(np.ascontiguousarray(maps, dtype=np.float32))[None])[0]
+        return fused.numpy()
+
+
+class NetworkSource:
+    """Heatmaps of a project checkpoint: images (H, W, 3) uint8 RGB, resized whole to ``input_size`` (w, h).
+
+    The model's own fusion layer runs when the set has as many views as it was built for (geometric
+    kinds get the set's heatmap-grid cameras); otherwise the backbone's per-view heatmaps are used.
+    Raises MvposeError for an unreadable checkpoint.
+    """
+
+    def __init__(self, checkpoint: str, input_size: tuple[int, int] = (256, 256)) -> None:
+        from mvpose_ros.core.fusion.checkpoints import load_checkpoint
+
+        self.model = load_checkpoint(checkpoint)
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+        stride = self.model.backbone.config.stride
+        self.heatmap_size = (self.input_size[0] // stride, self.input_size[1] // stride)
+        self._cameras_key: tuple | None = None
+
+    def grid_camera(self, camera: Camera) -> Camera:
+        """The heatmap-grid camera of an image camera (the whole image resized)."""
+        return heatmap_camera(camera, *self.heatmap_size)
+
+    def __call__(self, images: Sequence[np.ndarray], cameras: Sequence[Camera]) -> np.ndarray:
+        """V images of ``cameras`` -> (V, J, h, w) float32 heatmaps on ``grid_camera`` grids."""
+        from mvpose_ros.core.fusion.dataset import normalize_images
+
+        resized = np.stack([cv2.resize(np.asarray(im), self.input_size, interpolation=cv2.INTER_AREA) for im in images])
+        x = normalize_images(resized)[None]  # (1, V, 3, H, W)
+        fusion = self.model.fusion
+        fuse = fusion is not None and getattr(fusion, "num_views", None) == len(images)
+        with torch.no_grad():
+            if fuse and hasattr(fusion, "set_cameras"):
+                grids = [self.grid_camera(c) for c in cameras]
+                key = tuple((c.K.tobytes(), c.R.tobytes(), c.t.tobytes()) for c in grids)
+                if key != self._cameras_key:
+                    fusion.set_cameras(grids)
+                    self._cameras_key = key
+            if fuse:
+                maps = self.model(x)[1][0]
+            else:
+                maps = self.model.backbone(x[0])
+        return maps.float().numpy()

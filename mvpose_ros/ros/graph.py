@@ -1,0 +1,155 @@
+"""The whole graph in one process: replay -> sync -> fusion -> rpsm (-> eval), one executor.
+
+``run_graph`` plays a bag as fast as the graph keeps up without dropping sets: replay_node keeps at
+most ``max_in_flight`` frames out without a pose back. Every node reads its section of the parameter
+file (``config/graph.yaml``); the cameras come from the bag (``/cam_<i>/image_raw``), the rig from its
+latched ``/rig/calibration``. Latency of a frame = receipt of its ``/human_pose_3d`` minus replay's
+publication of its first image (both monotonic, same process). With ``record`` every topic the graph
+nodes publish goes into a new bag (``recorder``).
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.bag_play import BagMessages
+from mvpose_ros.ros.graph_params import EVAL_PARAMS, FUSION_PARAMS, REPLAY_PARAMS, RPSM_PARAMS
+from mvpose_ros.ros.params import load_params_file, validate_all
+from mvpose_ros.ros.qos import output_qos, status_qos
+from mvpose_ros.ros.sync import SYNC_PARAMS, stamp_ns
+
+__all__ = ["bag_cameras", "node_overrides", "output_topics", "run_graph"]
+
+_CAMERA_TOPIC = re.compile(r"^/(cam_\d+)/image_raw$")
+_SPECS = {"replay_node": REPLAY_PARAMS, "sync_node": SYNC_PARAMS, "fusion_node": FUSION_PARAMS,
+          "rpsm_node": RPSM_PARAMS, "eval_node": EVAL_PARAMS}
+
+
+def bag_cameras(topics) -> list[str]:
+    """Camera namespaces of a bag in index order, from its ``/cam_<i>/image_raw`` topics."""
+    cams = [m.group(1) for m in map(_CAMERA_TOPIC.match, topics) if m]
+    return sorted(cams, key=lambda c: int(c.split("_")[1]))
+
+
+def node_overrides(config: str | Path | None, node: str, extra: dict) -> list[Parameter]:
+    """Validated parameters of ``node``: its section of ``config`` updated by ``extra``, as rclpy Parameters."""
+    values = load_params_file(config, node) if config else {}
+    values.update(extra)
+    checked = validate_all(_SPECS[node], values, node)
+    return [Parameter(k, value=v) for k, v in checked.items() if k in values and v != []]
+
+
+def output_topics(cameras) -> list[tuple[str, str, object]]:
+    """(topic, msgtype, qos) of everything the graph nodes publish."""
+    out = [("/sync/sets", "std_msgs/msg/String", output_qos(50)), ("/sync/status", "std_msgs/msg/String", status_qos()),
+           ("/heatmaps/sets", "std_msgs/msg/String", output_qos(50)),
+           ("/heatmaps/status", "std_msgs/msg/String", status_qos()),
+           ("/human_pose_3d", "geometry_msgs/msg/PoseArray", output_qos(50)),
+           ("/human_pose_3d/markers", "visualization_msgs/msg/MarkerArray", output_qos(50)),
+           ("/human_pose_3d/confidence", "std_msgs/msg/Float32MultiArray", output_qos(50)),
+           ("/human_pose_3d/status", "std_msgs/msg/String", status_qos()),
+           ("/eval/status", "std_msgs/msg/String", status_qos())]
+    for cam in cameras:
+        out += [(f"/{cam}/sync/image_raw", "sensor_msgs/msg/Image", output_qos(50)),
+                (f"/{cam}/sync/camera_info", "sensor_msgs/msg/CameraInfo", output_qos(50)),
+                (f"/{cam}/heatmaps", "sensor_msgs/msg/Image", output_qos(50)),
+                (f"/{cam}/heatmaps/camera_info", "sensor_msgs/msg/CameraInfo", output_qos(50)),
+                (f"/{cam}/heatmaps/preview", "sensor_msgs/msg/Image", output_qos(50))]
+    return out
+
+
+def _percentile(values: list[float], q: float) -> float | None:
+    return float(np.percentile(values, q)) if values else None
+
+
+def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | None = None,
+              max_in_flight: int = 2, domain_id: int | None = None) -> dict:
+    """Play ``bag`` through the graph in this process; return the run's summary (see ``mvpose run``).
+
+    Raises MvposeError for a bad bag, parameter file or output path.
+    """
+    from mvpose_ros.ros.nodes.eval_node import EvalNode
+    from mvpose_ros.ros.nodes.fusion_node import FusionNode
+    from mvpose_ros.ros.nodes.replay_node import ReplayNode
+    from mvpose_ros.ros.nodes.rpsm_node import RpsmNode
+    from mvpose_ros.ros.nodes.sync_node import SyncNode
+    from mvpose_ros.ros.recorder import BagRecorder
+
+    probe = BagMessages(bag)
+    topics = dict(probe.topics)
+    probe.close()
+    cameras = bag_cameras(topics)
+    if not cameras:
+        raise MvposeError(f"bag '{bag}' has no /cam_<i>/image_raw topics")
+    has_gt = "/human_pose_3d/ground_truth" in topics
+    cams = {"cameras": cameras}
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    nodes, received, started = [], {}, time.monotonic()
+    try:
+        def make(cls, node, extra):
+            nodes.append(cls(context=context, parameter_overrides=node_overrides(config, node, extra)))
+            return nodes[-1]
+
+        recorder = None
+        if record is not None:
+            recorder = BagRecorder(record, output_topics(cameras), context=context)
+            nodes.append(recorder)
+        sync = make(SyncNode, "sync_node", cams | {"input_qos": "reliable"})
+        fusion = make(FusionNode, "fusion_node", cams | {"rig_file": ""})
+        rpsm = make(RpsmNode, "rpsm_node", cams | {"rig_file": ""})
+        evaluator = make(EvalNode, "eval_node", {}) if has_gt else None
+        listener = rclpy.create_node("pose_listener", context=context)
+        nodes.append(listener)
+        listener.create_subscription(PoseArray, "/human_pose_3d",
+                                     lambda m: received.setdefault(stamp_ns(m), time.monotonic()), output_qos(50))
+        waits = [f"/{c}/{t}" for c in cameras for t in ("image_raw", "camera_info")] + ["/rig/calibration=2"]
+        waits += ["/human_pose_3d/ground_truth=2"] if has_gt else []
+        replay = make(ReplayNode, "replay_node", {"bag": str(bag), "rate": 0.0, "loop": False,
+                                                  "max_in_flight": max_in_flight, "start_delay": 0.3,
+                                                  "frame_topic": f"/{cameras[0]}/image_raw",
+                                                  "wait_subscribers": ",".join(waits)})
+        executor = SingleThreadedExecutor(context=context)
+        for node in nodes:
+            executor.add_node(node)
+        last_pose = time.monotonic()
+        while context.ok():
+            executor.spin_once(timeout_sec=0.01)
+            if received and max(received.values()) > last_pose:
+                last_pose = max(received.values())
+            if replay.finished and (not replay.window or time.monotonic() - last_pose > 2 * rpsm.p["set_timeout"]
+                                    + replay.p["in_flight_timeout"]):
+                end = time.monotonic() + 0.2
+                while time.monotonic() < end:
+                    executor.spin_once(timeout_sec=0.01)
+                break
+        wall = time.monotonic() - started
+        latencies = [(received[s] - replay.sent[s]) * 1000 for s in received if s in replay.sent]
+        summary = {
+            "bag": str(bag), "cameras": cameras, "frames_in": replay.counts["frames"], "poses_out": len(received),
+            "sets_dropped": replay.counts["frames"] - len(received), "frames_lost_in_flight": replay.counts["lost"],
+            "latency_ms_median": _percentile(latencies, 50), "latency_ms_p95": _percentile(latencies, 95),
+            "wall_s": wall, "poses_per_s": len(received) / wall if wall > 0 else None,
+            "sync": sync.sync.stats(), "fusion_dropped": fusion.drops, "rpsm_dropped": rpsm.drops,
+            "invalid": {"fusion": fusion.invalid, "rpsm": rpsm.invalid}, "method": rpsm.p["method"],
+        }
+        if evaluator is not None:
+            report = evaluator.report()
+            summary |= {"mpjpe_mm": report["mpjpe_mm"], "eval": report}
+        if recorder is not None:
+            recorder.close()
+            summary["recorded"] = {"bag": str(record), "messages": dict(recorder.counts)}
+        return summary
+    finally:
+        for node in reversed(nodes):
+            node.destroy_node()
+        context.try_shutdown()

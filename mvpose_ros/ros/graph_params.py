@@ -1,0 +1,100 @@
+"""Parameters of the graph's nodes (fusion_node, rpsm_node, replay_node, eval_node): one ParamSpec each.
+
+Descriptions and ranges reach ``ros2 param describe``; defaults match ``config/graph.yaml``.
+"""
+
+from __future__ import annotations
+
+from mvpose_ros.core.heatmap_pose import POSE_METHODS
+from mvpose_ros.core.heatmap_sources import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES
+from mvpose_ros.core.heatmap_views import OUTSIDE_POLICIES
+from mvpose_ros.core.heatmaps import SUBPIXEL_METHODS
+from mvpose_ros.core.pictorial import INTERPOLATIONS, RpsmConfig
+from mvpose_ros.ros.params import ParamSpec
+
+__all__ = ["CAMERAS_PARAM", "RIG_PARAM", "FUSION_PARAMS", "RPSM_PARAMS", "REPLAY_PARAMS", "EVAL_PARAMS",
+           "rpsm_config"]
+
+_DEFAULT = RpsmConfig()
+CAMERAS_PARAM = ParamSpec("cameras", "str_list", ["cam_0", "cam_1", "cam_2", "cam_3"],
+                          "camera namespaces of the rig, in view order", min_items=1)
+RIG_PARAM = ParamSpec("rig_file", "str", "",
+                      "rig file (any supported calibration format) or shipped rig name (e.g. h36m_S9); empty: "
+                      "the latched /rig/calibration topic (a bag's rig YAML). Cameras match by CameraInfo frame_id")
+_SET_PARAMS = (
+    ParamSpec("set_timeout", "float", 0.5, "an unfinished set is flushed after this long (s)", 0.001, 60.0),
+    ParamSpec("camera_timeout", "float", 1.0, "a camera silent this long is 'degraded' and not waited for (s)",
+              0.001, 3600.0),
+    ParamSpec("status_period", "float", 1.0, "period of the JSON status topic (s)", 0.01, 3600.0),
+)
+
+FUSION_PARAMS = (
+    CAMERAS_PARAM, RIG_PARAM,
+    ParamSpec("source", "str", "ground_truth", "heatmap source (ground_truth: Gaussians at the projected "
+              "/human_pose_3d/ground_truth of the same stamp; network: a core.fusion checkpoint)",
+              choices=HEATMAP_SOURCES),
+    ParamSpec("checkpoint", "str", "", "network source: project checkpoint (.pt, core.fusion format)"),
+    ParamSpec("input_width", "int", 256, "network source: input width the whole image is resized to (px)", 8, 4096),
+    ParamSpec("input_height", "int", 256, "network source: input height (px)", 8, 4096),
+    ParamSpec("heatmap_width", "int", 64, "ground_truth source: heatmap grid width (px), covering the whole image",
+              2, 4096),
+    ParamSpec("heatmap_height", "int", 64, "heatmap grid height (px)", 2, 4096),
+    ParamSpec("sigma", "float", 2.0, "Gaussian standard deviation of rendered heatmaps (heatmap px)", 0.1, 100.0),
+    ParamSpec("epipolar", "str", "none", "training-free epipolar fusion on top of the source",
+              choices=EPIPOLAR_REDUCTIONS),
+    ParamSpec("min_cameras", "int", 1, "fewest cameras of a set flushed after set_timeout", 1, 1024),
+    ParamSpec("publish_preview", "bool", True, "publish <cam>/heatmaps/preview (rgb8)"),
+) + _SET_PARAMS
+
+RPSM_PARAMS = (
+    CAMERAS_PARAM, RIG_PARAM,
+    ParamSpec("method", "str", "rpsm", "3D stage: triangulated peaks, PSM, or recursive PSM", choices=POSE_METHODS),
+    ParamSpec("limb_priors", "str", "", "limb-length priors YAML (empty: shipped H36M priors)"),
+    ParamSpec("min_views", "int", 2, "fewest views a set needs to be estimated", 1, 1024),
+    ParamSpec("world_frame", "str", "world", "frame_id of the published poses and markers"),
+    ParamSpec("bins", "int", _DEFAULT.bins, "PSM grid points per axis at t = 0", 2, 96),
+    ParamSpec("cube_size", "float", _DEFAULT.cube_size, "edge of the search cube around the root (m)", 0.1, 20.0),
+    ParamSpec("epsilon", "float", _DEFAULT.epsilon, "limb-length tolerance of the pairwise term (m)", 0.0, 5.0),
+    ParamSpec("passes", "int", _DEFAULT.passes, "RPSM refinement passes", 0, 60),
+    ParamSpec("refine_grid", "int", _DEFAULT.refine_grid, "candidates per axis per refinement pass (2 or 3)", 2, 3),
+    ParamSpec("outside_policy", "str", _DEFAULT.outside_policy, "unary of a point outside a view's grid",
+              choices=OUTSIDE_POLICIES),
+    ParamSpec("unary_floor", "float", _DEFAULT.unary_floor, "floor of the mean heatmap before the log", 1e-12, 1.0),
+    ParamSpec("peak_method", "str", _DEFAULT.peak_method, "sub-pixel heatmap peak refinement",
+              choices=SUBPIXEL_METHODS),
+    ParamSpec("interpolation", "str", _DEFAULT.interpolation, "heatmap sampling at t = 0", choices=INTERPOLATIONS),
+    ParamSpec("refine_interpolation", "str", _DEFAULT.refine_interpolation, "heatmap sampling in the passes",
+              choices=INTERPOLATIONS),
+) + _SET_PARAMS
+
+REPLAY_PARAMS = (
+    ParamSpec("bag", "str", "", "the bag to play (rosbag2 folder)"),
+    ParamSpec("rate", "float", 1.0, "playback speed factor (0: as fast as max_in_flight allows)", 0.0, 1000.0),
+    ParamSpec("loop", "bool", False, "start again at the end"),
+    ParamSpec("start_offset", "float", 0.0, "skip this much of the bag's start (s of bag time)", 0.0, 1e9),
+    ParamSpec("remap", "str", "", "comma-separated topic renames 'FROM:=TO,...' applied to bag topics"),
+    ParamSpec("topics", "str", "", "comma-separated bag topics to play (empty: all)"),
+    ParamSpec("publish_clock", "bool", True, "publish /clock (bag time) as playback goes"),
+    ParamSpec("max_in_flight", "int", 0, "frames published without a /human_pose_3d back (0: no limit)", 0, 1000),
+    ParamSpec("frame_topic", "str", "/cam_0/image_raw", "bag topic whose messages count as frames"),
+    ParamSpec("in_flight_timeout", "float", 2.0, "a frame with no pose after this long is lost (s)", 0.01, 600.0),
+    ParamSpec("wait_subscribers", "str", "", "comma-separated 'TOPIC=N' (N default 1): wait (up to 30 s) until "
+              "these bag topics have N subscribers before playing"),
+    ParamSpec("start_delay", "float", 0.5, "wait before the first message, for subscribers to match (s)",
+              0.0, 60.0),
+)
+
+EVAL_PARAMS = (
+    ParamSpec("output_dir", "str", "", "folder for eval.json and eval.md at shutdown (empty: none written)"),
+    ParamSpec("pose_topic", "str", "/human_pose_3d", "estimated poses (PoseArray)"),
+    ParamSpec("ground_truth_topic", "str", "/human_pose_3d/ground_truth", "ground-truth poses (PoseArray)"),
+    ParamSpec("metadata_topic", "str", "/dataset/metadata", "dataset metadata JSON (action)"),
+    ParamSpec("status_period", "float", 1.0, "period of the JSON status on eval/status (s)", 0.01, 3600.0),
+)
+
+
+def rpsm_config(values: dict) -> RpsmConfig:
+    """RpsmConfig from rpsm_node's validated parameter values."""
+    names = ("bins", "cube_size", "epsilon", "passes", "refine_grid", "outside_policy", "unary_floor",
+             "peak_method", "interpolation", "refine_interpolation")
+    return RpsmConfig(batch_size=1, torch_threads=1, **{n: values[n] for n in names})

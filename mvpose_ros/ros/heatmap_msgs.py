@@ -1,0 +1,56 @@
+"""Heatmap messages of the graph: (J, h, w) float32 <-> sensor_msgs/Image '32FC<J>' (h x w x J interleaved).
+
+``<cam>/heatmaps`` carries the maps, ``<cam>/heatmaps/camera_info`` the camera of the heatmap's own
+pixel grid (same stamp), ``heatmaps/sets`` (std_msgs/String JSON ``{"stamp_ns", "cameras"}``) which
+cameras a set holds, so the 3D stage knows when a set is whole.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.convert import array_to_image, image_to_array
+
+__all__ = ["cdr_stamp_ns", "heatmap_topics", "heatmaps_to_image", "image_to_heatmaps", "SETS_TOPIC"]
+
+SETS_TOPIC = "heatmaps/sets"
+
+
+def heatmap_topics(camera: str) -> dict[str, str]:
+    """Relative topic names of one camera's heatmap outputs: ``maps``, ``info``, ``preview``."""
+    return {"maps": f"{camera}/heatmaps", "info": f"{camera}/heatmaps/camera_info",
+            "preview": f"{camera}/heatmaps/preview"}
+
+
+def cdr_stamp_ns(raw: bytes) -> int:
+    """Header stamp (ns) of a serialized message whose first field is a std_msgs/Header (CDR, either endianness)."""
+    if len(raw) < 12:
+        raise MvposeError(f"serialized message of {len(raw)} bytes holds no header")
+    order = "<" if raw[1] & 1 else ">"  # encapsulation id: CDR_LE = 0x0001, CDR_BE = 0x0000
+    sec, nanosec = struct.unpack(order + "iI", raw[4:12])
+    return sec * 1_000_000_000 + nanosec
+
+
+def heatmaps_to_image(maps: np.ndarray, frame_id: str, stamp):
+    """(J, h, w) -> Image '32FC<J>'."""
+    maps = np.asarray(maps, dtype=np.float32)
+    return array_to_image(np.moveaxis(maps, 0, -1), f"32FC{maps.shape[0]}", frame_id, stamp)
+
+
+def image_to_heatmaps(msg, topic: str, num_joints: int, size: tuple[int, int] | None = None) -> np.ndarray:
+    """Image '32FC<J>' -> (J, h, w) float32; ``size`` = (width, height) the camera_info says.
+
+    Raises MvposeError naming ``topic`` for another encoding, joint count or size, or NaN/Inf values.
+    """
+    if msg.encoding != f"32FC{num_joints}":
+        raise MvposeError(f"{topic}: heatmap encoding '{msg.encoding}' is not 32FC{num_joints}")
+    if size is not None and (msg.width, msg.height) != tuple(size):
+        raise MvposeError(f"{topic}: heatmap is {msg.width}x{msg.height} but its camera_info says "
+                          f"{size[0]}x{size[1]}")
+    maps = np.moveaxis(image_to_array(msg, topic), -1, 0)
+    if not np.all(np.isfinite(maps)):
+        raise MvposeError(f"{topic}: heatmap holds NaN or Inf values")
+    return np.ascontiguousarray(maps)

@@ -1,0 +1,141 @@
+"""fusion_node: the 2D stage. Each synchronized set -> per-view heatmaps for the 3D stage.
+
+Subscribes ``<cam>/sync/image_raw`` + ``<cam>/sync/camera_info`` per camera, ``sync/sets`` (which
+cameras a set holds) and, for ``source: ground_truth``, ``/human_pose_3d/ground_truth`` of the same
+stamp. Runs the heatmap source (``core.heatmap_sources``: ground_truth, or network with ``checkpoint``),
+optionally epipolar fusion (``epipolar``:
+sum | max | mean), and publishes per view ``<cam>/heatmaps`` (32FC<J>), ``<cam>/heatmaps/camera_info``
+(the image camera resized to the heatmap grid) and ``<cam>/heatmaps/preview`` (rgb8), then
+``heatmaps/sets`` (JSON: stamp_ns, cameras) and latched ``heatmaps/status`` (JSON counters).
+World poses (needed to project the ground truth) come from ``rig_file`` or ``/rig/calibration``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from functools import partial
+
+from geometry_msgs.msg import PoseArray
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import String
+
+from mvpose_ros.core.heatmap_sources import (
+    EpipolarFuser,
+    NetworkSource,
+    heatmap_camera,
+    preview_rgb,
+    render_ground_truth,
+)
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.convert import array_to_image, camera_info_to_camera, camera_to_camera_info, image_to_array
+from mvpose_ros.ros.graph_params import FUSION_PARAMS
+from mvpose_ros.ros.heatmap_msgs import SETS_TOPIC, cdr_stamp_ns, heatmap_topics, heatmaps_to_image
+from mvpose_ros.ros.markers import pose_array_to_numpy
+from mvpose_ros.ros.node_shell import GraphNode, spin_main
+from mvpose_ros.ros.qos import output_qos, status_qos
+from mvpose_ros.ros.stamp_sets import StampAssembler
+from mvpose_ros.ros.sync import camera_topics, check_camera_info, ns_to_stamp, stamp_ns
+
+__all__ = ["FusionNode", "main"]
+
+
+class FusionNode(GraphNode):
+    """Thin rclpy shell around the heatmap sources; see the module docstring."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("fusion_node", FUSION_PARAMS, **kwargs)
+        p = self.p
+        needs_gt = ("gt",) if p["source"] == "ground_truth" else ()
+        self.sets = StampAssembler(self.cameras, ("image", "info"), needs_gt, p["set_timeout"], p["camera_timeout"],
+                                   p["min_cameras"])
+        self.fuse = EpipolarFuser(p["epipolar"]) if p["epipolar"] != "none" else None
+        self.network = None
+        if p["source"] == "network":
+            if not p["checkpoint"]:
+                raise MvposeError("fusion_node: parameter 'checkpoint' is needed for source 'network'")
+            self.network = NetworkSource(p["checkpoint"], (p["input_width"], p["input_height"]))
+        self.pubs = {}
+        for cam in self.cameras:
+            names = camera_topics(cam)
+            # the ground-truth source needs no pixels: take images as raw CDR and read only their stamps
+            self.create_subscription(Image, names["sync_image"], partial(self._on_part, cam, "image"), output_qos(10),
+                                     raw=bool(needs_gt))
+            self.create_subscription(CameraInfo, names["sync_info"], partial(self._on_part, cam, "info"),
+                                     output_qos(10))
+            out = heatmap_topics(cam)
+            self.pubs[cam] = {"maps": self.create_publisher(Image, out["maps"], output_qos(10)),
+                              "info": self.create_publisher(CameraInfo, out["info"], output_qos(10)),
+                              "preview": self.create_publisher(Image, out["preview"], output_qos(10))}
+        self.create_subscription(String, "sync/sets", self._on_report, output_qos(10))
+        if needs_gt:
+            self.create_subscription(PoseArray, "/human_pose_3d/ground_truth", self._on_gt, output_qos(10))
+        self.sets_pub = self.create_publisher(String, SETS_TOPIC, output_qos(10))
+        self.status_pub = self.create_publisher(String, "heatmaps/status", status_qos())
+        self.create_timer(min(0.05, p["set_timeout"] / 2), lambda: self._run(self.sets.poll(time.monotonic())))
+        self.create_timer(p["status_period"], self.publish_status)
+
+    def _on_part(self, cam: str, part: str, msg) -> None:
+        if part == "info":
+            try:
+                check_camera_info(msg, self.resolve_topic_name(camera_topics(cam)["sync_info"]))
+            except MvposeError as exc:
+                return self.invalid_input(cam, exc)
+        stamp = cdr_stamp_ns(msg) if isinstance(msg, bytes) else stamp_ns(msg)
+        self._run(self.sets.add(stamp, cam, part, msg, time.monotonic()))
+
+    def _on_report(self, msg: String) -> None:
+        report = json.loads(msg.data)
+        self._run(self.sets.expect(int(report["stamp_ns"]), report["cameras"], time.monotonic()))
+
+    def _on_gt(self, msg: PoseArray) -> None:
+        self._run(self.sets.add(stamp_ns(msg), None, "gt", pose_array_to_numpy(msg), time.monotonic()))
+
+    def _grid_cameras(self, entry) -> tuple[list[str], list]:
+        cams, grids = [], []
+        for cam in (c for c in self.cameras if c in entry.whole(("image", "info"))):
+            info = entry.cameras[cam]["info"]
+            pose = self.rig.pose_for(info.header.frame_id, cam)
+            if pose is None:
+                self.invalid_input(cam, MvposeError(f"{cam}: no rig camera has frame_id '{info.header.frame_id}'"))
+                continue
+            camera = camera_info_to_camera(info, pose, cam)
+            cams.append(cam)
+            grids.append(self.network.grid_camera(camera) if self.network is not None else
+                         heatmap_camera(camera, self.p["heatmap_width"], self.p["heatmap_height"]))
+        return cams, grids
+
+    def _run(self, entries) -> None:
+        for entry in self.with_rig(entries):
+            cams, grids = self._grid_cameras(entry)
+            if not cams:
+                self.count_drop("no_cameras")
+                continue
+            if self.network is not None:
+                images = [image_to_array(entry.cameras[c]["image"], c) for c in cams]
+                maps = self.network(images, grids)
+            else:
+                maps = render_ground_truth(entry.globals["gt"], grids, self.p["sigma"])
+            maps = self.fuse(maps, grids) if self.fuse is not None else maps
+            stamp = ns_to_stamp(entry.stamp_ns)
+            for cam, grid, view in zip(cams, grids, maps):
+                self.pubs[cam]["maps"].publish(heatmaps_to_image(view, grid.frame_id, stamp))
+                self.pubs[cam]["info"].publish(camera_to_camera_info(grid, stamp))
+                if self.p["publish_preview"]:
+                    self.pubs[cam]["preview"].publish(array_to_image(preview_rgb(view), "rgb8", grid.frame_id, stamp))
+            self.sets_pub.publish(String(data=json.dumps({"stamp_ns": entry.stamp_ns, "cameras": cams})))
+            self.outputs += 1
+
+    def publish_status(self) -> None:
+        status = self.base_status() | {"sets_out": self.outputs, "source": self.p["source"]}
+        self.status_pub.publish(String(data=json.dumps(status)))
+
+
+def main(args=None) -> int:
+    """Run fusion_node until Ctrl-C or shutdown; returns 2 on a parameter error."""
+    return spin_main(FusionNode, args, "fusion_node")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,131 @@
+"""replay_node: play an mvpose bag into the graph with its original header stamps.
+
+Publishes every bag topic (or ``topics``, renamed by ``remap``) with the QoS it was recorded with
+(transient local for latched topics such as /rig/calibration), publishes ``/clock`` (bag time), at
+``rate`` times real time from ``start_offset`` s into the bag, optionally looping. The stored CDR bytes
+are published as they are (``bag_play``). With ``max_in_flight`` > 0 at most that many frames (messages
+on ``frame_topic``) are out without a ``/human_pose_3d`` of their stamp or later, so a graph runs as
+fast as it keeps up without dropping sets (a frame with no pose after ``in_flight_timeout`` s counts
+as lost). ``replay/status`` (latched JSON): messages, frames, lost, finished.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+from collections import deque
+
+from geometry_msgs.msg import PoseArray
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.bag_play import BagMessages, message_class, parse_remaps, parse_waits, recorded_qos, split_list
+from mvpose_ros.ros.graph_params import REPLAY_PARAMS
+from mvpose_ros.ros.node_shell import GraphNode, spin_main
+from mvpose_ros.ros.qos import output_qos, status_qos
+from mvpose_ros.ros.sync import ns_to_stamp, stamp_ns
+
+__all__ = ["ReplayNode", "main"]
+
+
+class ReplayNode(GraphNode):
+    """Publishes the bag from a thread; ``sent`` maps frame stamps to their monotonic publish time."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("replay_node", REPLAY_PARAMS, **kwargs)
+        p = self.p
+        remaps = parse_remaps(split_list(p["remap"]))
+        self.bag = BagMessages(p["bag"], split_list(p["topics"]))
+        self.pubs, self.skipped = {}, {}
+        for topic, (msgtype, profiles) in self.bag.topics.items():
+            try:
+                kind = message_class(msgtype)
+            except MvposeError as exc:  # e.g. tf2_msgs missing: play the rest, say so
+                self.skipped[topic] = str(exc)
+                self.get_logger().warning(f"not playing {topic}: {exc}")
+                continue
+            self.pubs[topic] = self.create_publisher(kind, remaps.get(topic, topic), recorded_qos(profiles))
+        self.clock_pub = self.create_publisher(Clock, "/clock", output_qos(10)) if p["publish_clock"] else None
+        self.status_pub = self.create_publisher(String, "replay/status", status_qos())
+        self.create_subscription(PoseArray, "/human_pose_3d", self._on_pose, output_qos(50))
+        self.window, self.sent, self.counts = deque(), {}, {"messages": 0, "frames": 0, "lost": 0, "loops": 0}
+        self.finished, self._stop, self._cv = False, threading.Event(), threading.Condition()
+        self.create_timer(1.0, self.publish_status)
+        self._thread = threading.Thread(target=self._play, name="replay", daemon=True)
+        self._thread.start()
+
+    def _on_pose(self, msg: PoseArray) -> None:
+        with self._cv:
+            while self.window and self.window[0][0] <= stamp_ns(msg):
+                self.window.popleft()
+            self._cv.notify_all()
+
+    def _wait_for_room(self) -> None:
+        with self._cv:
+            while len(self.window) >= self.p["max_in_flight"] and not self._stop.is_set():
+                if time.monotonic() - self.window[0][1] > self.p["in_flight_timeout"]:
+                    self.window.popleft()
+                    self.counts["lost"] += 1
+                    continue
+                self._cv.wait(0.01)
+
+    def _play(self) -> None:
+        p = self.p
+        wanted = {p["frame_topic"]: 1} | parse_waits(split_list(p["wait_subscribers"]))
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and not self._stop.is_set() and any(
+                topic in self.pubs and self.pubs[topic].get_subscription_count() < n for topic, n in wanted.items()):
+            self._stop.wait(0.01)  # a graph started with us: wait for its subscribers
+        self._stop.wait(p["start_delay"])
+        while not self._stop.is_set():
+            offset = round(p["start_offset"] * 1e9)
+            origin, wall0 = self.bag.start_ns + offset, time.monotonic()
+            for topic, stamp, raw in self.bag.messages(offset):
+                if self._stop.is_set():
+                    return
+                if p["rate"] > 0:
+                    self._stop.wait(max(0.0, wall0 + (stamp - origin) * 1e-9 / p["rate"] - time.monotonic()))
+                if topic == p["frame_topic"]:
+                    if p["max_in_flight"]:
+                        self._wait_for_room()
+                    with self._cv:
+                        self.window.append((stamp, time.monotonic())) if p["max_in_flight"] else None
+                        self.sent[stamp] = time.monotonic()
+                        if len(self.sent) > 100_000:
+                            self.sent.pop(next(iter(self.sent)))
+                    self.counts["frames"] += 1
+                if self.clock_pub is not None and stamp >= origin:
+                    self.clock_pub.publish(Clock(clock=ns_to_stamp(stamp)))
+                if topic in self.pubs:
+                    self.pubs[topic].publish(raw)
+                    self.counts["messages"] += 1
+            if not p["loop"]:
+                break
+            self.counts["loops"] += 1
+        self.finished = True
+        self.publish_status()
+
+    def publish_status(self) -> None:
+        """Publish the latched JSON counters."""
+        status = self.counts | {"finished": self.finished, "in_flight": len(self.window), "bag": str(self.bag.path),
+                                 "skipped_topics": sorted(self.skipped)}
+        self.status_pub.publish(String(data=json.dumps(status)))
+
+    def destroy_node(self) -> None:
+        if hasattr(self, "_thread"):
+            self._stop.set()
+            self._thread.join(timeout=2.0)
+            self.bag.close()
+        super().destroy_node()
+
+
+def main(args=None) -> int:
+    """Run replay_node until the bag ends (when not looping), Ctrl-C or shutdown; 2 on a parameter error."""
+    return spin_main(ReplayNode, args, "replay_node")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

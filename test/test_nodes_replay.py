@@ -1,0 +1,89 @@
+"""replay_node as a real process: original stamps, /clock, remapping, topic selection, offset, latched rig."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytest.importorskip("rclpy", reason="rclpy is not installed")
+
+from mvpose_ros.ros.qos import use_shm_profile  # noqa: E402
+
+# this process's participants use the graph's transports too (set before any context exists): the
+# builtin profile's UDP fragments of large messages get lost on a busy host and wait for a heartbeat
+use_shm_profile()
+
+from geometry_msgs.msg import PoseArray  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import Image  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+from test_graph_processes import write_bag  # noqa: E402
+from test_sync_node import REPO, open_free_domain, stop  # noqa: E402
+
+
+def test_replay_node_plays_with_original_stamps_clock_remap_and_latching(tmp_path):
+    from mvpose_ros.ros.qos import shm_profile_path
+    from mvpose_ros.ros.sync import stamp_ns
+
+    bag = tmp_path / "scene"
+    write_bag(bag, 10)  # 10 fps: stamps 0.0 .. 0.9 s
+    did, context, node, executor = open_free_domain("replay_node")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    got = {"images": [], "gt": [], "clock": [], "status": [], "rig": []}
+    node.create_subscription(Image, "/renamed/image", lambda m: got["images"].append((stamp_ns(m), m.encoding)), qos)
+    node.create_subscription(PoseArray, "/human_pose_3d/ground_truth", lambda m: got["gt"].append(stamp_ns(m)), qos)
+    node.create_subscription(Clock, "/clock", lambda m: got["clock"].append(m.clock.sec * 10**9 + m.clock.nanosec),
+                             qos)
+    node.create_subscription(String, "/replay/status", lambda m: got["status"].append(json.loads(m.data)), latched)
+    args = [sys.executable, "-m", "mvpose_ros.ros.nodes.replay_node", "--ros-args", "-p", f"bag:={bag}",
+            "-p", "rate:=4.0", "-p", "start_offset:=0.45", "-p", "remap:=/cam_0/image_raw:=/renamed/image",
+            "-p", "topics:=/cam_0/image_raw,/rig/calibration,/human_pose_3d/ground_truth",
+            "-p", "frame_topic:=/cam_0/image_raw", "-p", "wait_subscribers:=/human_pose_3d/ground_truth"]
+    log = open(tmp_path / "replay.log", "w+")
+    proc = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (got["status"] and got["status"][-1]["finished"]):
+            executor.spin_once(timeout_sec=0.05)
+        # a subscriber joining after the end still gets the latched rig, as from a static broadcaster
+        node.create_subscription(String, "/rig/calibration", lambda m: got["rig"].append(m.data), latched)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not got["rig"]:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        stop(proc)
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()
+    text = (tmp_path / "replay.log").read_text()
+    expected = [k * 10**8 for k in range(5, 10)]  # the offset skips the first 0.45 s
+    assert [s for s, _ in got["images"]] == expected and {e for _, e in got["images"]} == {"rgb8"}, text
+    assert got["gt"] == expected
+    assert got["clock"] == sorted(got["clock"]) and set(expected) <= set(got["clock"])
+    status = got["status"][-1]
+    assert status["frames"] == 5 and status["messages"] == 11 and status["finished"]
+    assert len(got["rig"]) == 1 and "cameras:" in got["rig"][0]  # stamped 0: played despite the offset
+    assert proc.returncode == 0, text
+
+
+def test_replay_node_rejects_a_missing_bag_and_bad_remaps():
+    from mvpose_ros.errors import MvposeError
+    from mvpose_ros.ros.bag_play import parse_remaps, parse_waits, split_list
+
+    assert parse_remaps(split_list("/a:=/b, /c:=/d")) == {"/a": "/b", "/c": "/d"}
+    assert parse_waits(["/x=3", "/y"]) == {"/x": 3, "/y": 1}
+    with pytest.raises(MvposeError, match="parameter 'remap': '/a' is not of the form"):
+        parse_remaps(["/a"])
+    with pytest.raises(MvposeError, match="wait_subscribers"):
+        parse_waits(["/x=two"])
+    result = subprocess.run([sys.executable, "-m", "mvpose_ros.ros.nodes.replay_node", "--ros-args", "-p",
+                             "bag:=/nonexistent/bag"], capture_output=True, text=True, timeout=30, cwd=REPO)
+    assert result.returncode == 2 and "parameter 'bag': '/nonexistent/bag' does not exist" in result.stderr
+    assert result.stderr.startswith("replay_node: error:")
