@@ -7,6 +7,13 @@ import pytest
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
+try:  # large messages between test processes go over shared memory, not lossy UDP fragments
+    from mvpose_ros.ros.qos import use_shm_profile
+except ImportError:  # ROS 2 Python packages absent: the DDS tests skip themselves
+    pass
+else:
+    use_shm_profile()
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED = REPO_ROOT.parent / "shared"
 

@@ -109,3 +109,16 @@ def test_declare_parameters_rejects_bad_override(ros_context):
             declare_parameters(node, SPECS)
     finally:
         node.destroy_node()
+
+
+def test_empty_list_default_declares_as_empty_list(ros_context):
+    import rclpy
+
+    from mvpose_ros.ros.params import ParamSpec, declare_parameters
+
+    node = rclpy.create_node("param_probe_empty", context=ros_context, start_parameter_services=False)
+    try:
+        values = declare_parameters(node, [ParamSpec("topics", "str_list", [], "topics to play, all when empty")])
+        assert values == {"topics": []}
+    finally:
+        node.destroy_node()

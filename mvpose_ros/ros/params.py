@@ -164,8 +164,15 @@ def declare_parameters(node, specs: Sequence[ParamSpec]) -> dict:
             value = node.declare_parameter(spec.name, default, _descriptor(spec)).value
         except (ParameterException, TypeError, ValueError) as exc:
             raise MvposeError(f"{name}: parameter '{spec.name}' ({spec.kind}): {exc}") from exc
-        values[spec.name] = validate(spec, list(value) if _KINDS[spec.kind][1] else value, name)
+        values[spec.name] = validate(spec, _plain(spec, value), name)
     return values
+
+
+def _plain(spec: ParamSpec, value):
+    """Rclpy's value as a plain Python value: arrays as lists, an unset typed list as []."""
+    if not _KINDS[spec.kind][1]:
+        return value
+    return [] if value is None else list(value)
 
 
 def reject_invalid_updates(node, specs: Sequence[ParamSpec], on_change=None) -> None:
@@ -181,8 +188,7 @@ def reject_invalid_updates(node, specs: Sequence[ParamSpec], on_change=None) -> 
                 spec = by_name.get(parameter.name)
                 if spec is not None:
                     value = parameter.value
-                    changed[spec.name] = validate(spec, list(value) if _KINDS[spec.kind][1] else value,
-                                                  node.get_name())
+                    changed[spec.name] = validate(spec, _plain(spec, value), node.get_name())
         except MvposeError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         if on_change is not None and changed:

@@ -17,15 +17,14 @@ import sys
 import time
 from functools import partial
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.node_shell import spin_main
 from mvpose_ros.ros.params import declare_parameters, reject_invalid_updates
-from mvpose_ros.ros.qos import input_qos, output_qos, status_qos, use_shm_profile
+from mvpose_ros.ros.qos import input_qos, output_qos, status_qos
 from mvpose_ros.ros.sync import (
     SYNC_PARAMS,
     CameraSynchronizer,
@@ -99,20 +98,7 @@ class SyncNode(Node):
 
 def main(args=None) -> int:
     """Run sync_node until Ctrl-C or shutdown; returns 2 on a parameter error."""
-    use_shm_profile()
-    try:
-        with rclpy.init(args=args):
-            node = SyncNode()
-            try:
-                rclpy.spin(node)
-            finally:
-                node.destroy_node()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except MvposeError as exc:
-        print(f"sync_node: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
+    return spin_main(SyncNode, args, name="sync_node")
 
 
 if __name__ == "__main__":
