@@ -27,3 +27,16 @@ def test_unknown_subcommand_fails_cleanly():
                             capture_output=True, text=True)
     assert result.returncode != 0
     assert "Traceback" not in result.stderr
+
+
+def test_unexpected_exception_is_one_line(monkeypatch, capsys):
+    import mvpose_ros.cli.calib as calib
+
+    def broken(args):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(calib, "run", broken)
+    monkeypatch.delenv("MVPOSE_DEBUG", raising=False)
+    assert main(["calib", "show", "nothing.yaml"]) == 1
+    err = capsys.readouterr().err
+    assert "mvpose calib: internal error: RuntimeError: boom" in err and "Traceback" not in err

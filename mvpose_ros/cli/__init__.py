@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -20,6 +21,17 @@ __all__ = ["main", "build_parser"]
 #: Subcommand modules, in the order `mvpose --help` lists them.
 SUBCOMMAND_MODULES = (
     "mvpose_ros.cli.calib",
+    "mvpose_ros.cli.import_checkpoint",
+    "mvpose_ros.cli.convert",
+    "mvpose_ros.cli.priors",
+    "mvpose_ros.cli.lift",
+    "mvpose_ros.cli.eval",
+    "mvpose_ros.cli.demo",
+    "mvpose_ros.cli.run",
+    "mvpose_ros.cli.train",
+    "mvpose_ros.cli.harvest",
+    "mvpose_ros.cli.quality",
+    "mvpose_ros.cli.detect",
 )
 
 
@@ -50,6 +62,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:  # a bug, not bad input: still one line unless the user asks for the traceback
+        if os.environ.get("MVPOSE_DEBUG"):
+            raise
+        print(f"mvpose {args.command}: internal error: {type(exc).__name__}: {exc} "
+              "(set MVPOSE_DEBUG=1 for the traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -20,14 +20,14 @@ import argparse
 import json
 import sys
 import time
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from mvpose_ros.core.safe_load import load_npz
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["register", "run", "load_npz"]
+__all__ = ["register", "run"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -51,25 +51,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", required=True, help="output .npz")
     parser.add_argument("--json", action="store_true", help="print one JSON object with timing and errors")
     parser.set_defaults(func=run)
-
-
-def load_npz(path: str | Path) -> dict[str, np.ndarray]:
-    """Every array of an .npz (no pickles); MvposeError naming the file or the field that cannot be read."""
-    path = Path(path)
-    try:
-        archive = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile) as exc:
-        raise MvposeError(f"input {path}: cannot read as .npz ({exc})") from exc
-    if not isinstance(archive, np.lib.npyio.NpzFile):
-        raise MvposeError(f"input {path}: is a single array, not an .npz archive of named fields")
-    arrays = {}
-    with archive:
-        for name in archive.files:
-            try:
-                arrays[name] = archive[name]
-            except (ValueError, OSError, zipfile.BadZipFile) as exc:
-                raise MvposeError(f"input {path}: field '{name}' cannot be read without pickle ({exc})") from exc
-    return arrays
 
 
 def _priors(args: argparse.Namespace, skeleton):
@@ -105,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         from mvpose_ros.core.calibration import load_rig
 
         rig = load_rig(args.calibration)
-    inp = lift_input(load_npz(args.input), source=f"input {args.input}", rig=rig)
+    inp = lift_input(load_npz(args.input, "input"), source=f"input {args.input}", rig=rig)
     try:
         config = RpsmConfig(bins=args.bins, cube_size=args.cube_size, epsilon=args.epsilon, passes=args.iterations,
                             refine_grid=args.grid, outside_policy=args.outside_policy)

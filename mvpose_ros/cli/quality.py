@@ -18,6 +18,8 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -208,9 +210,9 @@ def _read_cache(path: Path | None) -> dict:
     if path is None or not path.exists():
         return {}
     try:
-        with np.load(path) as data:
+        with np.load(path, allow_pickle=False) as data:
             keys, points, conf = data["keys"], data["points"], data["confidence"]
-    except (OSError, KeyError, ValueError) as exc:
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
         raise MvposeError(f"detections cache '{path}' is not readable ({exc}); delete it to rebuild") from exc
     return {(int(s), int(v)): (p, c) for (s, v), p, c in zip(keys, points, conf)}
 
@@ -226,6 +228,8 @@ def _write_cache(path: Path, cached: dict) -> None:
 def _write_figures(out: Path, evidence: dict) -> list[str]:
     import cv2
 
+    from mvpose_ros.core.safe_load import child_path
+
     written = []
     rig, poses = evidence["rig"], evidence["poses"]
     for f, images in sorted(evidence["images"].items()):
@@ -237,7 +241,7 @@ def _write_figures(out: Path, evidence: dict) -> list[str]:
             scale = min(1.0, _OVERLAY_HEIGHT / overlay.shape[0])
             if scale < 1.0:
                 overlay = cv2.resize(overlay, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-            name = out / f"overlay_f{f:04d}_{rig[v].name}.png"
+            name = child_path(out, f"overlay_f{f:04d}_{rig[v].name}", ".png", "camera name")  # names come from files
             cv2.imwrite(str(name), cv2.cvtColor(overlay, cv2.COLOR_RGB2BGR))
             written.append(name.name)
     if evidence["images"]:

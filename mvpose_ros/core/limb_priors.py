@@ -11,6 +11,7 @@ training subjects with an override for each subject of the bone-length file.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
@@ -231,7 +232,7 @@ def _read_mapping(path: Path, where: str, kind: str, required: tuple[str, ...]) 
 
 
 def _unit_scale(units: object, where: str) -> float:
-    if units not in _UNIT_SCALE:
+    if not isinstance(units, str) or units not in _UNIT_SCALE:
         raise MvposeError(f"{where}: field 'units' must be one of {sorted(_UNIT_SCALE)}, got {units!r}")
     return _UNIT_SCALE[str(units)]
 
@@ -242,7 +243,7 @@ def _skeleton_from_fields(name: str, joint_names: object, parents: object, where
         raise MvposeError(f"{where}: fields 'joint_names'/'joint_order' and 'parents' must be lists")
     try:
         skeleton = Skeleton(name, tuple(str(n) for n in joint_names), tuple(int(p) for p in parents))
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise MvposeError(f"{where}: bad skeleton ({exc})") from exc
     for known in SKELETONS.values():
         if known.joint_names == skeleton.joint_names and known.parents == skeleton.parents:
@@ -265,6 +266,7 @@ def _read_edges(values: object, skeleton: Skeleton, where: str, positive: bool) 
         value = values[edge]
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise MvposeError(f"{where}: edge '{edge}' must be a number, got {value!r}")
+        value = float(value) if abs(value) < 1e300 else math.inf  # a huge int would overflow float()
         if not np.isfinite(value) or (value <= 0 if positive else value < 0):
             raise MvposeError(f"{where}: edge '{edge}' must be finite and {'> 0' if positive else '>= 0'}, got {value}")
         out[e] = value

@@ -135,6 +135,9 @@ class BagReader:
 
     def _check_topics(self) -> None:
         topics = self._topics
+        odd = [name for name in topics if not isinstance(name, str)]
+        if odd:  # metadata.yaml is plain YAML: a damaged one can hold numbers where names belong
+            raise MvposeError(f"bag '{self.path}' is corrupt: metadata.yaml lists topic names that are not text: {odd}")
         if schema.RIG_TOPIC not in topics:
             raise MvposeError(f"bag '{self.path}' has no topic {schema.RIG_TOPIC}: not written in the mvpose layout "
                               f"(topics: {', '.join(sorted(topics)) or 'none'})")

@@ -27,8 +27,6 @@ camera-frame joints taken to world metres (Z up, as the dataset's world).
 
 from __future__ import annotations
 
-import io
-import pickle
 from collections import defaultdict
 from collections.abc import Iterator
 from pathlib import Path
@@ -38,6 +36,7 @@ import numpy as np
 
 from mvpose_ros.core.calibration._fields import camera_or_error
 from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.safe_load import relative_path, restricted_unpickle
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_writer import BagWriter
 
@@ -52,38 +51,12 @@ H36M_ACTIONS = {
 H36M_FPS = 50.0
 _SEQUENCE_GAP_NS = 1_000_000_000
 
-#: (module, name) pairs the annotation unpickler may build; everything else is refused.
-_ALLOWED_GLOBALS = {
-    ("numpy", "ndarray"), ("numpy", "dtype"),
-    ("numpy.core.multiarray", "_reconstruct"), ("numpy.core.multiarray", "scalar"),
-    ("numpy._core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "scalar"),
-    ("collections", "OrderedDict"), ("_codecs", "encode"),
-}
-
-
-class _RestrictedUnpickler(pickle.Unpickler):
-    def __init__(self, stream, source: str) -> None:
-        super().__init__(stream, encoding="latin1")
-        self.source = source
-
-    def find_class(self, module: str, name: str):
-        if (module, name) not in _ALLOWED_GLOBALS:
-            raise MvposeError(f"annotation file '{self.source}' asks to build {module}.{name}; only numpy arrays "
-                              "and builtin containers are allowed (refusing to run code from a pickle)")
-        return super().find_class(module, name)
-
-
 def load_annotations(path: str | Path) -> list[dict]:
     """The records of an annotation pickle (see module docstring), read without running code."""
     path = Path(path)
     if not path.is_file():
         raise MvposeError(f"annotation file '{path}' does not exist")
-    try:
-        data = _RestrictedUnpickler(io.BytesIO(path.read_bytes()), str(path)).load()
-    except MvposeError:
-        raise
-    except (pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, IndexError) as exc:
-        raise MvposeError(f"annotation file '{path}' is not a readable pickle ({type(exc).__name__}: {exc})") from exc
+    data = restricted_unpickle(path.read_bytes(), f"annotation file '{path}'")
     if isinstance(data, dict) and "db" in data:  # the official code's quickload cache
         data = data["db"]
     if not isinstance(data, list) or not all(isinstance(r, dict) for r in data):
@@ -97,11 +70,32 @@ def _field(record: dict, key: str, where: str):
     return record[key]
 
 
+def _int_field(record: dict, key: str, where: str) -> int:
+    value = _field(record, key, where)
+    try:
+        return int(value)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise MvposeError(f"{where}: field '{key}' must be an integer, got {value!r}") from exc
+
+
+def _points(value: object, columns: int, where: str, key: str) -> np.ndarray:
+    """``value`` as (17, >= columns) float64; MvposeError naming the field otherwise."""
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise MvposeError(f"{where}: field '{key}' is not a numeric array ({exc})") from exc
+    if array.ndim == 1 and columns == 1 and array.shape[0] == 17:
+        array = array[:, None]
+    if array.ndim != 2 or array.shape[0] != 17 or array.shape[1] < columns:
+        raise MvposeError(f"{where}: field '{key}' must be (17, {columns}), got {array.shape}")
+    return array
+
+
 def h36m_rig(records: list[dict], image_sizes: dict[int, tuple[int, int]], source: str) -> CameraRig:
     """The rig of one subject from its records' ``camera`` fields (mm -> m), cameras in camera_id order."""
     by_camera: dict[int, dict] = {}
     for record in records:
-        by_camera.setdefault(int(record["camera_id"]), record)
+        by_camera.setdefault(_int_field(record, "camera_id", source), record)
     cameras = []
     for camera_id in sorted(by_camera):
         where = f"{source}: camera_id {camera_id}"
@@ -112,9 +106,9 @@ def h36m_rig(records: list[dict], image_sizes: dict[int, tuple[int, int]], sourc
             K = [[float(cam["fx"]), 0.0, float(cam["cx"])], [0.0, float(cam["fy"]), float(cam["cy"])], [0, 0, 1]]
             k = np.asarray(cam["k"], dtype=np.float64).reshape(3)
             p = np.asarray(cam["p"], dtype=np.float64).reshape(2)
-        except (KeyError, ValueError, TypeError) as exc:
+        except (KeyError, ValueError, TypeError, IndexError, AttributeError, OverflowError) as exc:
             raise MvposeError(f"{where}: field 'camera' lacks R, T, fx, fy, cx, cy, k or p ({exc})") from exc
-        name = str(cam.get("name", camera_id))
+        name = str(cam.get("name", camera_id)) if isinstance(cam, dict) else str(camera_id)
         width, height = image_sizes[camera_id]
         cameras.append(camera_or_error(where, K=K, R=R, t=-R @ centre, width=width, height=height,
                                        dist=np.concatenate([k, p]), dist_model="h36m", name=name))
@@ -126,9 +120,9 @@ def group_frames(records: list[dict], source: str) -> dict[tuple[int, int], dict
     sequences: dict[tuple[int, int], dict[int, dict[int, dict]]] = defaultdict(lambda: defaultdict(dict))
     for index, record in enumerate(records):
         where = f"{source}: record {index}"
-        key = (int(_field(record, "action", where)), int(_field(record, "subaction", where)))
-        image_id = int(_field(record, "image_id", where))
-        sequences[key][image_id][int(_field(record, "camera_id", where))] = record
+        key = (_int_field(record, "action", where), _int_field(record, "subaction", where))
+        image_id = _int_field(record, "image_id", where)
+        sequences[key][image_id][_int_field(record, "camera_id", where)] = record
     return {key: dict(sorted(frames.items())) for key, frames in sorted(sequences.items())}
 
 
@@ -136,14 +130,14 @@ def _camera_joints(record: dict, where: str) -> np.ndarray:
     joints = record.get("joints_3d_camera", record.get("joints_3d"))
     if joints is None:
         raise MvposeError(f"{where}: missing field 'joints_3d_camera' (or 'joints_3d')")
-    joints = np.asarray(joints, dtype=np.float64)
+    joints = _points(joints, 3, where, "joints_3d_camera")
     if joints.shape != (17, 3):
         raise MvposeError(f"{where}: 3D joints must be (17, 3), got {joints.shape}")
     return joints
 
 
 def _read_image(root: Path, record: dict, where: str) -> np.ndarray:
-    path = root / "images" / str(_field(record, "image", where))
+    path = relative_path(root / "images", str(_field(record, "image", where)), f"{where}: field 'image'")
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if image is None:
         raise MvposeError(f"{where}: image '{path}' is missing or not an image")
@@ -167,8 +161,8 @@ def _frames(root: Path, sequences: dict, n_views: int, rig: CameraRig, subject: 
             images = [_read_image(root, r, where) for r in records]
             cam0 = rig[0]
             joints_world = cam0.camera_to_world(_camera_joints(records[0], where) / 1000.0)
-            uv = np.stack([np.asarray(_field(r, "joints_2d", where), dtype=np.float64)[:, :2] for r in records])
-            vis = np.stack([np.asarray(r.get("joints_vis", np.ones((17, 1))), dtype=np.float64).reshape(17, -1)[:, 0]
+            uv = np.stack([_points(_field(r, "joints_2d", where), 2, where, "joints_2d")[:, :2] for r in records])
+            vis = np.stack([_points(r.get("joints_vis", np.ones((17, 1))), 1, where, "joints_vis")[:, 0]
                             for r in records])
             yield stamp, images, joints_world, uv, (vis > 0).astype(np.float64), meta
         start = stamp + _SEQUENCE_GAP_NS
@@ -192,14 +186,14 @@ def convert_h36m(
     root, source = Path(root), str(annotation)
     records = load_annotations(annotation)
     where = f"annotation file '{source}'"
-    subjects = sorted({int(_field(r, "subject", f"{where} record {i}")) for i, r in enumerate(records)})
+    subjects = sorted({_int_field(r, "subject", f"{where} record {i}") for i, r in enumerate(records)})
     if subject is None:
         if len(subjects) != 1:
             raise MvposeError(f"{where} holds subjects {subjects}; choose one with parameter 'subject'")
         subject = subjects[0]
     records = [r for r in records if int(r["subject"]) == int(subject)]
     if actions:
-        records = [r for r in records if int(r.get("action", -1)) in set(actions)]
+        records = [r for i, r in enumerate(records) if _int_field(r, "action", f"{where} record {i}") in set(actions)]
     if not records:
         raise MvposeError(f"{where} has no records for subject {subject} (has {subjects})")
     sequences = group_frames(records, source)

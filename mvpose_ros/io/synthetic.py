@@ -22,6 +22,7 @@ import numpy as np
 
 from mvpose_ros.core.calibration import load_rig, load_shipped_rig
 from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.safe_load import load_npz
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_writer import BagWriter
@@ -56,23 +57,27 @@ class Motion:
         return int(self.joints.shape[0])
 
 
+def _real_array(value: np.ndarray, path: Path, key: str) -> np.ndarray:
+    if value.dtype.kind not in "biuf":
+        raise MvposeError(f"motion file '{path}': field '{key}' must be real numbers, got dtype {value.dtype}")
+    return value.astype(np.float64)
+
+
 def load_motion(path: str | Path = "builtin", skeleton: Skeleton = H36M17) -> Motion:
     """Read a motion ``.npz`` (``joints_3d_mm`` (F, J, 3) mm) as metres; ``'builtin'`` is the shipped clip.
 
     Raises MvposeError naming the file for a missing file, a missing or malformed field.
     """
     path = BUILTIN_MOTION if str(path) == "builtin" else Path(path)
-    if not path.is_file():
-        raise MvposeError(f"motion file '{path}' does not exist")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if "joints_3d_mm" not in data:
-                raise MvposeError(f"motion file '{path}' has no field 'joints_3d_mm' (has {', '.join(data.files)})")
-            joints_mm = np.asarray(data["joints_3d_mm"], dtype=np.float64)
-            fps = float(data["fps"]) if "fps" in data else 50.0
-            source = str(data["source"]) if "source" in data else path.name
-    except (OSError, ValueError) as exc:
-        raise MvposeError(f"motion file '{path}' is not a readable .npz ({exc})") from exc
+    data = load_npz(path, "motion")
+    if "joints_3d_mm" not in data:
+        raise MvposeError(f"motion file '{path}' has no field 'joints_3d_mm' (has {', '.join(data)})")
+    joints_mm = _real_array(data["joints_3d_mm"], path, "joints_3d_mm")
+    fps = _real_array(data["fps"], path, "fps") if "fps" in data else np.float64(50.0)
+    if fps.size != 1:
+        raise MvposeError(f"motion file '{path}': field 'fps' must be one number, got shape {fps.shape}")
+    fps = float(fps.reshape(()))
+    source = str(data["source"]) if "source" in data else path.name
     if joints_mm.ndim != 3 or joints_mm.shape[1:] != (skeleton.num_joints, 3) or joints_mm.shape[0] == 0:
         raise MvposeError(f"motion file '{path}': field 'joints_3d_mm' must be (F, {skeleton.num_joints}, 3), "
                           f"got {joints_mm.shape}")

@@ -29,6 +29,7 @@ import yaml
 
 from mvpose_ros.core.calibration._fields import integer, number_matrix, parse_yaml, read_text, text, write_text
 from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.safe_load import child_path
 from mvpose_ros.errors import MvposeError
 
 __all__ = [
@@ -140,7 +141,7 @@ def load_camera_info_rig(folder: str | Path, pose_rig: CameraRig) -> CameraRig:
         raise MvposeError(f"camera_info folder '{folder}' does not exist or is not a folder")
     cameras = []
     for camera in pose_rig:
-        path = folder / f"{camera.name}.yaml"
+        path = child_path(folder, camera.name, ".yaml", f"camera name (rig camera {len(cameras)})")
         if not path.is_file():
             raise MvposeError(f"camera_info folder '{folder}' has no file '{path.name}' for camera '{camera.name}'")
         cameras.append(camera_from_camera_info_yaml(path, pose_rig=pose_rig, name=camera.name))
@@ -186,4 +187,5 @@ def save_camera_info_dir(rig: CameraRig, folder: str | Path) -> list[Path]:
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise MvposeError(f"camera_info output '{folder}' exists and is not a folder")
-    return [save_camera_info_yaml(camera, folder / f"{camera.name}.yaml") for camera in rig]
+    paths = [child_path(folder, camera.name, ".yaml", f"camera name (rig camera {i})") for i, camera in enumerate(rig)]
+    return [save_camera_info_yaml(camera, path) for camera, path in zip(rig, paths)]

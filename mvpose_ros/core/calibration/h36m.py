@@ -99,6 +99,8 @@ def load_h36m(path: str | Path, subject: str = "S1", distortion: str = "h36m") -
         raise MvposeError(f"Human3.6M distortion must be one of {', '.join(H36M_DISTORTIONS)}, got {distortion!r}")
     data = _read(path)
     extrinsics = data["extrinsics"]
+    if not isinstance(extrinsics, dict):
+        raise MvposeError(f"{source}: field 'extrinsics' must be an object of subjects")
     if subject not in extrinsics:
         raise MvposeError(f"{source}: no subject '{subject}' (has {', '.join(extrinsics)})")
     cameras = []

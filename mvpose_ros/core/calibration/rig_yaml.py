@@ -72,7 +72,7 @@ def _camera_from_entry(entry: Any, index: int, source: str) -> Camera:
         raise MvposeError(f"{label}: unknown field(s) {', '.join(unknown)} (known: {', '.join(_REQUIRED + _OPTIONAL)})")
     name = text(entry["name"], f"{label}: field 'name'", allow_int=True)
     model = entry.get("distortion_model", "none")
-    if model not in DISTORTION_MODELS:
+    if not isinstance(model, str) or model not in DISTORTION_MODELS:
         raise MvposeError(
             f"{label}: field 'distortion_model' is {model!r}; known: {', '.join(DISTORTION_MODELS)}"
         )

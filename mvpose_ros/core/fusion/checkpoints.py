@@ -19,6 +19,8 @@ from __future__ import annotations
 import math
 import pickle
 import re
+import struct
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -66,8 +68,9 @@ def _torch_load(path: Path) -> object:
             f"checkpoint '{path}' holds objects other than tensors and plain containers; "
             f"refusing to load it (weights_only): {str(exc).splitlines()[0]}"
         ) from exc
-    except (RuntimeError, OSError, EOFError, ValueError) as exc:
-        raise MvposeError(f"checkpoint '{path}' is not a readable torch file ({exc})") from exc
+    except (RuntimeError, OSError, EOFError, ValueError, KeyError, IndexError, TypeError, AttributeError,
+            struct.error, OverflowError, MemoryError, zipfile.BadZipFile) as exc:  # legacy pickle parser on junk
+        raise MvposeError(f"checkpoint '{path}' is not a readable torch file ({type(exc).__name__}: {exc})") from exc
 
 
 def read_checkpoint(path: str | Path) -> dict:
@@ -91,7 +94,11 @@ def read_checkpoint(path: str | Path) -> dict:
 
 def load_state_strict(model: nn.Module, state_dict: Mapping[str, torch.Tensor], source: str) -> None:
     """Load with every key and shape checked; MvposeError naming ``source`` lists what does not fit."""
-    expected = model.state_dict()
+    _raise_if_unfit(model.state_dict(), state_dict, source)
+    model.load_state_dict(state_dict, strict=True)
+
+
+def _raise_if_unfit(expected: Mapping[str, torch.Tensor], state_dict: Mapping[str, torch.Tensor], source: str) -> None:
     missing = [k for k in expected if k not in state_dict]
     unexpected = [k for k in state_dict if k not in expected]
     mismatched = [f"{k}: file {tuple(state_dict[k].shape)} vs model {tuple(v.shape)}"
@@ -104,7 +111,6 @@ def load_state_strict(model: nn.Module, state_dict: Mapping[str, torch.Tensor], 
             problems.append(f"{len(names)} {label} ({', '.join(names[:_SHOWN])}{more})")
     if problems:
         raise MvposeError(f"{source}: weights do not fit the model: {'; '.join(problems)}")
-    model.load_state_dict(state_dict, strict=True)
 
 
 def load_checkpoint(path: str | Path, cameras=None) -> MultiViewPoseNet:
@@ -113,8 +119,12 @@ def load_checkpoint(path: str | Path, cameras=None) -> MultiViewPoseNet:
     Geometric fusion kinds need heatmap-grid ``cameras`` here or ``model.fusion.set_cameras`` later.
     """
     payload = read_checkpoint(path)
-    model = build_model(payload["config"], cameras, source=f"checkpoint '{path}'")
-    load_state_strict(model, payload["state_dict"], f"checkpoint '{path}'")
+    source = f"checkpoint '{path}'"
+    with torch.device("meta"):  # shapes only, no memory: a hostile config cannot make us allocate a huge model
+        outline = build_model(payload["config"], None, source=source)
+    _raise_if_unfit(outline.state_dict(), payload["state_dict"], source)
+    model = build_model(payload["config"], cameras, source=source)
+    load_state_strict(model, payload["state_dict"], source)
     return model.eval()
 
 
@@ -154,6 +164,8 @@ def _infer_backbone(state: Mapping[str, torch.Tensor], source: str) -> BackboneC
         )
     except KeyError as exc:
         raise MvposeError(f"{source}: backbone tensor {exc} is missing") from exc
+    except IndexError as exc:  # a tensor with fewer dimensions than a convolution weight has
+        raise MvposeError(f"{source}: a backbone tensor has the wrong number of dimensions ({exc})") from exc
 
 
 def import_official(src: str | Path | Mapping, num_views: int = 4,
@@ -211,6 +223,9 @@ def _stack_fusion(fusion: dict[int, torch.Tensor], num_views: int, dtype: str, s
         hint = f" (it fits {fits} views)" if fits * (fits - 1) == count else ""
         raise MvposeError(f"{source}: {count} fusion matrices do not fit --num-views {num_views}, which needs "
                           f"{num_views * (num_views - 1)}{hint}")
+    if any(w.ndim != 2 for w in fusion.values()):
+        raise MvposeError(f"{source}: fusion matrices must be 2-D (HW, HW), got shapes "
+                          f"{[tuple(w.shape) for w in fusion.values()][:_SHOWN]}")
     hw = fusion[0].shape[0]
     side = math.isqrt(hw)
     bad = [k for k, w in fusion.items() if tuple(w.shape) != (hw, hw)]

@@ -85,8 +85,13 @@ def build_model(config: Mapping, cameras: Sequence[Camera] | None = None,
     """``MultiViewPoseNet`` from ``{"backbone": {...}, "fusion": {...} | None}``."""
     if not isinstance(config, Mapping) or not isinstance(config.get("backbone"), Mapping):
         raise MvposeError(f"{source}: model config needs a 'backbone' mapping")
-    backbone = PoseResNet(BackboneConfig.from_dict(dict(config["backbone"]), source))
-    return MultiViewPoseNet(backbone, build_fusion(config.get("fusion"), cameras, source))
+    try:  # a config from a damaged or hostile checkpoint may hold any value in any field
+        backbone = PoseResNet(BackboneConfig.from_dict(dict(config["backbone"]), source))
+        return MultiViewPoseNet(backbone, build_fusion(config.get("fusion"), cameras, source))
+    except MvposeError:
+        raise
+    except (TypeError, ValueError, OverflowError, IndexError, KeyError, RuntimeError) as exc:
+        raise MvposeError(f"{source}: bad model config ({type(exc).__name__}: {exc})") from exc
 
 
 def joints_mse_loss(pred: torch.Tensor, target: torch.Tensor, target_weight: torch.Tensor) -> torch.Tensor:
