@@ -1,0 +1,176 @@
+"""Pseudo labels for a new rig without annotation (Qiu et al. 2019, sec. 3.3): detect, triangulate, keep agreement.
+
+A single-view 2D model (a checkpoint's backbone, or any heatmap function) runs on every view's person
+crop; the peaks, mapped back to image pixels, are triangulated robustly (``triangulate_robust``: view
+pairs as hypotheses, inliers within ``threshold_px``). A joint's label in a view is the reprojection of
+its 3D point, with weight 1 where that view's own detection agrees within ``threshold_px`` and the
+point rests on at least ``min_views`` agreeing views, else weight 0 (not trained on); detections with a
+heatmap peak below ``min_peak`` take no part (a weak peak is often a guess; on the small committed model
+``min_views=3, min_peak=0.4`` rejects about 40% of the joint-views and 96% of the rest are right). Training the
+fusion network on these labels (``mvpose train`` with ``data.source: bag`` and ``data.labels``)
+adapts it to the rig.
+
+Label file (``.npz``, plain arrays, read without pickle): ``stamps_ns`` (F,) int64 frame stamps of the
+bag, ``keypoints_2d`` (F, V, J, 2) image px (NaN: no 3D point), ``weights`` (F, V, J) 0/1,
+``detections_2d`` (F, V, J, 2) raw peaks, ``joints_3d`` (F, J, 3) metres, ``threshold_px`` ().
+
+Crops: the person box per view comes from ``boxes='keypoints'`` (the bag's 2D topics, used only to
+place the crop, a stand-in for a person detector) or ``'full'`` (a first pass on the whole image,
+square-padded; its triangulated, reprojected joints place the crop of the second pass).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.fusion.dataset import CropSpec, normalize_images, person_boxes
+from mvpose_ros.core.heatmaps import apply_affine, argmax_subpixel, invert_affine
+from mvpose_ros.core.triangulation import triangulate_robust
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["HeatmapFn", "HarvestResult", "backbone_heatmaps", "harvest_frames", "harvest_bag", "save_labels",
+           "load_labels", "LABEL_FIELDS"]
+
+#: images (N, 3, S, S) normalized float -> heatmaps (N, J, h, w).
+HeatmapFn = Callable[[torch.Tensor], torch.Tensor]
+LABEL_FIELDS = ("stamps_ns", "keypoints_2d", "weights", "detections_2d", "joints_3d", "threshold_px")
+_BOXES = ("keypoints", "full")
+
+
+def backbone_heatmaps(model: torch.nn.Module, batch: int = 16) -> HeatmapFn:
+    """A HeatmapFn from a ``MultiViewPoseNet`` (its backbone only: no fusion) in eval mode."""
+    model.eval()
+
+    def run(images: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return torch.cat([model.backbone(images[k:k + batch]) for k in range(0, len(images), batch)])
+
+    return run
+
+
+@dataclass
+class HarvestResult:
+    """Label arrays (see the module docstring) and the share of labelled joint-views rejected."""
+
+    stamps_ns: np.ndarray
+    keypoints_2d: np.ndarray
+    weights: np.ndarray
+    detections_2d: np.ndarray
+    joints_3d: np.ndarray
+    threshold_px: float
+
+    @property
+    def rejected_share(self) -> float:
+        """Fraction of (frame, view, joint) entries with weight 0."""
+        return float(1.0 - self.weights.mean()) if self.weights.size else float("nan")
+
+
+def _detect(images: list[np.ndarray], centers: np.ndarray, sides: np.ndarray, spec: CropSpec,
+            heatmap_fn: HeatmapFn) -> tuple[np.ndarray, np.ndarray]:
+    """(peaks (V, J, 2) in image px, peak values (V, J)) of each view's crop box."""
+    crops, heat = spec.affines(centers, sides)
+    S = spec.input_size
+    batch = np.stack([cv2.warpAffine(img, A, (S, S), flags=cv2.INTER_LINEAR) for img, A in zip(images, crops)])
+    maps = heatmap_fn(normalize_images(batch)).detach().float().numpy()
+    if maps.shape[-2:] != (spec.heatmap_size, spec.heatmap_size):
+        raise MvposeError(f"harvest: the model gives {maps.shape[-2:]} heatmaps, the crop spec expects "
+                          f"{spec.heatmap_size} px (set --input-size to the model's input)")
+    uv, peak = argmax_subpixel(maps)
+    return apply_affine(invert_affine(heat), uv), peak
+
+
+def harvest_frames(frames: Iterable, rig: CameraRig, heatmap_fn: HeatmapFn, spec: CropSpec | None = None,
+                   threshold_px: float = 20.0, min_views: int = 2, boxes: str = "keypoints",
+                   min_peak: float = 0.0) -> HarvestResult:
+    """Pseudo labels for ``frames`` (objects with ``stamp_ns``, ``images`` (V of (H, W, 3)), ``keypoints_2d``).
+
+    min_peak: detections whose heatmap maximum is below it take no part (weight 0 in triangulation).
+
+    Raises MvposeError for a bad ``boxes`` or threshold, or frames without 2D keypoints when boxes
+    come from them.
+    """
+    if boxes not in _BOXES:
+        raise MvposeError(f"harvest: 'boxes' must be one of {_BOXES}, got {boxes!r}")
+    if not np.isfinite(threshold_px) or threshold_px <= 0:
+        raise MvposeError(f"harvest: 'threshold_px' must be positive, got {threshold_px!r}")
+    spec = spec or CropSpec()
+    stamps, detections, peaks = [], [], []
+    for frame in frames:
+        if boxes == "keypoints":
+            if frame.keypoints_2d is None:
+                raise MvposeError("harvest: boxes='keypoints' needs the bag's 2D topics; use boxes='full'")
+            centers, sides = person_boxes(frame.keypoints_2d, spec.margin, spec.min_box_px)
+        else:
+            sizes = np.array([[img.shape[1], img.shape[0]] for img in frame.images], dtype=np.float64)
+            first, _ = _detect(list(frame.images), sizes / 2 - 0.5, sizes.max(axis=1), spec, heatmap_fn)
+            points, _ = triangulate_robust(first, rig, threshold_px=4 * threshold_px, min_views=min_views)
+            reproj = rig.project(points)
+            if not np.isfinite(reproj).all(-1).any(-1).all():
+                continue  # the whole-image pass found no consistent person
+            centers, sides = person_boxes(reproj, spec.margin, spec.min_box_px)
+        stamps.append(int(frame.stamp_ns))
+        uv, peak = _detect(list(frame.images), centers, sides, spec, heatmap_fn)
+        detections.append(uv)
+        peaks.append(peak)
+    if not detections:
+        raise MvposeError("harvest: no frame to label")
+    det = np.stack(detections)  # (F, V, J, 2)
+    confident = (np.stack(peaks) >= min_peak).astype(np.float64)  # (F, V, J)
+    points, inliers = triangulate_robust(det, rig, confident, threshold_px=threshold_px, min_views=min_views)
+    reproj = np.moveaxis(rig.project(points), 0, 1)  # (F, V, J, 2)
+    supported = inliers.sum(axis=-2) >= min_views  # (F, J)
+    error = np.linalg.norm(reproj - det, axis=-1)
+    with np.errstate(invalid="ignore"):
+        keep = inliers & supported[:, None, :] & (error < threshold_px) & (confident > 0)
+    return HarvestResult(np.array(stamps, dtype=np.int64), reproj, keep.astype(np.float32), det, points,
+                         float(threshold_px))
+
+
+def harvest_bag(path: str | Path, heatmap_fn: HeatmapFn, spec: CropSpec | None = None, threshold_px: float = 20.0,
+                min_views: int = 2, boxes: str = "keypoints", max_frames: int | None = None,
+                min_peak: float = 0.0) -> HarvestResult:
+    """``harvest_frames`` over a bag in the mvpose layout (``BagReader``)."""
+    from itertools import islice
+
+    from mvpose_ros.io.bag_reader import BagReader
+
+    with BagReader(path) as reader:
+        return harvest_frames(islice(reader.frames(), max_frames), reader.rig, heatmap_fn, spec, threshold_px,
+                              min_views, boxes, min_peak)
+
+
+def save_labels(path: str | Path, result: HarvestResult) -> Path:
+    """Write the label ``.npz`` (fields ``LABEL_FIELDS``)."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise MvposeError(f"labels '{path}': folder '{path.parent}' does not exist")
+    np.savez_compressed(path, **{name: np.asarray(getattr(result, name)) for name in LABEL_FIELDS})
+    return path
+
+
+def load_labels(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a label ``.npz``; MvposeError naming the file and field when one is missing or malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise MvposeError(f"labels '{path}' not found")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            table = {name: data[name] for name in LABEL_FIELDS if name in data}
+    except (OSError, ValueError) as exc:
+        raise MvposeError(f"labels '{path}' is not a readable .npz ({exc})") from exc
+    missing = [name for name in LABEL_FIELDS if name not in table]
+    if missing:
+        raise MvposeError(f"labels '{path}': missing fields {missing}")
+    f = len(table["stamps_ns"])
+    kp, w = table["keypoints_2d"], table["weights"]
+    if kp.ndim != 4 or kp.shape[0] != f or kp.shape[-1] != 2 or w.shape != kp.shape[:-1]:
+        raise MvposeError(f"labels '{path}': field 'keypoints_2d' must be (F, V, J, 2) and 'weights' (F, V, J) "
+                          f"with F = {f}, got {kp.shape} and {w.shape}")
+    return table
