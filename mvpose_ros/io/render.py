@@ -120,7 +120,7 @@ def _occluder_faces(camera: Camera, occluder: Occluder, style: BodyStyle) -> lis
         mid = quad.mean(axis=0)
         normal = mid - centre
         normal /= np.linalg.norm(normal)
-        if np.dot(camera.center - mid, normal) <= 0 or not np.all(z[face] > 0):
+        if np.dot(camera.center - mid, normal) <= 0 or not np.all(z[face] > 0) or not np.isfinite(uv[face]).all():
             continue
         light = 0.55 + 0.45 * max(0.0, float(np.dot(normal, _LIGHT)))
         colour = tuple(int(v) for v in np.clip(np.asarray(style.occluder) * light, 0, 255))
