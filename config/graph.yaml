@@ -19,11 +19,15 @@ fusion_node:
   ros__parameters:
     cameras: ["cam_0", "cam_1", "cam_2", "cam_3"]
     rig_file: ""           # empty: the latched /rig/calibration (a bag's rig); or a rig file / shipped rig name
-    source: ground_truth   # ground_truth: Gaussians at the projected /human_pose_3d/ground_truth (3D stage alone); network
+    source: ground_truth   # ground_truth: Gaussians at the projected /human_pose_3d/ground_truth (3D stage alone);
+                           # network (checkpoint); blazepose (MediaPipe on each image; pip install .[blazepose])
+    corruption: none       # ground_truth source: none | realistic (seeded jitter, occlusion, swap, spurious peak)
+    corruption_seed: 0     # draws depend on (seed, capture stamp) only: same as `mvpose eval --seed`
+    min_confidence: 0.0    # blazepose source: joints below this visibility get an empty map
     checkpoint: ""         # network source: core.fusion checkpoint (.pt)
     input_width: 256       # network source: the whole image is resized to this input
     input_height: 256
-    heatmap_width: 64      # ground_truth source: heatmap grid (px) covering the whole image
+    heatmap_width: 64      # ground_truth / blazepose sources: heatmap grid (px) covering the whole image
     heatmap_height: 64
     sigma: 2.0             # heatmap px
     epipolar: none         # none | sum | max | mean: training-free epipolar fusion on top of the source

@@ -22,7 +22,8 @@ from mvpose_ros.core.heatmaps import render_gaussians
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["Corruption", "left_right_pairs", "corruption_rng", "render_corrupted", "render_points_corrupted"]
+__all__ = ["CORRUPTION_PRESETS", "Corruption", "corruption_preset", "left_right_pairs", "corruption_rng",
+           "render_corrupted", "render_points_corrupted"]
 
 #: A spurious peak lands within the person's 2D box grown by this fraction of its size on each side.
 _SPURIOUS_MARGIN = 0.25
@@ -72,6 +73,22 @@ class Corruption:
     def as_dict(self) -> dict:
         """The fields, for reports."""
         return asdict(self)
+
+
+#: Named corruptions (fusion_node's ``corruption`` parameter, ``mvpose eval --corruption``).
+CORRUPTION_PRESETS = ("none", "realistic")
+
+
+def corruption_preset(name: str, seed: int = 0) -> Corruption:
+    """The ``Corruption`` named ``name`` (one of ``CORRUPTION_PRESETS``) with draws seeded by ``seed``.
+
+    Raises MvposeError naming the preset for an unknown name.
+    """
+    if name == "none":
+        return Corruption(seed=seed)
+    if name == "realistic":
+        return Corruption.realistic(seed)
+    raise MvposeError(f"corruption preset must be one of {list(CORRUPTION_PRESETS)}, got '{name}'")
 
 
 def left_right_pairs(skeleton: Skeleton = H36M17) -> np.ndarray:

@@ -8,12 +8,14 @@ heatmap stacks (J, h, w) on each view's heatmap grid. The grid's camera is the i
 3D stage alone (its error is the 3D method's, not a detector's). ``network`` runs a project checkpoint
 (``core.fusion``: pose ResNet + cross-view fusion) on the whole images resized to its input size (no
 person detector: fine when the person fills much of the view; crops are future work).
-``EpipolarFuser`` applies the training-free epipolar fusion (``core.fusion.EpipolarFusion``) on top
-of any source.
+``blazepose`` runs MediaPipe BlazePose on each view (``core.detectors.blazepose.BlazePoseHeatmapSource``;
+``image_rgb8`` brings the decoded image to RGB first). ``EpipolarFuser`` applies the training-free
+epipolar fusion (``core.fusion.EpipolarFusion``) on top of any source.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import replace
 
@@ -22,16 +24,19 @@ import numpy as np
 import torch
 
 from mvpose_ros.core.camera import Camera
-from mvpose_ros.core.heatmaps import render_gaussians
+from mvpose_ros.core.heatmaps import flush_tiny, render_gaussians
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["HEATMAP_SOURCES", "EPIPOLAR_REDUCTIONS", "heatmap_camera", "render_ground_truth", "preview_rgb",
-           "EpipolarFuser", "NetworkSource"]
+__all__ = ["HEATMAP_SOURCES", "EPIPOLAR_REDUCTIONS", "FUSE_FLOOR", "heatmap_camera", "render_ground_truth",
+           "preview_rgb", "image_rgb8", "camera_key", "EpipolarFuser", "NetworkSource"]
 
 #: Values of fusion_node's ``source`` parameter.
-HEATMAP_SOURCES = ("ground_truth", "network")
+HEATMAP_SOURCES = ("ground_truth", "network", "blazepose")
 #: Values of fusion_node's ``epipolar`` parameter ('none' = no fusion).
 EPIPOLAR_REDUCTIONS = ("none", "sum", "max", "mean")
+#: Heatmap values below this are set to 0 before epipolar fusion: rendered Gaussian tails are otherwise
+#: float32 subnormals, and every operation on one is 10-50 times slower on x86 CPUs.
+FUSE_FLOOR = 1e-6
 
 
 def heatmap_camera(camera: Camera, width: int, height: int) -> Camera:
@@ -61,6 +66,27 @@ def render_ground_truth(joints: np.ndarray, cameras: Sequence[Camera], sigma: fl
     return render_gaussians(uv, width, height, sigma)
 
 
+def image_rgb8(pixels: np.ndarray, encoding: str, topic: str = "image") -> np.ndarray:
+    """A decoded image (H, W, C) of ``encoding`` (rgb8 | bgr8 | rgba8 | bgra8 | mono8) -> (H, W, 3) uint8 RGB.
+
+    Raises MvposeError naming ``topic`` for another encoding.
+    """
+    pixels = np.asarray(pixels)
+    codes = {"rgb8": None, "bgr8": cv2.COLOR_BGR2RGB, "rgba8": cv2.COLOR_RGBA2RGB, "bgra8": cv2.COLOR_BGRA2RGB,
+             "mono8": cv2.COLOR_GRAY2RGB}
+    if encoding not in codes or pixels.dtype != np.uint8:
+        raise MvposeError(f"{topic}: a detector needs an 8-bit image ({', '.join(codes)}), got '{encoding}' "
+                          f"{pixels.dtype}")
+    code = codes[encoding]
+    return np.ascontiguousarray(pixels) if code is None else cv2.cvtColor(np.ascontiguousarray(pixels), code)
+
+
+def camera_key(camera: Camera) -> tuple:
+    """Everything a heatmap-grid camera's geometry depends on, hashable (name, size, K, R, t, distortion)."""
+    return (camera.name, camera.width, camera.height, camera.dist_model, np.asarray(camera.K).tobytes(),
+            np.asarray(camera.R).tobytes(), np.asarray(camera.t).tobytes(), np.asarray(camera.dist).tobytes())
+
+
 def preview_rgb(maps: np.ndarray) -> np.ndarray:
     """(J, h, w) heatmaps -> (h, w, 3) uint8 RGB: the max over joints, scaled to [0, 255], JET colours."""
     peak = np.nan_to_num(np.max(np.asarray(maps, dtype=np.float32), axis=0), nan=0.0, posinf=0.0, neginf=0.0)
@@ -70,27 +96,50 @@ def preview_rgb(maps: np.ndarray) -> np.ndarray:
 
 
 class EpipolarFuser:
-    """Epipolar fusion of a set's heatmaps; the operator is built once per camera subset and cached."""
+    """Epipolar fusion of a set's heatmaps; the operator is cached per camera set, the ``cache_size`` latest.
 
-    def __init__(self, reduce: str) -> None:
+    The key holds everything the operator depends on (``camera_key``: intrinsics, pose and distortion of
+    every view, in order), so a recalibrated rig or another camera subset builds a new one; least
+    recently used operators are dropped beyond ``cache_size`` (a dense operator of a 4-view 64x64
+    grid is tens of MB). Raises MvposeError for an unknown reduction or cache size < 1.
+    """
+
+    def __init__(self, reduce: str, cache_size: int = 4) -> None:
         if reduce not in EPIPOLAR_REDUCTIONS[1:]:
             raise MvposeError(f"epipolar reduction must be one of {list(EPIPOLAR_REDUCTIONS[1:])}, got '{reduce}'")
+        if int(cache_size) < 1:
+            raise MvposeError(f"epipolar fusion cache_size must be >= 1, got {cache_size!r}")
         self.reduce = reduce
-        self._layers: dict[tuple, object] = {}
+        self.cache_size = int(cache_size)
+        self._layers: OrderedDict[tuple, object] = OrderedDict()
 
-    def __call__(self, maps: np.ndarray, cameras: Sequence[Camera]) -> np.ndarray:
-        """(V, J, h, w) heatmaps of ``cameras`` (heatmap grids) -> fused (V, J, h, w); V < 2 passes through."""
-        if len(cameras) < 2:
-            return maps
+    def layer(self, cameras: Sequence[Camera]):
+        """The fusion layer of ``cameras`` (heatmap grids, in view order), built on first use."""
         from mvpose_ros.core.fusion.geometric import EpipolarFusion
 
-        key = tuple((c.name, c.width, c.height, c.K.tobytes(), c.R.tobytes(), c.t.tobytes()) for c in cameras)
+        key = tuple(camera_key(c) for c in cameras)
         layer = self._layers.get(key)
         if layer is None:
             layer = self._layers[key] = EpipolarFusion.for_cameras(list(cameras), reduce=self.reduce)
+            while len(self._layers) > self.cache_size:
+                self._layers.popitem(last=False)
+        else:
+            self._layers.move_to_end(key)
+        return layer
+
+    def __call__(self, maps: np.ndarray, cameras: Sequence[Camera]) -> np.ndarray:
+        """(V, J, h, w) heatmaps of ``cameras`` (heatmap grids) -> fused (V, J, h, w); V < 2 passes through.
+
+        Values below ``FUSE_FLOOR`` are zeroed first (subnormal tails), and subnormals of the result too.
+        """
+        if len(cameras) < 2:
+            return maps
+        layer = self.layer(cameras)
+        x = np.array(maps, dtype=np.float32)
+        x[np.abs(x) < FUSE_FLOOR] = 0.0
         with torch.no_grad():
-            fused = layer(torch.from_numpy(np.ascontiguousarray(maps, dtype=np.float32))[None])[0]
-        return fused.numpy()
+            fused = layer(torch.from_numpy(x)[None])[0]
+        return flush_tiny(fused.numpy())
 
 
 class NetworkSource:

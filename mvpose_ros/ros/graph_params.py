@@ -5,6 +5,7 @@ Descriptions and ranges reach ``ros2 param describe``; defaults match ``config/g
 
 from __future__ import annotations
 
+from mvpose_ros.core.heatmap_corruption import CORRUPTION_PRESETS
 from mvpose_ros.core.heatmap_pose import POSE_METHODS
 from mvpose_ros.core.heatmap_sources import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES
 from mvpose_ros.core.heatmap_views import OUTSIDE_POLICIES
@@ -31,12 +32,19 @@ _SET_PARAMS = (
 FUSION_PARAMS = (
     CAMERAS_PARAM, RIG_PARAM,
     ParamSpec("source", "str", "ground_truth", "heatmap source (ground_truth: Gaussians at the projected "
-              "/human_pose_3d/ground_truth of the same stamp; network: a core.fusion checkpoint)",
-              choices=HEATMAP_SOURCES),
+              "/human_pose_3d/ground_truth of the same stamp; network: a core.fusion checkpoint; blazepose: "
+              "MediaPipe BlazePose on each image, needs pip install .[blazepose])", choices=HEATMAP_SOURCES),
+    ParamSpec("corruption", "str", "none", "ground_truth source: seeded detector-like corruption of the heatmaps "
+              "(core.heatmap_corruption preset; 'realistic': jitter, occluded joint, left/right swap, spurious peak)",
+              choices=CORRUPTION_PRESETS),
+    ParamSpec("corruption_seed", "int", 0, "seed of the corruption draws (with the capture stamp of each set)",
+              0, 2**31 - 1),
+    ParamSpec("min_confidence", "float", 0.0, "blazepose source: joints below this visibility get an empty map",
+              0.0, 1.0),
     ParamSpec("checkpoint", "str", "", "network source: project checkpoint (.pt, core.fusion format)"),
     ParamSpec("input_width", "int", 256, "network source: input width the whole image is resized to (px)", 8, 4096),
     ParamSpec("input_height", "int", 256, "network source: input height (px)", 8, 4096),
-    ParamSpec("heatmap_width", "int", 64, "ground_truth source: heatmap grid width (px), covering the whole image",
+    ParamSpec("heatmap_width", "int", 64, "ground_truth / blazepose: heatmap grid width (px), covering the whole image",
               2, 4096),
     ParamSpec("heatmap_height", "int", 64, "heatmap grid height (px)", 2, 4096),
     ParamSpec("sigma", "float", 2.0, "Gaussian standard deviation of rendered heatmaps (heatmap px)", 0.1, 100.0),

@@ -2,12 +2,15 @@
 
 Subscribes ``<cam>/sync/image_raw`` + ``<cam>/sync/camera_info`` per camera, ``sync/sets`` (which
 cameras a set holds) and, for ``source: ground_truth``, ``/human_pose_3d/ground_truth`` of the same
-stamp. Runs the heatmap source (``core.heatmap_sources``: ground_truth, or network with ``checkpoint``),
-optionally epipolar fusion (``epipolar``:
+stamp. Runs the heatmap source (``core.heatmap_sources``: ground_truth, optionally with the seeded
+``corruption`` of ``core.heatmap_corruption``, the offline evaluation's draws; network with
+``checkpoint``; blazepose: MediaPipe on each decoded image), optionally epipolar fusion (``epipolar``:
 sum | max | mean), and publishes per view ``<cam>/heatmaps`` (32FC<J>), ``<cam>/heatmaps/camera_info``
 (the image camera resized to the heatmap grid) and ``<cam>/heatmaps/preview`` (rgb8), then
 ``heatmaps/sets`` (JSON: stamp_ns, cameras) and latched ``heatmaps/status`` (JSON counters).
 World poses (needed to project the ground truth) come from ``rig_file`` or ``/rig/calibration``.
+Without MediaPipe, ``source: blazepose`` fails at start: one line naming the parameter and the install
+command, exit code 2 (no heatmaps at all is better found at launch than as a silent graph).
 """
 
 from __future__ import annotations
@@ -21,10 +24,12 @@ from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
+from mvpose_ros.core.heatmap_corruption import corruption_preset, render_corrupted
 from mvpose_ros.core.heatmap_sources import (
     EpipolarFuser,
     NetworkSource,
     heatmap_camera,
+    image_rgb8,
     preview_rgb,
     render_ground_truth,
 )
@@ -56,6 +61,14 @@ class FusionNode(GraphNode):
             if not p["checkpoint"]:
                 raise MvposeError("fusion_node: parameter 'checkpoint' is needed for source 'network'")
             self.network = NetworkSource(p["checkpoint"], (p["input_width"], p["input_height"]))
+        self.corruption = corruption_preset(p["corruption"], p["corruption_seed"])
+        if self.corruption.active and p["source"] != "ground_truth":
+            raise MvposeError(f"fusion_node: parameter 'corruption' applies to source 'ground_truth' only, "
+                              f"got source '{p['source']}' with corruption '{p['corruption']}'")
+        self.detector = None
+        if p["source"] == "blazepose":
+            self.detector = self._blazepose(p["min_confidence"])
+        self.seconds = {"source": 0.0, "epipolar": 0.0}  # summed over published sets, for the status
         self.pubs = {}
         for cam in self.cameras:
             names = camera_topics(cam)
@@ -75,6 +88,16 @@ class FusionNode(GraphNode):
         self.status_pub = self.create_publisher(String, "heatmaps/status", status_qos())
         self.create_timer(min(0.05, p["set_timeout"] / 2), lambda: self._run(self.sets.poll(time.monotonic())))
         self.create_timer(p["status_period"], self.publish_status)
+
+    @staticmethod
+    def _blazepose(min_confidence: float):
+        try:
+            from mvpose_ros.core.detectors.blazepose import BlazePoseHeatmapSource
+
+            return BlazePoseHeatmapSource(static_image_mode=True, min_confidence=min_confidence)
+        except MvposeError as exc:
+            raise MvposeError(f"fusion_node: parameter 'source' is 'blazepose' but MediaPipe is missing; install it "
+                              f"with: pip install .[blazepose]  (mediapipe==0.10.14) ({exc})") from exc
 
     def _on_part(self, cam: str, part: str, msg) -> None:
         if part == "info":
@@ -112,12 +135,17 @@ class FusionNode(GraphNode):
             if not cams:
                 self.count_drop("no_cameras")
                 continue
-            if self.network is not None:
-                images = [image_to_array(entry.cameras[c]["image"], c) for c in cams]
-                maps = self.network(images, grids)
-            else:
-                maps = render_ground_truth(entry.globals["gt"], grids, self.p["sigma"])
+            tic = time.perf_counter()
+            try:
+                maps = self._source(entry, cams, grids)
+            except MvposeError as exc:
+                self.invalid_input(cams[0], exc)
+                self.count_drop("bad_image")
+                continue
+            toc = time.perf_counter()
             maps = self.fuse(maps, grids) if self.fuse is not None else maps
+            self.seconds["source"] += toc - tic
+            self.seconds["epipolar"] += time.perf_counter() - toc
             stamp = ns_to_stamp(entry.stamp_ns)
             for cam, grid, view in zip(cams, grids, maps):
                 self.pubs[cam]["maps"].publish(heatmaps_to_image(view, grid.frame_id, stamp))
@@ -127,8 +155,35 @@ class FusionNode(GraphNode):
             self.sets_pub.publish(String(data=json.dumps({"stamp_ns": entry.stamp_ns, "cameras": cams})))
             self.outputs += 1
 
+    def _source(self, entry, cams: list[str], grids: list):
+        """(V, J, h, w) heatmaps of one set from the configured source."""
+        if self.network is None and self.detector is None:
+            if self.corruption.active:
+                size = (self.p["heatmap_width"], self.p["heatmap_height"])
+                return render_corrupted(entry.globals["gt"], grids, size, self.p["sigma"], self.corruption,
+                                        entry.stamp_ns)
+            return render_ground_truth(entry.globals["gt"], grids, self.p["sigma"])
+        images = []
+        for cam in cams:
+            msg = entry.cameras[cam]["image"]
+            topic = self.resolve_topic_name(camera_topics(cam)["sync_image"])
+            images.append(image_rgb8(image_to_array(msg, topic), msg.encoding, topic))
+        if self.network is not None:
+            return self.network(images, grids)
+        return self.detector(images, grids, self.p["sigma"])
+
+    def destroy_node(self) -> None:
+        """Release the detector's MediaPipe graphs, then the node."""
+        detector = getattr(self, "detector", None)  # also when __init__ failed half-way (context shutdown)
+        if detector is not None:
+            detector.close()
+            self.detector = None
+        super().destroy_node()
+
     def publish_status(self) -> None:
-        status = self.base_status() | {"sets_out": self.outputs, "source": self.p["source"]}
+        status = self.base_status() | {"sets_out": self.outputs, "source": self.p["source"],
+                                       "corruption": self.p["corruption"], "corruption_seed": self.p["corruption_seed"],
+                                       "seconds": dict(self.seconds)}
         self.status_pub.publish(String(data=json.dumps(status)))
 
 
