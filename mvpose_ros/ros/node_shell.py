@@ -66,7 +66,8 @@ class GraphNode(Node):
         """JSON-ready status shared by the graph's nodes."""
         status = {"cameras": list(self.cameras), "invalid": dict(self.invalid), "dropped": dict(self.drops)}
         if self.sets is not None:
-            status |= self.sets.stats() | {"degraded": self.sets.degraded(time.monotonic())}
+            status |= self.sets.stats() | {"degraded": self.sets.degraded(time.monotonic()),
+                                           "sets_seen": self.sets.created, "sets_unreported": self.sets.unreported}
         if self.rig is not None:
             status["rig"] = self.rig.rig is not None
         return status

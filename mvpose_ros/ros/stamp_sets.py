@@ -7,11 +7,15 @@ set waits for its own), else every camera not ``lagging`` (newest stamp within `
 the newest stamp of any camera). ``degraded`` (for status) lists the cameras silent for more than
 ``camera_timeout`` s of wall time. Sets never completed are flushed after ``timeout`` seconds:
 emitted partial when at least ``min_cameras`` cameras are whole (and the globals are there), else
-dropped and counted. Memory is bounded by ``max_pending`` stamps (the oldest goes first).
+dropped and counted. Memory is bounded by ``max_pending`` stamps (the oldest goes first). A report
+arriving after newer sets went out, for a set never seen, is counted ``late_report`` (a set lost);
+``late`` counts late parts (messages) of sets already out; ``unreported`` the sets flushed (partial or
+dropped) without their report once reports come (their report was lost upstream).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -47,12 +51,15 @@ class StampAssembler:
         self.last_stamp: dict[str, int] = {}
         self.emitted = 0
         self.partial = 0
+        self.unreported = 0
+        self.created = 0  # sets begun: each ends emitted, dropped (counted) or still pending
         self.dropped: dict[str, int] = {}
         self.last_emitted_ns: int | None = None
         self.started: float | None = None
         self.reports = False  # once upstream reports sets, every set waits for its report
         self.last_call: float | None = None
         self.resumed = -float("inf")
+        self.finished: deque[int] = deque(maxlen=4 * max_pending)  # stamps of the latest sets emitted or dropped
 
     def _tick(self, now: float) -> None:
         """Note a call; after a gap (the consumer stalled, e.g. a slow estimate) pending sets get a new grace."""
@@ -65,12 +72,16 @@ class StampAssembler:
         if self.last_emitted_ns is not None and stamp_ns <= self.last_emitted_ns:
             if self.last_emitted_ns - stamp_ns < 1_000_000_000:  # late part of a set already out
                 self.reports |= report
-                self._drop("late") if not report else None
+                if not report:
+                    self._drop("late")
+                elif stamp_ns not in self.finished:  # a set never seen, reported after newer ones went out
+                    self._drop("late_report")
                 return None
             self.last_emitted_ns = None  # a stamp far back: a restarted source
         entry = self.pending.get(stamp_ns)
         if entry is None:
             entry = self.pending[stamp_ns] = StampSet(stamp_ns, now)
+            self.created += 1
         return entry
 
     def _drop(self, reason: str) -> None:
@@ -135,6 +146,8 @@ class StampAssembler:
     def _flush(self, stamp_ns: int) -> StampSet | None:
         """Remove an unfinished set: emit it partial when enough cameras are whole, else count it dropped."""
         entry = self.pending.pop(stamp_ns)
+        self.finished.append(stamp_ns)
+        self.unreported += entry.expected is None and self.reports  # its report was lost upstream
         ok = len(entry.whole(self.parts)) >= self.min_cameras and all(p in entry.globals for p in self.global_parts)
         if not ok:
             self._drop("incomplete")
@@ -144,6 +157,7 @@ class StampAssembler:
 
     def _emit(self, entry: StampSet) -> StampSet:
         self.emitted += 1
+        self.finished.append(entry.stamp_ns)
         self.last_emitted_ns = entry.stamp_ns
         return entry
 

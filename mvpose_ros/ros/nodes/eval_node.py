@@ -26,6 +26,9 @@ from mvpose_ros.ros.sync import stamp_ns
 
 __all__ = ["EvalNode", "main"]
 
+#: Poses (or ground truths) kept per side while waiting for their partner; beyond it the oldest is unmatched.
+MAX_WAITING = 1000
+
 
 class EvalNode(GraphNode):
     """Collects matched (pose, ground truth, action) triples; ``report()`` evaluates them."""
@@ -57,6 +60,9 @@ class EvalNode(GraphNode):
         value = (pose_array_to_numpy(msg), self.action) if kind == "gt" else pose_array_to_numpy(msg)
         if stamp not in self.waiting[other]:
             self.waiting[kind][stamp] = value
+            if len(self.waiting[kind]) > MAX_WAITING:  # the other stream is absent: stay bounded, count it
+                del self.waiting[kind][min(self.waiting[kind])]
+                self.unmatched[kind] += 1
             return
         pose, (gt, action) = (value, self.waiting[other].pop(stamp)) if kind == "pose" else \
             (self.waiting[other].pop(stamp), value)

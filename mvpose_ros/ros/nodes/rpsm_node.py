@@ -70,8 +70,13 @@ class RpsmNode(GraphNode):
         self._estimate(self.sets.add(stamp_ns(msg), cam, part, (topic, msg), time.monotonic()))
 
     def _on_report(self, msg: String) -> None:
-        report = json.loads(msg.data)
-        self._estimate(self.sets.expect(int(report["stamp_ns"]), report["cameras"], time.monotonic()))
+        try:
+            report = json.loads(msg.data)
+            stamp, cameras = int(report["stamp_ns"]), [str(c) for c in report["cameras"]]
+        except (ValueError, TypeError, KeyError) as exc:
+            topic = self.resolve_topic_name(SETS_TOPIC)
+            return self.invalid_input(SETS_TOPIC, MvposeError(f"{topic}: malformed set report ({exc!r})"))
+        self._estimate(self.sets.expect(stamp, cameras, time.monotonic()))
 
     def _views(self, entry) -> tuple[list, list]:
         maps, cameras = [], []

@@ -6,8 +6,9 @@ under ONE shared stamp: the earliest capture stamp of the set (so latency measur
 age of the oldest image). The original capture stamps, the skew and the cameras left out go on
 ``sync/sets`` (std_msgs/String JSON, one per set); counters on ``sync/status`` (JSON, latched, every
 ``status_period`` s: sets emitted/dropped, per-camera drops and invalid messages, last skew, and the
-'degraded' cameras silent for more than ``camera_timeout`` s). Bad messages are logged naming their
-topic, counted, and skipped.
+'degraded' cameras silent for more than ``camera_timeout`` s). Bad messages are logged
+naming their topic, counted, and skipped; an Image whose size disagrees with its CameraInfo is left
+out of its set (counted invalid).
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ class SyncNode(Node):
                                        p["camera_timeout"], p["jump_back"])
         reject_invalid_updates(self, SYNC_PARAMS, self._on_params)
         self.invalid = {cam: 0 for cam in self.cameras}
+        self.size_drops = 0  # sets left with no camera whose image and camera_info sizes agree
         self.outputs = {}
         qos_in, qos_out = input_qos(p["input_qos"], p["queue_size"]), output_qos(p["queue_size"])
         for cam, names in topics.items():
@@ -75,13 +77,32 @@ class SyncNode(Node):
         try:
             check_image(msg, topic) if is_image else check_camera_info(msg, topic)
         except MvposeError as exc:
-            self.invalid[cam] += 1
-            self.get_logger().warning(f"skipping message: {exc}", throttle_duration_sec=1.0)
+            self.invalid[cam] += 1  # throttled per camera, so one noisy camera does not hide another
+            self.get_logger().get_child(cam).warning(f"skipping message: {exc}", throttle_duration_sec=1.0)
             return
         add = self.sync.add_image if is_image else self.sync.add_info
         add(cam, stamp_ns(msg), msg, time.monotonic())
 
+    def _sized(self, sync_set: SyncSet) -> SyncSet | None:
+        """The set without cameras whose Image size disagrees with its CameraInfo (counted invalid); None if empty."""
+        items, stamps = list(sync_set.items), list(sync_set.stamps_ns)
+        for k, (cam, pair) in enumerate(zip(self.cameras, sync_set.items)):
+            if pair is not None and (pair[0].width, pair[0].height) != (pair[1].width, pair[1].height):
+                self.invalid[cam] += 1
+                self.get_logger().get_child(cam).warning(
+                    f"skipping camera of set: {self.resolve_topic_name(camera_topics(cam)['image'])}: image is "
+                    f"{pair[0].width}x{pair[0].height} but its camera_info says {pair[1].width}x{pair[1].height}",
+                    throttle_duration_sec=1.0)
+                items[k] = stamps[k] = None
+        if all(s is None for s in stamps):
+            self.size_drops += 1
+            return None
+        return SyncSet(min(s for s in stamps if s is not None), tuple(stamps), tuple(items))
+
     def _publish_set(self, sync_set: SyncSet) -> None:
+        sync_set = self._sized(sync_set)
+        if sync_set is None:
+            return
         stamp = ns_to_stamp(sync_set.stamp_ns)
         for cam, pair in zip(self.cameras, sync_set.items):
             if pair is not None:
@@ -93,6 +114,8 @@ class SyncNode(Node):
 
     def publish_status(self) -> None:
         status = self.sync.stats() | {"cameras": list(self.cameras), "invalid": dict(self.invalid)}
+        if self.size_drops:
+            status["sets_dropped"] = status["sets_dropped"] | {"size_mismatch": self.size_drops}
         self.status_pub.publish(String(data=json.dumps(status)))
 
 
