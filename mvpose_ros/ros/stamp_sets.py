@@ -15,11 +15,12 @@ dropped) without their report once reports come (their report was lost upstream)
 
 from __future__ import annotations
 
+import json
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-__all__ = ["StampSet", "StampAssembler"]
+__all__ = ["StampSet", "StampAssembler", "parse_set_report"]
 
 
 @dataclass
@@ -192,3 +193,17 @@ class StampAssembler:
         """JSON-ready counters."""
         return {"sets_emitted": self.emitted, "sets_partial": self.partial, "sets_dropped": dict(self.dropped),
                 "pending": len(self.pending)}
+
+
+def parse_set_report(data: str, topic: str) -> tuple[int, list[str]]:
+    """A set report (JSON ``{"stamp_ns": int, "cameras": [str]}``) -> (stamp_ns, cameras).
+
+    Raises MvposeError naming ``topic`` when the report is malformed, so callers count it and go on.
+    """
+    from mvpose_ros.errors import MvposeError
+
+    try:
+        report = json.loads(data)
+        return int(report["stamp_ns"]), [str(c) for c in report["cameras"]]
+    except (ValueError, TypeError, KeyError) as exc:
+        raise MvposeError(f"{topic}: malformed set report ({exc!r})") from exc

@@ -40,7 +40,7 @@ from mvpose_ros.ros.heatmap_msgs import SETS_TOPIC, cdr_stamp_ns, heatmap_topics
 from mvpose_ros.ros.markers import pose_array_to_numpy
 from mvpose_ros.ros.node_shell import GraphNode, spin_main
 from mvpose_ros.ros.qos import output_qos, status_qos
-from mvpose_ros.ros.stamp_sets import StampAssembler
+from mvpose_ros.ros.stamp_sets import StampAssembler, parse_set_report
 from mvpose_ros.ros.sync import camera_topics, check_camera_info, ns_to_stamp, stamp_ns
 
 __all__ = ["FusionNode", "main"]
@@ -109,8 +109,11 @@ class FusionNode(GraphNode):
         self._run(self.sets.add(stamp, cam, part, msg, time.monotonic()))
 
     def _on_report(self, msg: String) -> None:
-        report = json.loads(msg.data)
-        self._run(self.sets.expect(int(report["stamp_ns"]), report["cameras"], time.monotonic()))
+        try:
+            stamp, cameras = parse_set_report(msg.data, self.resolve_topic_name("sync/sets"))
+        except MvposeError as exc:
+            return self.invalid_input("sync/sets", exc)
+        self._run(self.sets.expect(stamp, cameras, time.monotonic()))
 
     def _on_gt(self, msg: PoseArray) -> None:
         self._run(self.sets.add(stamp_ns(msg), None, "gt", pose_array_to_numpy(msg), time.monotonic()))

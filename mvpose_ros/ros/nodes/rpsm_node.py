@@ -33,7 +33,7 @@ from mvpose_ros.ros.heatmap_msgs import SETS_TOPIC, heatmap_topics, image_to_hea
 from mvpose_ros.ros.markers import confidence_message, pose_array, pose_markers
 from mvpose_ros.ros.node_shell import GraphNode, spin_main
 from mvpose_ros.ros.qos import output_qos, status_qos
-from mvpose_ros.ros.stamp_sets import StampAssembler
+from mvpose_ros.ros.stamp_sets import StampAssembler, parse_set_report
 from mvpose_ros.ros.sync import check_camera_info, ns_to_stamp, stamp_ns
 
 __all__ = ["RpsmNode", "main"]
@@ -71,11 +71,9 @@ class RpsmNode(GraphNode):
 
     def _on_report(self, msg: String) -> None:
         try:
-            report = json.loads(msg.data)
-            stamp, cameras = int(report["stamp_ns"]), [str(c) for c in report["cameras"]]
-        except (ValueError, TypeError, KeyError) as exc:
-            topic = self.resolve_topic_name(SETS_TOPIC)
-            return self.invalid_input(SETS_TOPIC, MvposeError(f"{topic}: malformed set report ({exc!r})"))
+            stamp, cameras = parse_set_report(msg.data, self.resolve_topic_name(SETS_TOPIC))
+        except MvposeError as exc:
+            return self.invalid_input(SETS_TOPIC, exc)
         self._estimate(self.sets.expect(stamp, cameras, time.monotonic()))
 
     def _views(self, entry) -> tuple[list, list]:
