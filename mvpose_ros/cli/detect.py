@@ -40,6 +40,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="detections .npz (reused when it exists)")
     p.add_argument("--poses", type=Path, default=None, help="write /human_pose_3d into this new bag")
     p.add_argument("--method", choices=METHODS, default="association")
+    p.add_argument("--estimate-offsets", type=int, default=None, metavar="MAX_SHIFT",
+                   help="estimate per-camera frame offsets (searching up to MAX_SHIFT frames) for "
+                        "`mvpose convert video --offsets` from the detections' multi-view agreement")
     p.add_argument("--json", action="store_true", help="print a one-line JSON summary")
     p.set_defaults(func=run)
 
@@ -162,5 +165,13 @@ def run(args: argparse.Namespace) -> int:
         write_pose_bag(args.poses, rig, stamps, poses)
         summary.update(poses=str(args.poses), method=args.method,
                        pose_rate=float(np.mean(np.isfinite(poses).all(-1).any(-1))) if len(poses) else 0.0)
+    if args.estimate_offsets is not None:
+        from mvpose_ros.core.time_offsets import estimate_frame_offsets
+
+        usable = np.where(conf >= _MIN_CONFIDENCE, conf, 0.0)
+        estimate = estimate_frame_offsets(points, usable, rig, max_shift=args.estimate_offsets)
+        summary.update(offsets=",".join(str(o) for o in estimate.offsets),
+                       offsets_reprojection_px=round(estimate.reprojection_px, 2),
+                       unshifted_reprojection_px=round(estimate.reprojection_px_unshifted, 2))
     print(json.dumps(summary) if args.json else "  ".join(f"{k}: {v}" for k, v in summary.items()))
     return 0
