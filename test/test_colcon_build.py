@@ -26,6 +26,7 @@ def test_colcon_build_installs_executables(tmp_path):
     prefix = tmp_path / "install" / "mvpose_ros"
     lib = prefix / "lib" / "mvpose_ros"
     executables = sorted(p.name for p in lib.iterdir())
-    assert "mvpose" in executables
+    entry_points = ("mvpose", "sync_node", "fusion_node", "rpsm_node", "replay_node", "eval_node")
+    assert set(entry_points) <= set(executables), executables
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / "mvpose_ros").is_file()
     assert (prefix / "share" / "mvpose_ros" / "package.xml").is_file()
