@@ -18,14 +18,13 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import zipfile
-import zlib
 from pathlib import Path
 
 import numpy as np
 import yaml
 
 from mvpose_ros.core.quality import LIMB_JOINTS, assess, draw_overlay, json_ready
+from mvpose_ros.core.safe_load import load_npz
 from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.errors import MvposeError
 
@@ -210,9 +209,9 @@ def _read_cache(path: Path | None) -> dict:
     if path is None or not path.exists():
         return {}
     try:
-        with np.load(path, allow_pickle=False) as data:
-            keys, points, conf = data["keys"], data["points"], data["confidence"]
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        data = load_npz(path, "detections cache")
+        keys, points, conf = data["keys"], data["points"], data["confidence"]
+    except (MvposeError, KeyError) as exc:
         raise MvposeError(f"detections cache '{path}' is not readable ({exc}); delete it to rebuild") from exc
     return {(int(s), int(v)): (p, c) for (s, v), p, c in zip(keys, points, conf)}
 

@@ -32,6 +32,7 @@ import torch
 from mvpose_ros.core.camera import CameraRig
 from mvpose_ros.core.fusion.dataset import CropSpec, normalize_images, person_boxes
 from mvpose_ros.core.heatmaps import apply_affine, argmax_subpixel, invert_affine
+from mvpose_ros.core.safe_load import load_npz
 from mvpose_ros.core.triangulation import triangulate_robust
 from mvpose_ros.errors import MvposeError
 
@@ -160,11 +161,8 @@ def load_labels(path: str | Path) -> dict[str, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise MvposeError(f"labels '{path}' not found")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            table = {name: data[name] for name in LABEL_FIELDS if name in data}
-    except (OSError, ValueError) as exc:
-        raise MvposeError(f"labels '{path}' is not a readable .npz ({exc})") from exc
+    arrays = load_npz(path, "labels")
+    table = {name: arrays[name] for name in LABEL_FIELDS if name in arrays}
     missing = [name for name in LABEL_FIELDS if name not in table]
     if missing:
         raise MvposeError(f"labels '{path}': missing fields {missing}")
