@@ -42,7 +42,8 @@ def test_camera_info_with_zero_k_names_topic():
 
 @pytest.mark.parametrize(
     ("encoding", "shape", "dtype"),
-    [("rgb8", (4, 5, 3), np.uint8), ("bgr8", (3, 7, 3), np.uint8), ("mono8", (6, 2, 1), np.uint8),
+    [("rgb8", (4, 5, 3), np.uint8), ("bgr8", (3, 7, 3), np.uint8), ("rgba8", (2, 3, 4), np.uint8),
+     ("bgra8", (3, 2, 4), np.uint8), ("mono8", (6, 2, 1), np.uint8),
      ("mono16", (2, 3, 1), np.uint16), ("32FC17", (8, 8, 17), np.float32), ("32FC1", (5, 4, 1), np.float32)],
 )
 def test_image_round_trip(encoding, shape, dtype):
