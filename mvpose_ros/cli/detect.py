@@ -52,10 +52,10 @@ def detect_bag(bag: Path, cache: Path) -> tuple[object, np.ndarray, np.ndarray, 
 
     Detections already in ``cache`` (same stamp and camera) are reused; the cache is rewritten with all.
     """
-    from mvpose_ros.cli.quality import _read_cache, _write_cache
+    from mvpose_ros.core.detectors.cache import read_detection_cache, write_detection_cache
     from mvpose_ros.io.bag_reader import BagReader
 
-    cached = _read_cache(cache)
+    cached = read_detection_cache(cache)
     detector = None
     stamps = []
     try:
@@ -75,7 +75,7 @@ def detect_bag(bag: Path, cache: Path) -> tuple[object, np.ndarray, np.ndarray, 
     finally:
         if detector is not None:
             detector.close()
-    _write_cache(cache, cached)
+    write_detection_cache(cache, cached)
     V = len(rig)
     points = np.stack([[cached[(s, v)][0] for v in range(V)] for s in stamps]) if stamps else np.zeros((0, V, 17, 2))
     conf = np.stack([[cached[(s, v)][1] for v in range(V)] for s in stamps]) if stamps else np.zeros((0, V, 17))

@@ -23,8 +23,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from mvpose_ros.core.detectors.cache import read_detection_cache, write_detection_cache
 from mvpose_ros.core.quality import LIMB_JOINTS, assess, draw_overlay, json_ready
-from mvpose_ros.core.safe_load import load_npz
 from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.errors import MvposeError
 
@@ -153,7 +153,7 @@ def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, dete
     if detections == "bag":
         for key, value in kp2d.items():
             found[key] = (value[:, :2], value[:, 2])
-    cached = _read_cache(cache) if detections == "blazepose" else {}
+    cached = read_detection_cache(cache) if detections == "blazepose" else {}
     pose_stamps = sorted(poses)
     picks = np.linspace(0, len(pose_stamps) - 1, min(keep_stamps, len(pose_stamps))).astype(int)
     keep = {pose_stamps[i] for i in picks}
@@ -190,7 +190,7 @@ def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, dete
         if detector is not None:
             detector.close()
     if detections == "blazepose" and cache is not None:
-        _write_cache(cache, cached)
+        write_detection_cache(cache, cached)
     stamps = sorted({s for s, _ in found if all((s, u) in found for u in range(V))})
     points = np.full((len(stamps), V, J, 2), np.nan)
     conf = np.zeros((len(stamps), V, J))
@@ -203,25 +203,6 @@ def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, dete
     images = {stamps.index(s): [kept[s].get(u) for u in range(V)] for s in kept if s in stamps}
     return {"rig": rig, "stamps": np.asarray(stamps, dtype=np.int64), "poses": pose_array, "points": points,
             "confidence": conf, "source": detections, "images": images}
-
-
-def _read_cache(path: Path | None) -> dict:
-    if path is None or not path.exists():
-        return {}
-    try:
-        data = load_npz(path, "detections cache")
-        keys, points, conf = data["keys"], data["points"], data["confidence"]
-    except (MvposeError, KeyError) as exc:
-        raise MvposeError(f"detections cache '{path}' is not readable ({exc}); delete it to rebuild") from exc
-    return {(int(s), int(v)): (p, c) for (s, v), p, c in zip(keys, points, conf)}
-
-
-def _write_cache(path: Path, cached: dict) -> None:
-    keys = sorted(cached)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(path, keys=np.asarray(keys, dtype=np.int64).reshape(-1, 2),
-                        points=np.stack([cached[k][0] for k in keys]) if keys else np.zeros((0, 17, 2)),
-                        confidence=np.stack([cached[k][1] for k in keys]) if keys else np.zeros((0, 17)))
 
 
 def _write_figures(out: Path, evidence: dict) -> list[str]:
