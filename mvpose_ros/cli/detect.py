@@ -125,12 +125,12 @@ def write_pose_bag(path: Path, rig, stamps: np.ndarray, poses: np.ndarray) -> No
 
     from mvpose_ros.core.calibration.rig_yaml import rig_yaml_text
     from mvpose_ros.io import bag_schema as schema
+    from mvpose_ros.io.bag_writer import pose_array_message
 
     if path.exists():
         raise MvposeError(f"--poses: '{path}' exists already; choose a new output path")
     ts = schema.typestore()
     T = ts.types
-    identity = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
     world = "world" if rig is None else rig.world_frame
     try:
         with Writer(path, version=Writer.VERSION_LATEST) as writer:
@@ -142,13 +142,8 @@ def write_pose_bag(path: Path, rig, stamps: np.ndarray, poses: np.ndarray) -> No
                 writer.write(rig_conn, first, ts.serialize_cdr(T[schema.STRING_TYPE](data=rig_yaml_text(rig)),
                                                                schema.STRING_TYPE))
             for stamp, joints in zip(stamps, poses):
-                stamp = int(stamp)
-                header = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](
-                    sec=stamp // 1_000_000_000, nanosec=stamp % 1_000_000_000), frame_id=world)
-                msg = T[schema.POSE_ARRAY_TYPE](header=header, poses=[T["geometry_msgs/msg/Pose"](
-                    position=T["geometry_msgs/msg/Point"](x=float(x), y=float(y), z=float(z)), orientation=identity)
-                    for x, y, z in joints])
-                writer.write(pose_conn, stamp, ts.serialize_cdr(msg, schema.POSE_ARRAY_TYPE))
+                msg = pose_array_message(ts, int(stamp), world, joints)
+                writer.write(pose_conn, int(stamp), ts.serialize_cdr(msg, schema.POSE_ARRAY_TYPE))
     except (WriterError, OSError) as exc:
         raise MvposeError(f"cannot write bag '{path}': {exc}") from exc
 

@@ -28,7 +28,7 @@ from mvpose_ros.core.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io import bag_schema as schema
 
-__all__ = ["BagWriter", "STORAGES", "COMPRESSIONS", "Progress"]
+__all__ = ["BagWriter", "STORAGES", "COMPRESSIONS", "Progress", "pose_array_message"]
 
 STORAGES = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
 COMPRESSIONS = {
@@ -74,7 +74,7 @@ def _header(ts, stamp_ns: int, frame_id: str):
     return ts.types["std_msgs/msg/Header"](stamp=_stamp(ts, stamp_ns), frame_id=frame_id)
 
 
-def _pose_array(ts, stamp_ns: int, frame_id: str, positions: np.ndarray):
+def pose_array_message(ts, stamp_ns: int, frame_id: str, positions: np.ndarray):
     """PoseArray of (J, 3) positions with identity orientations (NaN positions stay NaN)."""
     types = ts.types
     Point, Quaternion, Pose = (
@@ -263,7 +263,7 @@ class BagWriter:
             joints_3d = np.asarray(joints_3d, dtype=np.float64)
             if not self.with_3d or joints_3d.ndim != 2 or joints_3d.shape[1] != 3:
                 raise MvposeError(f"bag '{self.path}': 3D ground truth must be (J, 3) and the writer opened with_3d")
-            self._write(schema.GT_3D_TOPIC, stamp_ns, _pose_array(ts, stamp_ns, self.rig.world_frame, joints_3d),
+            self._write(schema.GT_3D_TOPIC, stamp_ns, pose_array_message(ts, stamp_ns, self.rig.world_frame, joints_3d),
                         schema.POSE_ARRAY_TYPE)
         if keypoints_2d is not None:
             self._write_2d(stamp_ns, keypoints_2d, visibility)
@@ -291,5 +291,5 @@ class BagWriter:
         ts = schema.typestore()
         for i, camera in enumerate(self.rig):
             positions = np.concatenate([uv[i], vis[i][:, None]], axis=1)
-            self._write(schema.keypoints_2d_topic(i), stamp_ns, _pose_array(ts, stamp_ns, camera.frame_id, positions),
-                        schema.POSE_ARRAY_TYPE)
+            msg = pose_array_message(ts, stamp_ns, camera.frame_id, positions)
+            self._write(schema.keypoints_2d_topic(i), stamp_ns, msg, schema.POSE_ARRAY_TYPE)
