@@ -23,7 +23,6 @@ import argparse
 import json
 import os
 import platform
-import struct
 import subprocess
 import sys
 import threading
@@ -42,6 +41,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import String
 
 from mvpose_ros.core.calibration import load_shipped_rig
 from mvpose_ros.core.heatmap_pose import estimate_pose
@@ -51,6 +51,7 @@ from mvpose_ros.io.render import render_view
 from mvpose_ros.io.synthetic import load_motion
 from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info
 from mvpose_ros.ros.graph_params import rpsm_config
+from mvpose_ros.ros.image_cdr import restamp
 from mvpose_ros.ros.markers import pose_array
 from mvpose_ros.ros.qos import shm_profile_path, use_shm_profile
 from mvpose_ros.ros.sync import ns_to_stamp, stamp_ns
@@ -81,11 +82,6 @@ def prepare() -> dict:
     return {"rig": rig, "motion": motion, "frames": frames}
 
 
-def with_stamp(raw: bytes, ns: int) -> bytes:
-    """CDR bytes of a message whose first field is a Header, with its stamp replaced (little endian)."""
-    return raw[:4] + struct.pack("<iI", ns // 10**9, ns % 10**9) + raw[12:]
-
-
 class Emulator:
     """Publishes the prepared frames at ``rate`` Hz from a thread; ``sent`` = capture stamps."""
 
@@ -104,21 +100,36 @@ class Emulator:
             time.sleep(max(0.0, start + k / self.rate - time.monotonic()))
             ns = time.time_ns()
             for topic, _, raw in self.frames[k % len(self.frames)]:
-                self.pubs[topic].publish(with_stamp(raw, ns))
+                self.pubs[topic].publish(restamp(raw, ns))
             self.sent.append(ns)
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of process ``pid`` (Linux /proc), all its threads (DDS ones included)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def collect(node, executor, emulator, procs=()) -> dict:
-    """Run the emulator once the graph is matched; gather latencies of the poses that come back."""
-    got = {}
-    node.create_subscription(PoseArray, "/human_pose_3d", lambda m: got.setdefault(stamp_ns(m), time.time_ns()),
-                             QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE))
+    """Run the emulator once the graph is matched; gather latencies of the poses that come back.
+
+    ``cpu_ms_per_set``: CPU time each process spent while the sets flowed, per set sent (the bench
+    process holds the camera emulator, and in process mode the whole graph).
+    """
+    got, stages = {}, {"sync/sets": {}, "heatmaps/sets": {}}
+    qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(PoseArray, "/human_pose_3d", lambda m: got.setdefault(stamp_ns(m), time.time_ns()), qos)
+    for topic, seen in stages.items():
+        node.create_subscription(String, topic, lambda m, seen=seen: seen.setdefault(json.loads(m.data)["stamp_ns"],
+                                                                                      time.time_ns()), qos)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (emulator.ready() and node.count_publishers("/human_pose_3d")):
         executor.spin_once(timeout_sec=0.05)
         if any(p.poll() is not None for p in procs):
             raise RuntimeError("a graph process exited early")
     executor_spin(executor, 1.0)  # let every endpoint match
+    pids = {"bench": os.getpid()} | {p.args[p.args.index("-m") + 1].rpartition(".")[2]: p.pid for p in procs}
+    cpu_start = {name: cpu_seconds(pid) for name, pid in pids.items()}
     emulator.thread.start()
     last = time.monotonic()
     while emulator.thread.is_alive() or time.monotonic() - last < 2.0:
@@ -126,15 +137,19 @@ def collect(node, executor, emulator, procs=()) -> dict:
         executor.spin_once(timeout_sec=0.01)
         if len(got) != count or emulator.thread.is_alive():
             last = time.monotonic()
+    cpu = {name: 1e3 * (cpu_seconds(pid) - cpu_start[name]) / len(emulator.sent) for name, pid in pids.items()}
     warm = emulator.sent[10:]  # the first sets pay for lazy imports and caches
     latency = [(got[s] - s) / 1e6 for s in warm if s in got]
+    stage_ms = {topic: float(np.median([(seen[s] - s) / 1e6 for s in warm if s in seen])) if seen else None
+                for topic, seen in stages.items()}
     arrivals = sorted(got[s] for s in warm if s in got)
     span = (arrivals[-1] - warm[0]) / 1e9 if arrivals else float("nan")  # first capture -> last pose
     return {"sets_sent": len(emulator.sent), "poses_out": len(got), "sets_dropped": len(emulator.sent) - len(got),
             "latency_ms_median": float(np.median(latency)) if latency else None,
             "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
             "latency_ms_max": float(np.max(latency)) if latency else None,
-            "sustained_sets_per_s": len(arrivals) / span if arrivals else None}
+            "sustained_sets_per_s": len(arrivals) / span if arrivals else None, "cpu_ms_per_set": cpu,
+            "stage_latency_ms_median": stage_ms | {"/human_pose_3d": float(np.median(latency)) if latency else None}}
 
 
 def executor_spin(executor, seconds: float) -> None:
@@ -190,7 +205,11 @@ def processes(prepared, rate, count, method) -> dict:
         context.try_shutdown()
         for proc in procs:
             proc.terminate()
-            proc.wait(timeout=10)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:  # never leave a spinning node behind to skew the next run
+                proc.kill()
+                proc.wait()
 
 
 def core_baseline(prepared, method: str, repeats: int = 40) -> float:
@@ -211,16 +230,21 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sets", type=int, default=150)
     parser.add_argument("--rates", default="30,15", help="offered set rates (Hz), comma-separated")
+    parser.add_argument("--modes", default="in_process,processes", help="graph layouts to run, comma-separated")
+    parser.add_argument("--methods", default="rpsm,triangulation", help="3D methods to run, comma-separated")
+    parser.add_argument("--out", type=Path, default=OUT, help="where the JSON goes")
     args = parser.parse_args()
     use_shm_profile()
     prepared = prepare()
     results = {}
     rates = [float(r) for r in args.rates.split(",")]
-    for method in ("rpsm", "triangulation"):
+    layouts = {"in_process": in_process, "processes": processes}
+    for method in args.methods.split(","):
         core = core_baseline(prepared, method)
         results[f"core_{method}_sets_per_s"] = core
         for offered in rates:
-            for mode, run in (("in_process", in_process), ("processes", processes)):
+            for mode in args.modes.split(","):
+                run = layouts[mode]
                 measured = run(prepared, offered, args.sets, method)
                 rate = measured["sustained_sets_per_s"]
                 measured["graph_vs_core"] = rate / core if rate else None
@@ -235,9 +259,9 @@ def main() -> int:
               "cameras": len(CAMS), "image_size": [prepared["rig"][0].width, prepared["rig"][0].height],
               "heatmap_size": [64, 64], "source": "ground_truth", "offered_rates_hz": rates, "sets": args.sets,
               "targets": {"latency_ms_median": 50, "sets_per_s": 25, "sets_dropped": 0}, "results": results}
-    OUT.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"wrote {OUT}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {args.out}")
     return 0
 
 

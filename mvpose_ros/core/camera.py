@@ -388,6 +388,28 @@ class CameraRig:
         v = K[..., 1, 1] * xy[..., 1] + K[..., 1, 2]
         return np.stack([u, v], axis=-1).reshape((len(self),) + lead + (2,))
 
+    def undistort_points(self, uv: np.ndarray) -> np.ndarray:
+        """(V, ..., 2) observed pixels of each camera -> ideal-pinhole pixels (as Camera.undistort_points).
+
+        The same fixed-point iterations as the per-camera method, run for all views at once.
+        """
+        uv = np.asarray(uv, dtype=np.float64)
+        if uv.shape[0] != len(self):
+            raise MvposeError(f"undistort_points: points of {uv.shape[0]} views for a rig of {len(self)} cameras")
+        p, lead = self._stacked, uv.shape[1:-1]
+        K = p["K"].reshape((len(self),) + (1,) * len(lead) + (3, 3))
+        y = (uv[..., 1] - K[..., 1, 2]) / K[..., 1, 1]
+        xy_d = np.stack([(uv[..., 0] - K[..., 0, 2] - K[..., 0, 1] * y) / K[..., 0, 0], y], axis=-1)
+        xy = xy_d.copy()
+        for model, views in p["groups"].items():
+            dist = p["dist"][views].reshape((len(views),) + (1,) * len(lead) + (5,))
+            target, guess = xy_d[views], xy_d[views]
+            for _ in range(_UNDISTORT_ITERATIONS):
+                guess = guess + (target - _distort(guess, model, dist))
+            xy[views] = guess
+        u = K[..., 0, 0] * xy[..., 0] + K[..., 0, 1] * xy[..., 1] + K[..., 0, 2]
+        return np.stack([u, K[..., 1, 1] * xy[..., 1] + K[..., 1, 2]], axis=-1)
+
     @cached_property
     def _stacked(self) -> dict:
         """Camera parameters stacked over views, grouped by distortion model, for ``project``."""

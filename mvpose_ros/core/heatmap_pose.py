@@ -31,18 +31,19 @@ def _triangulate_peaks(maps: np.ndarray, cameras: Sequence[Camera], config: Rpsm
     uv, peak = argmax_subpixel(np.nan_to_num(maps, nan=0.0), config.peak_method)  # (V, J, 2), (V, J)
     weight = np.where(finite, np.clip(peak, 0.0, None), 0.0)
     uv = np.where((weight > 0)[..., None], uv, np.nan)
-    joints = triangulate(uv, CameraRig(tuple(cameras)), weight)
+    joints = triangulate(uv, cameras if isinstance(cameras, CameraRig) else CameraRig(tuple(cameras)), weight)
     used = np.sum(weight > 0, axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         confidence = np.where(used > 0, np.sum(weight, axis=0) / np.maximum(used, 1), 0.0)
     return joints, confidence
 
 
-def estimate_pose(maps: np.ndarray, cameras: Sequence[Camera], method: str, config: RpsmConfig,
+def estimate_pose(maps: np.ndarray, cameras: Sequence[Camera] | CameraRig, method: str, config: RpsmConfig,
                   priors: object, skeleton: Skeleton = H36M17) -> tuple[np.ndarray, np.ndarray]:
     """(V, J, h, w) heatmaps -> (joints (J, 3) metres, confidence (J,) float32) by ``method``.
 
-    ``cameras`` are the heatmap-grid cameras in view order; ``priors`` are LimbPriors or (E,) lengths
+    ``cameras`` are the heatmap-grid cameras in view order (a CameraRig reused across sets keeps its
+    stacked parameters); ``priors`` are LimbPriors or (E,) lengths
     (unused by triangulation); method 'psm' is ``config`` with no refinement pass. Joints no view
     can support are NaN with confidence 0. Raises MvposeError on a bad method or shapes.
     """
@@ -55,7 +56,8 @@ def estimate_pose(maps: np.ndarray, cameras: Sequence[Camera], method: str, conf
         joints, confidence = _triangulate_peaks(maps, cameras, config)
     else:
         config = replace(config, passes=0) if method == "psm" else config
-        result = estimate_psm(maps, list(cameras), priors, config, skeleton)
+        result = estimate_psm(maps, cameras if isinstance(cameras, CameraRig) else list(cameras), priors, config,
+                              skeleton)
         joints, confidence = result.joints, result.scores
     confidence = np.where(np.all(np.isfinite(joints), axis=-1), confidence, 0.0)
     return joints, np.clip(confidence, 0.0, 1.0).astype(np.float32)

@@ -96,7 +96,7 @@ class HeatmapViews:
         """(B, V, N, 2) heatmap pixels -> ideal-pinhole image pixels (undistorted) for DLT."""
         uv = apply_affine(invert_affine(self._pick(self.image_to_heatmap, frames)), uv_heatmap)
         if self.rig is not None:
-            uv = np.stack([cam.undistort_points(uv[:, v]) for v, cam in enumerate(self.rig)], axis=1)
+            uv = np.moveaxis(self.rig.undistort_points(np.moveaxis(uv, 1, 0)), 0, 1)
         return uv
 
     def projection_matrices(self, frames: np.ndarray) -> np.ndarray:

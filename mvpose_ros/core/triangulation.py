@@ -212,8 +212,8 @@ def triangulate_dlt(
 
 
 def _undistort(points_2d: np.ndarray, rig: CameraRig) -> np.ndarray:
-    """(..., V, N, 2) observed pixels -> ideal-pinhole pixels, camera by camera (V is small)."""
-    return np.stack([cam.undistort_points(points_2d[..., v, :, :]) for v, cam in enumerate(rig)], axis=-3)
+    """(..., V, N, 2) observed pixels -> ideal-pinhole pixels of each view."""
+    return np.moveaxis(rig.undistort_points(np.moveaxis(np.asarray(points_2d, dtype=np.float64), -3, 0)), 0, -3)
 
 
 def _project_all(points_3d: np.ndarray, rig: CameraRig) -> np.ndarray:

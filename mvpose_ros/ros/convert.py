@@ -19,6 +19,7 @@ from mvpose_ros.errors import MvposeError
 __all__ = [
     "camera_to_camera_info",
     "camera_info_to_camera",
+    "check_image_layout",
     "image_to_array",
     "array_to_image",
     "stamp_to_seconds",
@@ -91,21 +92,32 @@ def _encoding_layout(encoding: str, topic: str) -> tuple[np.dtype, int]:
     raise MvposeError(f"{topic}: unsupported image encoding '{encoding}'")
 
 
+def check_image_layout(encoding: str, width: int, height: int, step: int, is_bigendian: int, data_size: int,
+                       topic: str = "image") -> tuple[np.dtype, int, int]:
+    """The (dtype in the message's byte order, channels, row bytes) of an Image's fields.
+
+    Shared by ``image_to_array`` and the serialized-image path of the sync node, so both refuse the
+    same messages. Raises MvposeError naming ``topic`` on an unknown encoding or a size that
+    disagrees with the data.
+    """
+    dtype, channels = _encoding_layout(encoding, topic)
+    dtype = dtype.newbyteorder(">" if is_bigendian else "<")
+    row_bytes = width * channels * dtype.itemsize
+    if height == 0 or width == 0:
+        raise MvposeError(f"{topic}: image has zero size ({width}x{height})")
+    if step < row_bytes or data_size < step * height:
+        raise MvposeError(f"{topic}: image data ({data_size} bytes, step {step}) does not hold "
+                          f"{width}x{height} {encoding}")
+    return dtype, channels, row_bytes
+
+
 def image_to_array(msg: Image, topic: str = "image") -> np.ndarray:
     """sensor_msgs/Image -> (H, W, C) array (a view of the message buffer where possible).
 
     Raises MvposeError naming ``topic`` on an unknown encoding or a size that disagrees with the data.
     """
-    dtype, channels = _encoding_layout(msg.encoding, topic)
-    dtype = dtype.newbyteorder(">" if msg.is_bigendian else "<")
-    row_bytes = msg.width * channels * dtype.itemsize
-    if msg.height == 0 or msg.width == 0:
-        raise MvposeError(f"{topic}: image has zero size ({msg.width}x{msg.height})")
-    if msg.step < row_bytes or len(msg.data) < msg.step * msg.height:
-        raise MvposeError(
-            f"{topic}: image data ({len(msg.data)} bytes, step {msg.step}) does not hold "
-            f"{msg.width}x{msg.height} {msg.encoding}"
-        )
+    dtype, channels, row_bytes = check_image_layout(msg.encoding, msg.width, msg.height, msg.step,
+                                                    msg.is_bigendian, len(msg.data), topic)
     buffer = np.frombuffer(msg.data, dtype=np.uint8, count=msg.step * msg.height).reshape(msg.height, msg.step)
     pixels = buffer[:, :row_bytes].view(dtype).reshape(msg.height, msg.width, channels)
     return pixels.astype(dtype.newbyteorder("="), copy=False)

@@ -7,14 +7,12 @@ cameras a set holds, so the 3D stage knows when a set is whole.
 
 from __future__ import annotations
 
-import struct
-
 import numpy as np
 
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.convert import array_to_image, image_to_array
 
-__all__ = ["cdr_stamp_ns", "heatmap_topics", "heatmaps_to_image", "image_to_heatmaps", "SETS_TOPIC"]
+__all__ = ["heatmap_topics", "heatmaps_to_image", "image_to_heatmaps", "SETS_TOPIC"]
 
 SETS_TOPIC = "heatmaps/sets"
 
@@ -23,15 +21,6 @@ def heatmap_topics(camera: str) -> dict[str, str]:
     """Relative topic names of one camera's heatmap outputs: ``maps``, ``info``, ``preview``."""
     return {"maps": f"{camera}/heatmaps", "info": f"{camera}/heatmaps/camera_info",
             "preview": f"{camera}/heatmaps/preview"}
-
-
-def cdr_stamp_ns(raw: bytes) -> int:
-    """Header stamp (ns) of a serialized message whose first field is a std_msgs/Header (CDR, either endianness)."""
-    if len(raw) < 12:
-        raise MvposeError(f"serialized message of {len(raw)} bytes holds no header")
-    order = "<" if raw[1] & 1 else ">"  # encapsulation id: CDR_LE = 0x0001, CDR_BE = 0x0000
-    sec, nanosec = struct.unpack(order + "iI", raw[4:12])
-    return sec * 1_000_000_000 + nanosec
 
 
 def heatmaps_to_image(maps: np.ndarray, frame_id: str, stamp):

@@ -3,16 +3,18 @@
 ``GraphNode`` declares its ParamSpecs (values in ``self.p``), checks the camera namespaces, opens the
 rig source when it has a ``rig_file`` parameter, and counts invalid inputs per camera and dropped
 sets per reason. ``spin_main`` is the body of every node's ``main``: the shared-memory profile, init,
-spin, and exit code 2 with a one-line message on a parameter error.
+spin (EventsExecutor unless ``MVPOSE_EXECUTOR=single``), and exit code 2 with a one-line message on a
+parameter error.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from mvpose_ros.errors import MvposeError
@@ -21,7 +23,7 @@ from mvpose_ros.ros.qos import use_shm_profile
 from mvpose_ros.ros.rig_source import RigSource
 from mvpose_ros.ros.sync import camera_topics
 
-__all__ = ["GraphNode", "spin_main"]
+__all__ = ["EXECUTOR_ENV", "GraphNode", "make_executor", "spin_main", "spin_node"]
 
 
 class GraphNode(Node):
@@ -73,16 +75,53 @@ class GraphNode(Node):
         return status
 
 
+#: Environment variable choosing the executor of a node process: ``events`` (default) or ``single``.
+EXECUTOR_ENV = "MVPOSE_EXECUTOR"
+
+
+def make_executor(context=None):
+    """The executor of a node process, per ``MVPOSE_EXECUTOR``.
+
+    rclpy's EventsExecutor dispatches a callback for about 0.22 ms of CPU against 0.5-0.8 ms for the
+    SingleThreadedExecutor, whose wait set is rebuilt in Python on every spin (bench/results/graph.json).
+    ``single`` falls back to the stock executor should the experimental one misbehave.
+    """
+    choice = os.environ.get(EXECUTOR_ENV, "events")
+    if choice not in ("events", "single"):
+        raise MvposeError(f"environment variable {EXECUTOR_ENV}: '{choice}' is not one of ['events', 'single']")
+    if choice == "single":
+        return SingleThreadedExecutor(context=context)
+    from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor(context=context)
+
+
+def spin_node(node, executor) -> None:
+    """Spin ``node`` until its context shuts down (SIGINT/SIGTERM included).
+
+    ``EventsExecutor.spin()`` busy-waits and never sees the shutdown a signal causes; bounded
+    ``spin_once`` calls do both right, so every executor is driven this way.
+    """
+    executor.add_node(node)
+    try:
+        while node.context.ok():
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.remove_node(node)
+
+
 def spin_main(node_class, args=None, name: str | None = None) -> int:
     """Run one node until Ctrl-C or shutdown; 2 (one line on stderr) on an MvposeError."""
     use_shm_profile()
     try:
         with rclpy.init(args=args):
+            executor = make_executor()
             node = node_class()
             try:
-                rclpy.spin(node)
+                spin_node(node, executor)
             finally:
                 node.destroy_node()
+                executor.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except MvposeError as exc:

@@ -7,6 +7,7 @@ turns messages into what it needs and its results into what the graph publishes.
 from __future__ import annotations
 
 import re
+from functools import lru_cache
 
 import numpy as np
 
@@ -70,10 +71,15 @@ def check_image(msg, topic: str) -> None:
 
 def check_camera_info(msg, topic: str) -> None:
     """Raise MvposeError naming ``topic`` when a CameraInfo has bad size, K or distortion fields."""
-    info = {"width": msg.width, "height": msg.height, "distortion_model": msg.distortion_model,
-            "d": list(msg.d), "k": list(msg.k)}
-    if msg.width == 0 or msg.height == 0:
-        raise MvposeError(f"{topic}: CameraInfo has zero image size ({msg.width}x{msg.height})")
+    _check_info_fields(topic, msg.width, msg.height, msg.distortion_model, tuple(msg.d), tuple(msg.k))
+
+
+@lru_cache(maxsize=256)
+def _check_info_fields(topic: str, width: int, height: int, model: str, d: tuple, k: tuple) -> None:
+    """The check itself, remembered for infos already found good (a failure raises, so is never cached)."""
+    if width == 0 or height == 0:
+        raise MvposeError(f"{topic}: CameraInfo has zero image size ({width}x{height})")
+    info = {"width": width, "height": height, "distortion_model": model, "d": list(d), "k": list(k)}
     Camera.from_camera_info(info, np.eye(3), np.zeros(3), source=topic)
 
 

@@ -2,11 +2,15 @@
 
 Subscribes ``<cam>/sync/image_raw`` + ``<cam>/sync/camera_info`` per camera, ``sync/sets`` (which
 cameras a set holds) and, for ``source: ground_truth``, ``/human_pose_3d/ground_truth`` of the same
-stamp. Runs the heatmap source (``core.heatmap_sources``: ground_truth, optionally with the seeded
-``corruption`` of ``core.heatmap_corruption``, the offline evaluation's draws; network with
-``checkpoint``; blazepose: MediaPipe on each decoded image), optionally epipolar fusion (``epipolar``:
-sum | max | mean), and publishes per view ``<cam>/heatmaps`` (32FC<J>), ``<cam>/heatmaps/camera_info``
-(the image camera resized to the heatmap grid) and ``<cam>/heatmaps/preview`` (rgb8), then
+stamp. The ground-truth source needs no pixels, so it does not subscribe to the images at all: a set
+is the cameras its ``sync/sets`` report lists, each with its camera_info (the sync node then stops
+re-publishing images nobody takes, which halves the image copies of the graph). Runs the heatmap
+source (``core.heatmap_sources``: ground_truth, optionally with the seeded ``corruption`` of
+``core.heatmap_corruption``, the offline evaluation's draws; network with ``checkpoint``;
+blazepose: MediaPipe on each decoded image), optionally epipolar fusion (``epipolar``: sum | max |
+mean), and publishes per view ``<cam>/heatmaps`` (32FC<J>), ``<cam>/heatmaps/camera_info`` (the
+image camera resized to the heatmap grid) and ``<cam>/heatmaps/preview`` (rgb8, rendered only while
+subscribed), then
 ``heatmaps/sets`` (JSON: stamp_ns, cameras) and latched ``heatmaps/status`` (JSON counters).
 World poses (needed to project the ground truth) come from ``rig_file`` or ``/rig/calibration``.
 Without MediaPipe, ``source: blazepose`` fails at start: one line naming the parameter and the install
@@ -34,9 +38,10 @@ from mvpose_ros.core.heatmap_sources import (
     render_ground_truth,
 )
 from mvpose_ros.errors import MvposeError
-from mvpose_ros.ros.convert import array_to_image, camera_info_to_camera, camera_to_camera_info, image_to_array
+from mvpose_ros.ros.camera_cache import CameraCache
+from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info, image_to_array
 from mvpose_ros.ros.graph_params import FUSION_PARAMS
-from mvpose_ros.ros.heatmap_msgs import SETS_TOPIC, cdr_stamp_ns, heatmap_topics, heatmaps_to_image
+from mvpose_ros.ros.heatmap_msgs import SETS_TOPIC, heatmap_topics, heatmaps_to_image
 from mvpose_ros.ros.markers import pose_array_to_numpy
 from mvpose_ros.ros.node_shell import GraphNode, spin_main
 from mvpose_ros.ros.qos import output_qos, status_qos
@@ -53,7 +58,8 @@ class FusionNode(GraphNode):
         super().__init__("fusion_node", FUSION_PARAMS, **kwargs)
         p = self.p
         needs_gt = ("gt",) if p["source"] == "ground_truth" else ()
-        self.sets = StampAssembler(self.cameras, ("image", "info"), needs_gt, p["set_timeout"], p["camera_timeout"],
+        self.parts = ("info",) if needs_gt else ("image", "info")
+        self.sets = StampAssembler(self.cameras, self.parts, needs_gt, p["set_timeout"], p["camera_timeout"],
                                    p["min_cameras"])
         self.fuse = EpipolarFuser(p["epipolar"]) if p["epipolar"] != "none" else None
         self.network = None
@@ -69,12 +75,13 @@ class FusionNode(GraphNode):
         if p["source"] == "blazepose":
             self.detector = self._blazepose(p["min_confidence"])
         self.seconds = {"source": 0.0, "epipolar": 0.0}  # summed over published sets, for the status
+        self.camera_cache = CameraCache(self._grid_camera)
         self.pubs = {}
         for cam in self.cameras:
             names = camera_topics(cam)
-            # the ground-truth source needs no pixels: take images as raw CDR and read only their stamps
-            self.create_subscription(Image, names["sync_image"], partial(self._on_part, cam, "image"), output_qos(10),
-                                     raw=bool(needs_gt))
+            if "image" in self.parts:
+                self.create_subscription(Image, names["sync_image"], partial(self._on_part, cam, "image"),
+                                         output_qos(10))
             self.create_subscription(CameraInfo, names["sync_info"], partial(self._on_part, cam, "info"),
                                      output_qos(10))
             out = heatmap_topics(cam)
@@ -105,8 +112,7 @@ class FusionNode(GraphNode):
                 check_camera_info(msg, self.resolve_topic_name(camera_topics(cam)["sync_info"]))
             except MvposeError as exc:
                 return self.invalid_input(cam, exc)
-        stamp = cdr_stamp_ns(msg) if isinstance(msg, bytes) else stamp_ns(msg)
-        self._run(self.sets.add(stamp, cam, part, msg, time.monotonic()))
+        self._run(self.sets.add(stamp_ns(msg), cam, part, msg, time.monotonic()))
 
     def _on_report(self, msg: String) -> None:
         try:
@@ -118,18 +124,22 @@ class FusionNode(GraphNode):
     def _on_gt(self, msg: PoseArray) -> None:
         self._run(self.sets.add(stamp_ns(msg), None, "gt", pose_array_to_numpy(msg), time.monotonic()))
 
+    def _grid_camera(self, camera):
+        """The camera of the heatmap grid the source draws on, for an image camera."""
+        if self.network is not None:
+            return self.network.grid_camera(camera)
+        return heatmap_camera(camera, self.p["heatmap_width"], self.p["heatmap_height"])
+
     def _grid_cameras(self, entry) -> tuple[list[str], list]:
         cams, grids = [], []
-        for cam in (c for c in self.cameras if c in entry.whole(("image", "info"))):
+        for cam in (c for c in self.cameras if c in entry.whole(self.parts)):
             info = entry.cameras[cam]["info"]
             pose = self.rig.pose_for(info.header.frame_id, cam)
             if pose is None:
                 self.invalid_input(cam, MvposeError(f"{cam}: no rig camera has frame_id '{info.header.frame_id}'"))
                 continue
-            camera = camera_info_to_camera(info, pose, cam)
             cams.append(cam)
-            grids.append(self.network.grid_camera(camera) if self.network is not None else
-                         heatmap_camera(camera, self.p["heatmap_width"], self.p["heatmap_height"]))
+            grids.append(self.camera_cache.camera(cam, info, pose, cam)[1])
         return cams, grids
 
     def _run(self, entries) -> None:
@@ -153,7 +163,7 @@ class FusionNode(GraphNode):
             for cam, grid, view in zip(cams, grids, maps):
                 self.pubs[cam]["maps"].publish(heatmaps_to_image(view, grid.frame_id, stamp))
                 self.pubs[cam]["info"].publish(camera_to_camera_info(grid, stamp))
-                if self.p["publish_preview"]:
+                if self.p["publish_preview"] and self.pubs[cam]["preview"].get_subscription_count():
                     self.pubs[cam]["preview"].publish(array_to_image(preview_rgb(view), "rgb8", grid.frame_id, stamp))
             self.sets_pub.publish(String(data=json.dumps({"stamp_ns": entry.stamp_ns, "cameras": cams})))
             self.outputs += 1

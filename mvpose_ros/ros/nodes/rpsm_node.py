@@ -7,8 +7,10 @@ for ``camera_timeout`` s is not waited for and is listed as 'degraded'. World po
 ``rig_file`` or the latched ``/rig/calibration`` (``RigSource``), matched by CameraInfo frame_id.
 Publishes ``/human_pose_3d`` PoseArray, ``/human_pose_3d/markers`` MarkerArray and
 ``/human_pose_3d/confidence`` (formats: ``mvpose_ros.ros.markers``), all with the capture stamp, and
-``/human_pose_3d/status`` (latched JSON counters). Bad heatmaps (NaN/Inf, wrong shape) are logged
-naming their topic, counted in ``invalid`` and left out of their set.
+``/human_pose_3d/status`` (latched JSON counters); the markers are built only while somebody
+subscribes to them. Cameras are rebuilt from CameraInfo only when it changes (``CameraCache``).
+Bad heatmaps (NaN/Inf, wrong shape) are logged naming their topic, counted in ``invalid`` and left
+out of their set.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from visualization_msgs.msg import MarkerArray
 from mvpose_ros.core.heatmap_pose import estimate_pose
 from mvpose_ros.core.limb_priors import LimbPriors
 from mvpose_ros.errors import MvposeError
-from mvpose_ros.ros.convert import camera_info_to_camera
+from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.graph_params import RPSM_PARAMS, rpsm_config
 from mvpose_ros.ros.heatmap_msgs import SETS_TOPIC, heatmap_topics, image_to_heatmaps
 from mvpose_ros.ros.markers import confidence_message, pose_array, pose_markers
@@ -49,6 +51,7 @@ class RpsmNode(GraphNode):
         self.priors = LimbPriors.load(p["limb_priors"]) if p["limb_priors"] else LimbPriors.default()
         self.sets = StampAssembler(self.cameras, ("maps", "info"), (), p["set_timeout"], p["camera_timeout"],
                                    p["min_views"])
+        self.camera_cache = CameraCache()
         for cam in self.cameras:
             names = heatmap_topics(cam)
             for kind, part in ((Image, "maps"), (CameraInfo, "info")):
@@ -86,7 +89,7 @@ class RpsmNode(GraphNode):
                     if pose is None:
                         raise MvposeError(f"{info_topic}: no rig camera has frame_id '{info.header.frame_id}'")
                     maps.append(image_to_heatmaps(image, topic, 17, (info.width, info.height)))
-                    cameras.append(camera_info_to_camera(info, pose, info_topic))
+                    cameras.append(self.camera_cache.camera(cam, info, pose, info_topic)[0])
                 except MvposeError as exc:
                     self.invalid_input(cam, exc)
         return maps, cameras
@@ -97,10 +100,12 @@ class RpsmNode(GraphNode):
             if len(maps) < self.p["min_views"] or len({m.shape for m in maps}) != 1:
                 self.count_drop("too_few_views" if len(maps) < self.p["min_views"] else "grid_sizes_differ")
                 continue
-            joints, confidence = estimate_pose(np.stack(maps), cameras, self.p["method"], self.config, self.priors)
+            joints, confidence = estimate_pose(np.stack(maps), self.camera_cache.rig(cameras), self.p["method"],
+                                               self.config, self.priors)
             stamp = ns_to_stamp(entry.stamp_ns)
             self.pose_pub.publish(pose_array(joints, stamp, self.p["world_frame"]))
-            self.marker_pub.publish(pose_markers(joints, confidence, stamp, self.p["world_frame"]))
+            if self.marker_pub.get_subscription_count():  # markers are for viewers: built only for one
+                self.marker_pub.publish(pose_markers(joints, confidence, stamp, self.p["world_frame"]))
             self.conf_pub.publish(confidence_message(confidence, entry.stamp_ns))
             self.outputs += 1
 

@@ -8,7 +8,9 @@ age of the oldest image). The original capture stamps, the skew and the cameras 
 ``status_period`` s: sets emitted/dropped, per-camera drops and invalid messages, last skew, and the
 'degraded' cameras silent for more than ``camera_timeout`` s). Bad messages are logged
 naming their topic, counted, and skipped; an Image whose size disagrees with its CameraInfo is left
-out of its set (counted invalid).
+out of its set (counted invalid). Images travel as serialized bytes (``ros.image_cdr``): their header
+fields are read and checked, only the stamp is rewritten, the pixels are never deserialized, and an
+image nobody subscribes to is not re-published (as image_transport publishers do).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.image_cdr import parse_image, restamp
 from mvpose_ros.ros.node_shell import spin_main
 from mvpose_ros.ros.params import declare_parameters, reject_invalid_updates
 from mvpose_ros.ros.qos import input_qos, output_qos, status_qos
@@ -32,7 +35,6 @@ from mvpose_ros.ros.sync import (
     SyncSet,
     camera_topics,
     check_camera_info,
-    check_image,
     ns_to_stamp,
     set_report,
     stamp_ns,
@@ -59,7 +61,7 @@ class SyncNode(Node):
         for cam, names in topics.items():
             for kind, name in ((Image, names["image"]), (CameraInfo, names["info"])):
                 topic = self.resolve_topic_name(name)
-                self.create_subscription(kind, name, partial(self._on_msg, cam, topic), qos_in)
+                self.create_subscription(kind, name, partial(self._on_msg, cam, topic), qos_in, raw=kind is Image)
             self.outputs[cam] = (self.create_publisher(Image, names["sync_image"], qos_out),
                                  self.create_publisher(CameraInfo, names["sync_info"], qos_out))
         self.set_pub = self.create_publisher(String, "sync/sets", qos_out)
@@ -73,15 +75,18 @@ class SyncNode(Node):
             self.sync.set_slop(changed["slop"])
 
     def _on_msg(self, cam: str, topic: str, msg) -> None:
-        is_image = isinstance(msg, Image)
+        """One input: serialized Image bytes or a CameraInfo."""
         try:
-            check_image(msg, topic) if is_image else check_camera_info(msg, topic)
+            if isinstance(msg, bytes):
+                image = parse_image(msg, topic)
+                self.sync.add_image(cam, image.stamp_ns, image, time.monotonic())
+                return
+            check_camera_info(msg, topic)
         except MvposeError as exc:
             self.invalid[cam] += 1  # throttled per camera, so one noisy camera does not hide another
             self.get_logger().get_child(cam).warning(f"skipping message: {exc}", throttle_duration_sec=1.0)
             return
-        add = self.sync.add_image if is_image else self.sync.add_info
-        add(cam, stamp_ns(msg), msg, time.monotonic())
+        self.sync.add_info(cam, stamp_ns(msg), msg, time.monotonic())
 
     def _sized(self, sync_set: SyncSet) -> SyncSet | None:
         """The set without cameras whose Image size disagrees with its CameraInfo (counted invalid); None if empty."""
@@ -107,8 +112,9 @@ class SyncNode(Node):
         for cam, pair in zip(self.cameras, sync_set.items):
             if pair is not None:
                 image, info = pair
-                image.header.stamp = info.header.stamp = stamp
-                self.outputs[cam][0].publish(image)
+                info.header.stamp = stamp
+                if self.outputs[cam][0].get_subscription_count():  # a re-stamped copy only for a taker
+                    self.outputs[cam][0].publish(restamp(image.raw, sync_set.stamp_ns))
                 self.outputs[cam][1].publish(info)
         self.set_pub.publish(String(data=json.dumps(set_report(sync_set, self.cameras))))
 

@@ -1,0 +1,102 @@
+"""sensor_msgs/Image as serialized CDR bytes: read the header fields, re-stamp, never touch the pixels.
+
+The sync node forwards camera images unchanged except for their stamp. Deserializing a 1000x1000
+rgb8 Image in rclpy costs about 1 ms and serializing it again about 3 ms; reading the few header
+fields from the CDR bytes and patching the 8 stamp bytes costs a copy (bench/results/graph.json).
+
+Layout (plain CDR, XCDR1 or XCDR2, either endianness; Image has no 8-byte members, so both
+encodings align alike): 4 bytes encapsulation, then Header (stamp: int32 sec, uint32 nanosec;
+frame_id: string), uint32 height, uint32 width, string encoding, uint8 is_bigendian, uint32 step,
+sequence<uint8> data. A string is a uint32 length counting its NUL, then the bytes; 4-byte fields
+align to 4 from the end of the encapsulation header.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.convert import check_image_layout
+
+__all__ = ["RawImage", "parse_image", "restamp"]
+
+#: Encapsulation ids of plain (not parameter-list) CDR: big/little endian, XCDR1 and XCDR2.
+_PLAIN_CDR = {0x0000: ">", 0x0001: "<", 0x0006: ">", 0x0007: "<"}
+
+
+@dataclass(frozen=True)
+class RawImage:
+    """A serialized Image with its header fields read; ``raw`` is the message exactly as received."""
+
+    raw: bytes
+    stamp_ns: int
+    frame_id: str
+    height: int
+    width: int
+    encoding: str
+    step: int
+
+
+class _Reader:
+    """Sequential CDR reads over ``raw`` with errors naming ``topic``."""
+
+    def __init__(self, raw: bytes, topic: str) -> None:
+        if len(raw) < 4:
+            raise MvposeError(f"{topic}: serialized Image of {len(raw)} bytes has no CDR header")
+        kind = int.from_bytes(raw[:2], "big")
+        if kind not in _PLAIN_CDR:
+            raise MvposeError(f"{topic}: serialized Image has unsupported CDR encapsulation 0x{kind:04x}")
+        self.raw, self.topic, self.order, self.pos = raw, topic, _PLAIN_CDR[kind], 4
+
+    def _take(self, size: int, what: str) -> bytes:
+        if self.pos + size > len(self.raw):
+            raise MvposeError(f"{self.topic}: serialized Image is truncated in field '{what}' "
+                              f"({len(self.raw)} bytes)")
+        chunk = self.raw[self.pos:self.pos + size]
+        self.pos += size
+        return chunk
+
+    def u32(self, what: str, signed: bool = False) -> int:
+        self.pos += (-(self.pos - 4)) % 4
+        return struct.unpack(self.order + ("i" if signed else "I"), self._take(4, what))[0]
+
+    def u8(self, what: str) -> int:
+        return self._take(1, what)[0]
+
+    def string(self, what: str) -> str:
+        size = self.u32(what)
+        text = self._take(size, what)
+        if size == 0 or text[-1] != 0:
+            raise MvposeError(f"{self.topic}: serialized Image field '{what}' is not a NUL-terminated string")
+        try:
+            return text[:-1].decode()
+        except UnicodeDecodeError as exc:
+            raise MvposeError(f"{self.topic}: serialized Image field '{what}' is not UTF-8") from exc
+
+
+def parse_image(raw: bytes, topic: str) -> RawImage:
+    """Header fields of a serialized Image, checked as ``convert.image_to_array`` checks a message.
+
+    Raises MvposeError naming ``topic`` on truncated bytes, an unknown encoding or a size that
+    disagrees with the data.
+    """
+    reader = _Reader(raw, topic)
+    sec, nanosec = reader.u32("header.stamp.sec", signed=True), reader.u32("header.stamp.nanosec")
+    frame_id = reader.string("header.frame_id")
+    height, width = reader.u32("height"), reader.u32("width")
+    encoding = reader.string("encoding")
+    is_bigendian = reader.u8("is_bigendian")
+    step, size = reader.u32("step"), reader.u32("data")
+    available = len(raw) - reader.pos
+    if size > available:
+        raise MvposeError(f"{topic}: serialized Image announces {size} data bytes but holds {available}")
+    check_image_layout(encoding, width, height, step, is_bigendian, size, topic)
+    return RawImage(raw, sec * 1_000_000_000 + nanosec, frame_id, height, width, encoding, step)
+
+
+def restamp(raw: bytes, stamp_ns: int) -> bytes:
+    """A copy of serialized ``raw`` (first field a std_msgs/Header) with its stamp set to ``stamp_ns``."""
+    order = _PLAIN_CDR.get(int.from_bytes(raw[:2], "big"), "<")
+    stamp = struct.pack(order + "iI", stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+    return b"".join((raw[:4], stamp, memoryview(raw)[12:]))  # one copy of the pixels, not two
