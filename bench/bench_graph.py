@@ -1,20 +1,24 @@
 """End-to-end latency and sustained rate of the graph: 4 cameras at 1000x1000, ground-truth heatmaps.
 
-A camera emulator publishes, at ``RATE`` Hz, 4 rgb8 images of the H36M S9 rig (1000x1002, the body
-rendered from the shipped real motion clip) + CameraInfo + the 3D ground truth, stamped with the
-wall clock at publication (the capture stamp). Messages are serialized once per distinct frame and
-only their stamps patched, as a C++ driver would cost next to nothing. The graph is sync_node ->
-fusion_node (ground_truth source, 64x64) -> rpsm_node; latency = receipt of /human_pose_3d minus its
-capture stamp. Modes: ``in_process`` (all nodes in one executor, the emulator in a thread) and
-``processes`` (sync, fusion, rpsm each a process, Fast DDS shared-memory profile). Baseline in the same
-process: the 3D stage alone (``estimate_pose`` on the same heatmaps), so ``graph_vs_core`` says what the
-ROS plumbing costs. Targets (2 cores): median latency <= 50 ms, >= 25 sets/s, no set dropped.
+A camera emulator process (camera drivers are processes of their own) publishes, at ``RATE`` Hz, 4
+rgb8 images of the H36M S9 rig (1000x1002, the body rendered from the shipped real motion clip) +
+CameraInfo + the 3D ground truth, stamped with the wall clock at publication (the capture stamp).
+Messages are serialized once per distinct frame and only their stamps patched. The graph is
+sync_node -> fusion_node (ground_truth source, 64x64) -> rpsm_node; latency = receipt of
+/human_pose_3d in this process minus its capture stamp, also given per stage (``sync/sets``,
+``heatmaps/sets``). Modes: ``in_process`` (all nodes in one executor in this process) and
+``processes`` (sync, fusion, rpsm each a process, Fast DDS shared-memory profile, EventsExecutor).
+``cpu_ms_per_set`` is each process's CPU time (all threads) per set sent (the emulator's while it
+publishes): on 2 cores the graph can
+sustain at most 2000 / (their sum) sets/s. Baseline in the same process: the 3D stage alone
+(``estimate_pose`` on the same heatmaps), so ``graph_vs_core`` says what the ROS plumbing costs.
+Targets (2 cores): median latency <= 50 ms, >= 25 sets/s, no set dropped.
 
-Each method (rpsm, triangulation) runs at every offered rate in both modes; ``BENCH_EXECUTOR=single``
+Each method (rpsm, triangulation) runs at every offered rate in each mode; ``BENCH_EXECUTOR=single``
 uses rclpy's SingleThreadedExecutor in process instead of the EventsExecutor.
 
-Run: ``.venv/bin/python bench/bench_graph.py [--sets 150] [--rates 30,15]`` (about 3 minutes).
-Writes ``bench/results/graph.json``.
+Run: ``.venv/bin/python bench/bench_graph.py [--sets 150] [--rates 30,15] [--modes ...] [--methods ...]``
+(about 3 minutes). Writes ``bench/results/graph.json``.
 """
 
 from __future__ import annotations
@@ -25,7 +29,6 @@ import os
 import platform
 import subprocess
 import sys
-import threading
 import time
 import zlib
 from datetime import UTC, datetime
@@ -82,26 +85,35 @@ def prepare() -> dict:
     return {"rig": rig, "motion": motion, "frames": frames}
 
 
-class Emulator:
-    """Publishes the prepared frames at ``rate`` Hz from a thread; ``sent`` = capture stamps."""
+def emulate(rate: float, count: int) -> int:
+    """The camera rig, as its own process (drivers are): publish ``count`` sets at ``rate`` Hz.
 
-    def __init__(self, node, frames, rate: float, count: int) -> None:
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.pubs = {topic: node.create_publisher(kind, topic, qos) for topic, kind, _ in frames[0]}
-        self.frames, self.rate, self.count, self.sent = frames, rate, count, []
-        self.thread = threading.Thread(target=self.run, daemon=True)
-
-    def ready(self) -> bool:
-        return all(p.get_subscription_count() > 0 for p in self.pubs.values())
-
-    def run(self) -> None:
-        start = time.monotonic()
-        for k in range(self.count):
-            time.sleep(max(0.0, start + k / self.rate - time.monotonic()))
-            ns = time.time_ns()
-            for topic, _, raw in self.frames[k % len(self.frames)]:
-                self.pubs[topic].publish(restamp(raw, ns))
-            self.sent.append(ns)
+    Waits until every topic has a subscriber, then prints the capture stamps as one JSON line.
+    """
+    frames = prepare()["frames"]
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("camera_emulator", context=context)
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {topic: node.create_publisher(kind, topic, qos) for topic, kind, _ in frames[0]}
+    deadline = time.monotonic() + 60
+    while not all(p.get_subscription_count() > 0 for p in pubs.values()):
+        if time.monotonic() > deadline:
+            raise RuntimeError("the graph never subscribed to every camera topic")
+        time.sleep(0.05)
+    time.sleep(1.0)  # let every endpoint match
+    sent, start, cpu = [], time.monotonic(), time.process_time()
+    for k in range(count):
+        time.sleep(max(0.0, start + k / rate - time.monotonic()))
+        ns = time.time_ns()
+        for topic, _, raw in frames[k % len(frames)]:
+            pubs[topic].publish(restamp(raw, ns))
+        sent.append(ns)
+    print(json.dumps({"sent": sent, "cpu_s": time.process_time() - cpu}), flush=True)
+    time.sleep(1.0)  # reliable delivery of the last sets
+    node.destroy_node()
+    context.try_shutdown()
+    return 0
 
 
 def cpu_seconds(pid: int) -> float:
@@ -110,11 +122,11 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def collect(node, executor, emulator, procs=()) -> dict:
-    """Run the emulator once the graph is matched; gather latencies of the poses that come back.
+def collect(node, executor, env: dict, rate: float, count: int, procs=()) -> dict:
+    """Start the camera emulator once the graph is up; gather latencies of the poses that come back.
 
-    ``cpu_ms_per_set``: CPU time each process spent while the sets flowed, per set sent (the bench
-    process holds the camera emulator, and in process mode the whole graph).
+    ``cpu_ms_per_set``: CPU time each process spent while the sets flowed, per set sent (``bench`` is
+    this process: the latency probe, and in process mode the whole graph; ``emulator`` the cameras).
     """
     got, stages = {}, {"sync/sets": {}, "heatmaps/sets": {}}
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
@@ -123,28 +135,36 @@ def collect(node, executor, emulator, procs=()) -> dict:
         node.create_subscription(String, topic, lambda m, seen=seen: seen.setdefault(json.loads(m.data)["stamp_ns"],
                                                                                       time.time_ns()), qos)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and not (emulator.ready() and node.count_publishers("/human_pose_3d")):
+    while time.monotonic() < deadline and not node.count_publishers("/human_pose_3d"):
         executor.spin_once(timeout_sec=0.05)
         if any(p.poll() is not None for p in procs):
             raise RuntimeError("a graph process exited early")
-    executor_spin(executor, 1.0)  # let every endpoint match
-    pids = {"bench": os.getpid()} | {p.args[p.args.index("-m") + 1].rpartition(".")[2]: p.pid for p in procs}
+    emulator = subprocess.Popen([sys.executable, __file__, "--emulate", "--rates", str(rate), "--sets", str(count)],
+                                env=env, cwd=REPO, stdout=subprocess.PIPE, text=True)
+    pids = {"bench": os.getpid()}
+    pids |= {p.args[p.args.index("-m") + 1].rpartition(".")[2]: p.pid for p in procs}
     cpu_start = {name: cpu_seconds(pid) for name, pid in pids.items()}
-    emulator.thread.start()
     last = time.monotonic()
-    while emulator.thread.is_alive() or time.monotonic() - last < 2.0:
-        count = len(got)
+    while emulator.poll() is None or time.monotonic() - last < 2.0:
+        size = len(got)
         executor.spin_once(timeout_sec=0.01)
-        if len(got) != count or emulator.thread.is_alive():
+        if len(got) != size or emulator.poll() is None:
             last = time.monotonic()
-    cpu = {name: 1e3 * (cpu_seconds(pid) - cpu_start[name]) / len(emulator.sent) for name, pid in pids.items()}
-    warm = emulator.sent[10:]  # the first sets pay for lazy imports and caches
+    cpu_end = {name: cpu_seconds(pid) for name, pid in pids.items() if name != "emulator"}
+    lines = emulator.stdout.read().splitlines()
+    if emulator.returncode != 0 or not lines:
+        raise RuntimeError(f"the camera emulator failed (exit code {emulator.returncode})")
+    report = json.loads(lines[-1])
+    sent = report["sent"]
+    cpu = {name: 1e3 * (cpu_end[name] - cpu_start[name]) / count for name in pids}
+    cpu["emulator"] = 1e3 * report["cpu_s"] / count  # while publishing, not its start-up
+    warm = sent[10:]  # the first sets pay for lazy imports and caches
     latency = [(got[s] - s) / 1e6 for s in warm if s in got]
     stage_ms = {topic: float(np.median([(seen[s] - s) / 1e6 for s in warm if s in seen])) if seen else None
                 for topic, seen in stages.items()}
     arrivals = sorted(got[s] for s in warm if s in got)
     span = (arrivals[-1] - warm[0]) / 1e9 if arrivals else float("nan")  # first capture -> last pose
-    return {"sets_sent": len(emulator.sent), "poses_out": len(got), "sets_dropped": len(emulator.sent) - len(got),
+    return {"sets_sent": len(sent), "poses_out": len(got), "sets_dropped": len(sent) - len(got),
             "latency_ms_median": float(np.median(latency)) if latency else None,
             "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
             "latency_ms_max": float(np.max(latency)) if latency else None,
@@ -162,13 +182,20 @@ def free_domain() -> int:
     return 1 + zlib.crc32(f"bench-graph-{os.getpid()}".encode()) % 101
 
 
+def graph_env(domain: int) -> dict:
+    """Environment of the graph's and the emulator's processes: one domain, localhost, the shm profile."""
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()))
+
+
 def in_process(prepared, rate, count, method) -> dict:
     from mvpose_ros.ros.nodes.fusion_node import FusionNode
     from mvpose_ros.ros.nodes.rpsm_node import RpsmNode
     from mvpose_ros.ros.nodes.sync_node import SyncNode
 
+    did = free_domain()
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=free_domain())
+    rclpy.init(context=context, domain_id=did)
     params = PARAMS | {"rpsm_node": PARAMS["rpsm_node"] | {"method": method}}
     nodes = [cls(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params[name].items()])
              for cls, name in ((SyncNode, "sync_node"), (FusionNode, "fusion_node"), (RpsmNode, "rpsm_node"))]
@@ -177,7 +204,7 @@ def in_process(prepared, rate, count, method) -> dict:
     for node in nodes + [bench]:
         executor.add_node(node)
     try:
-        return collect(bench, executor, Emulator(bench, prepared["frames"], rate, count))
+        return collect(bench, executor, graph_env(did), rate, count)
     finally:
         for node in nodes + [bench]:
             node.destroy_node()
@@ -186,8 +213,7 @@ def in_process(prepared, rate, count, method) -> dict:
 
 def processes(prepared, rate, count, method) -> dict:
     did = free_domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()))
+    env = graph_env(did)
     procs = []
     for name, values in (PARAMS | {"rpsm_node": PARAMS["rpsm_node"] | {"method": method}}).items():
         args = [a for k, v in values.items() for a in ("-p", f"{k}:={json.dumps(v)}")]
@@ -196,10 +222,10 @@ def processes(prepared, rate, count, method) -> dict:
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=did)
     bench = rclpy.create_node("bench", context=context)
-    executor = SingleThreadedExecutor(context=context)
+    executor = EXECUTOR(context=context)
     executor.add_node(bench)
     try:
-        return collect(bench, executor, Emulator(bench, prepared["frames"], rate, count), procs)
+        return collect(bench, executor, env, rate, count, procs)
     finally:
         bench.destroy_node()
         context.try_shutdown()
@@ -233,8 +259,11 @@ def main() -> int:
     parser.add_argument("--modes", default="in_process,processes", help="graph layouts to run, comma-separated")
     parser.add_argument("--methods", default="rpsm,triangulation", help="3D methods to run, comma-separated")
     parser.add_argument("--out", type=Path, default=OUT, help="where the JSON goes")
+    parser.add_argument("--emulate", action="store_true", help="be the camera emulator (internal)")
     args = parser.parse_args()
     use_shm_profile()
+    if args.emulate:
+        return emulate(float(args.rates), args.sets)
     prepared = prepare()
     results = {}
     rates = [float(r) for r in args.rates.split(",")]
