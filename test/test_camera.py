@@ -202,3 +202,16 @@ def test_rig_projection_equals_per_camera_projection_for_mixed_models():
     np.testing.assert_allclose(rig.project(points), expected, atol=1e-9)
     assert np.isnan(rig.project(points)[0, 1, 2]).all() and np.isnan(rig.project(points)[1, 2, 5]).all()
     np.testing.assert_allclose(rig.project(points[0, 0]), expected[:, 0, 0], atol=1e-9)
+
+
+def test_rig_undistortion_equals_per_camera_undistortion_for_mixed_models():
+    rng = np.random.default_rng(12)
+    cams = [dataclasses.replace(random_camera(rng, model), name=f"cam_{i}")
+            for i, model in enumerate(["plumb_bob", "h36m", "none", "h36m"])]
+    rig = CameraRig(tuple(cams))
+    uv = rng.uniform(0, 600, (4, 3, 11, 2))
+    uv[2, 1, 4] = np.nan
+    expected = np.stack([c.undistort_points(uv[v]) for v, c in enumerate(cams)])
+    np.testing.assert_array_equal(rig.undistort_points(uv), expected)  # the same iterations, bit for bit
+    with pytest.raises(MvposeError, match="points of 3 views for a rig of 4 cameras"):
+        rig.undistort_points(uv[:3])

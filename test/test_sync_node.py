@@ -102,6 +102,17 @@ def open_free_domain(name):
     pytest.skip("every ROS domain 1..101 is in use on this host")
 
 
+def shm_segments():
+    """(size, mtime) of the Fast DDS shared-memory files now; other processes may remove them meanwhile."""
+    found = []
+    for path in glob.glob("/dev/shm/fastdds_*"):
+        try:
+            found.append((os.path.getsize(path), os.path.getmtime(path)))
+        except FileNotFoundError:
+            continue
+    return found
+
+
 def stop(proc):
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
@@ -152,8 +163,7 @@ def run_graph(name, plan, params, tmp_path):
         deadline = publish_end = time.monotonic() + 25
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
-            big = [f for f in glob.glob("/dev/shm/fastdds_*") if os.path.getsize(f) >= 64 * 2**20]
-            got["shm_64mib"] |= any(os.path.getmtime(f) >= started - 1 for f in big)
+            got["shm_64mib"] |= any(size >= 64 * 2**20 and mtime >= started - 1 for size, mtime in shm_segments())
             settled = got["status"] and got["status"][-1]["sets_emitted"] == len(got["sets"])
             if publisher.poll() is None:
                 publish_end = time.monotonic()

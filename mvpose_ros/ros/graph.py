@@ -17,12 +17,12 @@ from pathlib import Path
 import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseArray
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.bag_play import BagMessages
 from mvpose_ros.ros.graph_params import EVAL_PARAMS, FUSION_PARAMS, REPLAY_PARAMS, RPSM_PARAMS
+from mvpose_ros.ros.node_shell import make_executor
 from mvpose_ros.ros.params import load_params_file, validate_all
 from mvpose_ros.ros.qos import output_qos, status_qos
 from mvpose_ros.ros.sync import SYNC_PARAMS, stamp_ns
@@ -118,7 +118,7 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
                                                   "max_in_flight": max_in_flight, "start_delay": 0.3,
                                                   "frame_topic": f"/{cameras[0]}/image_raw",
                                                   "wait_subscribers": ",".join(waits)})
-        executor = SingleThreadedExecutor(context=context)
+        executor = make_executor(context)
         for node in nodes:
             executor.add_node(node)
         last_pose = time.monotonic()

@@ -9,6 +9,7 @@ parameter error.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
@@ -93,7 +94,9 @@ def make_executor(context=None):
         return SingleThreadedExecutor(context=context)
     from rclpy.experimental import EventsExecutor
 
-    return EventsExecutor(context=context)
+    # It turns on faulthandler for sys.stderr, which needs a file descriptor (pytest's capture has none).
+    with contextlib.redirect_stderr(sys.__stderr__ or sys.stderr):
+        return EventsExecutor(context=context)
 
 
 def spin_node(node, executor) -> None:
