@@ -17,8 +17,8 @@ Targets (2 cores): median latency <= 50 ms, >= 25 sets/s, no set dropped.
 Each method (rpsm, triangulation) runs at every offered rate in each mode; ``BENCH_EXECUTOR=single``
 uses rclpy's SingleThreadedExecutor in process instead of the EventsExecutor.
 
-Run: ``.venv/bin/python bench/bench_graph.py [--sets 150] [--rates 30,15] [--modes ...] [--methods ...]``
-(about 3 minutes). Writes ``bench/results/graph.json``.
+Run: ``.venv/bin/python bench/bench_graph.py [--sets 150] [--rates 30,15] [--modes ...] [--methods ...]
+[--repeat N]`` (about 3 minutes per repeat). Writes ``bench/results/graph.json``.
 """
 
 from __future__ import annotations
@@ -64,6 +64,7 @@ OUT = REPO / "bench" / "results" / "graph.json"
 CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
 DISTINCT = 8
 EXECUTOR = EventsExecutor if os.environ.get("BENCH_EXECUTOR", "events") == "events" else SingleThreadedExecutor
+RPSM_OVERRIDES: dict = {}  # --rpsm-param key=value: rpsm_node parameters other than graph.yaml's
 PARAMS = {"sync_node": {"cameras": CAMS, "input_qos": "reliable", "slop": 0.005},
           "fusion_node": {"cameras": CAMS, "rig_file": "h36m_S9"},
           "rpsm_node": {"cameras": CAMS, "rig_file": "h36m_S9"}}
@@ -196,7 +197,7 @@ def in_process(prepared, rate, count, method) -> dict:
     did = free_domain()
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=did)
-    params = PARAMS | {"rpsm_node": PARAMS["rpsm_node"] | {"method": method}}
+    params = PARAMS | {"rpsm_node": PARAMS["rpsm_node"] | {"method": method} | RPSM_OVERRIDES}
     nodes = [cls(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in params[name].items()])
              for cls, name in ((SyncNode, "sync_node"), (FusionNode, "fusion_node"), (RpsmNode, "rpsm_node"))]
     bench = rclpy.create_node("bench", context=context)
@@ -215,7 +216,7 @@ def processes(prepared, rate, count, method) -> dict:
     did = free_domain()
     env = graph_env(did)
     procs = []
-    for name, values in (PARAMS | {"rpsm_node": PARAMS["rpsm_node"] | {"method": method}}).items():
+    for name, values in (PARAMS | {"rpsm_node": PARAMS["rpsm_node"] | {"method": method} | RPSM_OVERRIDES}).items():
         args = [a for k, v in values.items() for a in ("-p", f"{k}:={json.dumps(v)}")]
         procs.append(subprocess.Popen([sys.executable, "-m", f"mvpose_ros.ros.nodes.{name}", "--ros-args", *args],
                                       env=env, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
@@ -243,13 +244,22 @@ def core_baseline(prepared, method: str, repeats: int = 40) -> float:
     grids = [heatmap_camera(c, 64, 64) for c in prepared["rig"]]
     config = rpsm_config({"bins": 16, "cube_size": 2.0, "epsilon": 0.15, "passes": 10, "refine_grid": 3,
                           "outside_policy": "zero", "unary_floor": 1e-6, "peak_method": "gaussian",
-                          "interpolation": "bilinear", "refine_interpolation": "bicubic"})
+                          "interpolation": "bilinear", "refine_interpolation": "bicubic"} | RPSM_OVERRIDES)
     priors = LimbPriors.default()
     joints = prepared["motion"].joints
     start = time.perf_counter()
     for k in range(repeats):
         estimate_pose(render_ground_truth(joints[(k % DISTINCT) * 25], grids, 2.0), grids, method, config, priors)
     return repeats / (time.perf_counter() - start)
+
+
+def summarize(runs: list[dict]) -> dict:
+    """Repeated runs of one configuration: each run whole, plus how many met the targets."""
+    medians = [r["latency_ms_median"] for r in runs if r["latency_ms_median"] is not None]
+    return {"runs": runs, "met_targets": f"{sum(r['meets_targets'] for r in runs)} of {len(runs)}",
+            "latency_ms_median_per_run": medians, "latency_ms_median_of_runs": float(np.median(medians)) if medians
+            else None, "sets_dropped_per_run": [r["sets_dropped"] for r in runs],
+            "sustained_sets_per_s_per_run": [r["sustained_sets_per_s"] for r in runs]}
 
 
 def main() -> int:
@@ -259,8 +269,12 @@ def main() -> int:
     parser.add_argument("--modes", default="in_process,processes", help="graph layouts to run, comma-separated")
     parser.add_argument("--methods", default="rpsm,triangulation", help="3D methods to run, comma-separated")
     parser.add_argument("--out", type=Path, default=OUT, help="where the JSON goes")
+    parser.add_argument("--repeat", type=int, default=1, help="runs of every configuration (the machine is noisy)")
+    parser.add_argument("--rpsm-param", action="append", default=[], metavar="KEY=VALUE",
+                        help="an rpsm_node parameter for every run (JSON value), e.g. passes=6")
     parser.add_argument("--emulate", action="store_true", help="be the camera emulator (internal)")
     args = parser.parse_args()
+    RPSM_OVERRIDES.update({k: json.loads(v) for k, _, v in (item.partition("=") for item in args.rpsm_param)})
     use_shm_profile()
     if args.emulate:
         return emulate(float(args.rates), args.sets)
@@ -273,21 +287,25 @@ def main() -> int:
         results[f"core_{method}_sets_per_s"] = core
         for offered in rates:
             for mode in args.modes.split(","):
-                run = layouts[mode]
-                measured = run(prepared, offered, args.sets, method)
-                rate = measured["sustained_sets_per_s"]
-                measured["graph_vs_core"] = rate / core if rate else None
-                measured["meets_targets"] = bool(measured["latency_ms_median"] is not None
-                                                 and measured["latency_ms_median"] <= 50 and rate and rate >= 25
-                                                 and measured["sets_dropped"] == 0)
-                results[f"{mode}_{method}_{offered:g}hz"] = measured
-                print(mode, method, offered, json.dumps(measured), flush=True)
+                runs = []
+                for _ in range(args.repeat):
+                    measured = layouts[mode](prepared, offered, args.sets, method)
+                    rate = measured["sustained_sets_per_s"]
+                    measured["graph_vs_core"] = rate / core if rate else None
+                    measured["meets_targets"] = bool(measured["latency_ms_median"] is not None
+                                                     and measured["latency_ms_median"] <= 50 and rate and rate >= 25
+                                                     and measured["sets_dropped"] == 0)
+                    runs.append(measured)
+                    print(mode, method, offered, json.dumps(measured), flush=True)
+                results[f"{mode}_{method}_{offered:g}hz"] = runs[0] if len(runs) == 1 else summarize(runs)
     report = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "machine": platform.node(),
               "cpu_count": os.cpu_count(), "load_average_at_end": os.getloadavg(),
               "python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
               "cameras": len(CAMS), "image_size": [prepared["rig"][0].width, prepared["rig"][0].height],
               "heatmap_size": [64, 64], "source": "ground_truth", "offered_rates_hz": rates, "sets": args.sets,
-              "targets": {"latency_ms_median": 50, "sets_per_s": 25, "sets_dropped": 0}, "results": results}
+              "repeat": args.repeat, "rpsm_overrides": RPSM_OVERRIDES,
+              "targets": {"latency_ms_median": 50, "sets_per_s": 25, "sets_dropped": 0},
+              "results": results}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
     print(f"wrote {args.out}")

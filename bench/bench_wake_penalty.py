@@ -1,0 +1,70 @@
+"""What one RPSM estimate costs when it follows an idle gap, as in the graph, against back to back.
+
+In the graph rpsm_node sleeps between sets; on this VM a thread that wakes from idle runs the same
+numpy/torch code 20-40 % slower than one that never stopped (cold caches, the vCPU descheduled by
+the host). The core benchmarks run estimates back to back, so this says how far their per-set
+figures are from what a node at a given rate sees. Same scene as bench_graph's core baseline (H36M
+S9 rig, 64x64 ground-truth heatmaps of the shipped motion clip, graph.yaml's RPSM parameters).
+
+Run: ``.venv/bin/python bench/bench_wake_penalty.py`` (about 30 s). Writes
+``bench/results/wake_penalty.json``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import write_result  # noqa: E402
+
+from mvpose_ros.core.calibration import load_shipped_rig  # noqa: E402
+from mvpose_ros.core.camera import CameraRig  # noqa: E402
+from mvpose_ros.core.heatmap_pose import estimate_pose  # noqa: E402
+from mvpose_ros.core.heatmap_sources import heatmap_camera, render_ground_truth  # noqa: E402
+from mvpose_ros.core.limb_priors import LimbPriors  # noqa: E402
+from mvpose_ros.io.synthetic import load_motion  # noqa: E402
+from mvpose_ros.ros.graph_params import rpsm_config  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "results" / "wake_penalty.json"
+GAPS_MS = (0, 5, 15, 33)
+CALLS = 80
+
+
+def main() -> int:
+    rig = CameraRig(tuple(heatmap_camera(c, 64, 64) for c in load_shipped_rig("h36m_S9")))
+    motion = load_motion()
+    config = rpsm_config({"bins": 16, "cube_size": 2.0, "epsilon": 0.15, "passes": 10, "refine_grid": 3,
+                          "outside_policy": "zero", "unary_floor": 1e-6, "peak_method": "gaussian",
+                          "interpolation": "bilinear", "refine_interpolation": "bicubic"})
+    priors = LimbPriors.default()
+    maps = [render_ground_truth(motion.joints[k * 25], rig, 2.0) for k in range(8)]
+    for m in maps:
+        estimate_pose(m, rig, "rpsm", config, priors)
+    results = {}
+    for _ in range(2):  # twice, interleaved, so a slow phase of the host shows as disagreement
+        for gap in GAPS_MS:
+            times = []
+            for k in range(CALLS):
+                if gap:
+                    time.sleep(gap / 1e3)
+                start = time.perf_counter()
+                estimate_pose(maps[k % len(maps)], rig, "rpsm", config, priors)
+                times.append(time.perf_counter() - start)
+            results.setdefault(f"gap_{gap}ms", []).append(float(np.median(times) * 1e3))
+    back_to_back = float(np.mean(results["gap_0ms"]))
+    summary = {name: {"median_ms_per_round": v, "ratio_to_back_to_back": float(np.mean(v)) / back_to_back}
+               for name, v in results.items()}
+    write_result(OUT, {"benchmark": "wake_penalty", "calls_per_round": CALLS,
+                                       "method": "rpsm 16^3 + 10 passes (graph.yaml)", "results": summary})
+    for name, row in summary.items():
+        print(name, row)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
