@@ -21,6 +21,7 @@ it is left out of the mean under both policies.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import torch
@@ -90,7 +91,13 @@ class HeatmapViews:
             with np.errstate(divide="ignore", invalid="ignore"):
                 uv = h[..., :2] / h[..., 2:]
             uv = np.where(h[..., 2:] > 0, uv, np.nan)
+        if self._identity:  # heatmap-grid cameras (the graph's case): the affine is the identity
+            return uv
         return apply_affine(self._pick(self.image_to_heatmap, frames), uv)
+
+    @cached_property
+    def _identity(self) -> bool:
+        return bool(np.array_equal(self.image_to_heatmap, np.broadcast_to(np.eye(2, 3), self.image_to_heatmap.shape)))
 
     def ideal_image_points(self, uv_heatmap: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """(B, V, N, 2) heatmap pixels -> ideal-pinhole image pixels (undistorted) for DLT."""

@@ -153,6 +153,7 @@ def grid_offsets(bins: int, cube_size: float) -> np.ndarray:
     return np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
+@lru_cache(maxsize=256)
 def refine_candidates(grid: int, edge: float) -> np.ndarray:
     """(grid^3, 3) candidate offsets of one refinement pass over a cube of edge ``edge`` (metres).
 
@@ -166,7 +167,9 @@ def refine_candidates(grid: int, edge: float) -> np.ndarray:
         r = np.array([-0.5, 0.0, 0.5]) * edge
     else:
         raise MvposeError(f"RPSM parameter 'refine_grid' must be 2 or 3, got {grid!r}")
-    return np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+    offsets = np.stack(np.meshgrid(r, r, r, indexing="ij"), axis=-1).reshape(-1, 3)
+    offsets.setflags(write=False)  # cached: every pass of every frame shares it
+    return offsets
 
 
 @lru_cache(maxsize=32)
