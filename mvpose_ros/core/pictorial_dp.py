@@ -201,12 +201,16 @@ def refine_pass(
     best = np.zeros((B, J, C), dtype=np.int64)
     sq = np.sum(candidates * candidates, axis=-1)  # (B, J, C)
     levels = _tree_levels(skeleton)
+    # Which candidate pairs fit each limb, for all edges at once (the levels below only look them up).
+    edges = np.array(skeleton.edges, dtype=np.int64).reshape(-1, 2)
+    pa_all, ch_all = edges[:, 0], edges[:, 1]
+    d2 = sq[:, pa_all, :, None] + sq[:, ch_all, None, :] - 2.0 * (
+        candidates[:, pa_all] @ np.swapaxes(candidates[:, ch_all], -1, -2))  # (B, E, Cp, Cc)
+    lo = np.maximum(lengths - epsilon, 0.0)[:, None, None]
+    hi = (lengths + epsilon)[:, None, None]
+    fits = (d2 >= lo * lo) & (d2 <= hi * hi)
     for ch, pa, e in levels:
-        p, c = candidates[:, pa], candidates[:, ch]  # (B, E, C, 3)
-        d2 = sq[:, pa, :, None] + sq[:, ch, None, :] - 2.0 * (p @ np.swapaxes(c, -1, -2))  # (B, E, Cp, Cc)
-        lo = np.maximum(lengths[e] - epsilon, 0.0)[:, None, None]
-        hi = (lengths[e] + epsilon)[:, None, None]
-        table = np.where((d2 >= lo * lo) & (d2 <= hi * hi), totals[:, ch, None, :], -np.inf)
+        table = np.where(fits[:, e], totals[:, ch, None, :], -np.inf)
         best[:, ch] = np.argmax(table, axis=-1)  # (B, E, Cp)
         np.add.at(totals, (slice(None), pa), np.max(table, axis=-1))
     choice = np.zeros((B, J), dtype=np.int64)
