@@ -1,8 +1,8 @@
 """Cameras of the graph's nodes, rebuilt from CameraInfo only when a camera's info or rig pose changes.
 
 Every set carries a CameraInfo per view, nearly always the same one. Building and checking a
-``Camera`` from it costs about 0.1 ms, and a new ``CameraRig`` re-stacks its parameters on first use;
-over 4 views and 30 sets/s that is several ms of a node's CPU per second spent on identical inputs.
+``Camera`` from it runs a dozen numpy checks, and a new ``CameraRig`` re-stacks its parameters on
+first use: work repeated for identical inputs on every set of every camera.
 One entry per camera namespace, so the memory stays bounded when the info changes every frame.
 """
 

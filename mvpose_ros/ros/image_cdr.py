@@ -1,8 +1,8 @@
 """sensor_msgs/Image as serialized CDR bytes: read the header fields, re-stamp, never touch the pixels.
 
-The sync node forwards camera images unchanged except for their stamp. Deserializing a 1000x1000
-rgb8 Image in rclpy costs about 1 ms and serializing it again about 3 ms; reading the few header
-fields from the CDR bytes and patching the 8 stamp bytes costs a copy (bench/results/graph.json).
+The sync node forwards camera images unchanged except for their stamp. Deserializing a 1000x1002
+rgb8 Image in rclpy and serializing it again costs 6 times what reading the few header fields from
+the CDR bytes and patching the 8 stamp bytes does: one copy (bench/results/image_cdr.json).
 
 Layout (plain CDR, XCDR1 or XCDR2, either endianness; Image has no 8-byte members, so both
 encodings align alike): 4 bytes encapsulation, then Header (stamp: int32 sec, uint32 nanosec;

@@ -83,8 +83,8 @@ EXECUTOR_ENV = "MVPOSE_EXECUTOR"
 def make_executor(context=None):
     """The executor of a node process, per ``MVPOSE_EXECUTOR``.
 
-    rclpy's EventsExecutor dispatches a callback for about 0.22 ms of CPU against 0.5-0.8 ms for the
-    SingleThreadedExecutor, whose wait set is rebuilt in Python on every spin (bench/results/graph.json).
+    rclpy's EventsExecutor dispatches a callback for about 0.22 ms of CPU against 0.55-0.75 ms for the
+    SingleThreadedExecutor, whose wait set is rebuilt in Python on every spin (bench/results/executor.json).
     ``single`` falls back to the stock executor should the experimental one misbehave.
     """
     choice = os.environ.get(EXECUTOR_ENV, "events")
