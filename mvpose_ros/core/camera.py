@@ -137,10 +137,7 @@ class Camera:
         xy_d = np.asarray(xy_distorted, dtype=np.float64)
         if self.dist_model == "none" or not np.any(self.dist):
             return xy_d.copy()
-        xy = xy_d.copy()
-        for _ in range(_UNDISTORT_ITERATIONS):
-            xy = xy + (xy_d - self.distort(xy))
-        return xy
+        return _undistort(xy_d, self.dist_model, self.dist)
 
     def project(self, points: np.ndarray, return_depth: bool = False):
         """Project (..., 3) world points (metres) to (..., 2) pixels through the full model.
@@ -165,19 +162,11 @@ class Camera:
 
     def normalized_to_pixels(self, xy: np.ndarray) -> np.ndarray:
         """(..., 2) normalized (distorted) coordinates -> pixels via K."""
-        xy = np.asarray(xy, dtype=np.float64)
-        K = self.K
-        u = K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2]
-        v = K[1, 1] * xy[..., 1] + K[1, 2]
-        return np.stack([u, v], axis=-1)
+        return _normalized_to_pixels(self.K, np.asarray(xy, dtype=np.float64))
 
     def pixels_to_normalized(self, uv: np.ndarray) -> np.ndarray:
         """(..., 2) pixels -> normalized (still distorted) coordinates via K^-1."""
-        uv = np.asarray(uv, dtype=np.float64)
-        K = self.K
-        y = (uv[..., 1] - K[1, 2]) / K[1, 1]
-        x = (uv[..., 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-        return np.stack([x, y], axis=-1)
+        return _pixels_to_normalized(self.K, np.asarray(uv, dtype=np.float64))
 
     def undistort_points(self, uv: np.ndarray) -> np.ndarray:
         """(..., 2) observed pixels -> pixels an ideal pinhole with the same K would see."""
@@ -306,6 +295,28 @@ class Camera:
         return cls(R=R, t=-R @ np.asarray(translation, dtype=np.float64), **kwargs)
 
 
+def _normalized_to_pixels(K: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """(..., 2) normalized coordinates -> pixels; ``K`` (3, 3) or broadcastable (..., 3, 3)."""
+    u = K[..., 0, 0] * xy[..., 0] + K[..., 0, 1] * xy[..., 1] + K[..., 0, 2]
+    v = K[..., 1, 1] * xy[..., 1] + K[..., 1, 2]
+    return np.stack([u, v], axis=-1)
+
+
+def _pixels_to_normalized(K: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """(..., 2) pixels -> normalized coordinates via K^-1; ``K`` (3, 3) or broadcastable (..., 3, 3)."""
+    y = (uv[..., 1] - K[..., 1, 2]) / K[..., 1, 1]
+    x = (uv[..., 0] - K[..., 0, 2] - K[..., 0, 1] * y) / K[..., 0, 0]
+    return np.stack([x, y], axis=-1)
+
+
+def _undistort(xy_d: np.ndarray, model: str, coeffs: np.ndarray) -> np.ndarray:
+    """Invert ``_distort`` by fixed-point iteration (as OpenCV does); the one loop cameras and rigs share."""
+    xy = xy_d.copy()
+    for _ in range(_UNDISTORT_ITERATIONS):
+        xy = xy + (xy_d - _distort(xy, model, coeffs))
+    return xy
+
+
 def _distort(xy: np.ndarray, model: str, coeffs: np.ndarray) -> np.ndarray:
     """Distort (..., 2) normalized points; ``coeffs`` (5,) or broadcastable (..., 5) in ``model``'s order."""
     x, y = xy[..., 0], xy[..., 1]
@@ -383,10 +394,7 @@ class CameraRig:
                 xy = _distort(xy, model, p["dist"][:, None, :])
             else:
                 xy[views] = _distort(xy[views], model, p["dist"][views][:, None, :])
-        K = p["K"][:, None]
-        u = K[..., 0, 0] * xy[..., 0] + K[..., 0, 1] * xy[..., 1] + K[..., 0, 2]
-        v = K[..., 1, 1] * xy[..., 1] + K[..., 1, 2]
-        return np.stack([u, v], axis=-1).reshape((len(self),) + lead + (2,))
+        return _normalized_to_pixels(p["K"][:, None], xy).reshape((len(self),) + lead + (2,))
 
     def undistort_points(self, uv: np.ndarray) -> np.ndarray:
         """(V, ..., 2) observed pixels of each camera -> ideal-pinhole pixels (as Camera.undistort_points).
@@ -398,17 +406,10 @@ class CameraRig:
             raise MvposeError(f"undistort_points: points of {uv.shape[0]} views for a rig of {len(self)} cameras")
         p, lead = self._stacked, uv.shape[1:-1]
         K = p["K"].reshape((len(self),) + (1,) * len(lead) + (3, 3))
-        y = (uv[..., 1] - K[..., 1, 2]) / K[..., 1, 1]
-        xy_d = np.stack([(uv[..., 0] - K[..., 0, 2] - K[..., 0, 1] * y) / K[..., 0, 0], y], axis=-1)
-        xy = xy_d.copy()
+        xy = _pixels_to_normalized(K, uv)
         for model, views in p["groups"].items():
-            dist = p["dist"][views].reshape((len(views),) + (1,) * len(lead) + (5,))
-            target, guess = xy_d[views], xy_d[views]
-            for _ in range(_UNDISTORT_ITERATIONS):
-                guess = guess + (target - _distort(guess, model, dist))
-            xy[views] = guess
-        u = K[..., 0, 0] * xy[..., 0] + K[..., 0, 1] * xy[..., 1] + K[..., 0, 2]
-        return np.stack([u, K[..., 1, 1] * xy[..., 1] + K[..., 1, 2]], axis=-1)
+            xy[views] = _undistort(xy[views], model, p["dist"][views].reshape((len(views),) + (1,) * len(lead) + (5,)))
+        return _normalized_to_pixels(K, xy)
 
     @cached_property
     def _stacked(self) -> dict:
