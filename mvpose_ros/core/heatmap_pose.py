@@ -26,12 +26,12 @@ __all__ = ["POSE_METHODS", "estimate_pose"]
 POSE_METHODS = ("triangulation", "psm", "rpsm")
 
 
-def _triangulate_peaks(maps: np.ndarray, cameras: Sequence[Camera], config: RpsmConfig) -> tuple[np.ndarray, ...]:
+def _triangulate_peaks(maps: np.ndarray, rig: CameraRig, config: RpsmConfig) -> tuple[np.ndarray, ...]:
     finite = np.all(np.isfinite(maps), axis=(-2, -1))  # (V, J): a NaN map = view missing for that joint
     uv, peak = argmax_subpixel(np.nan_to_num(maps, nan=0.0), config.peak_method)  # (V, J, 2), (V, J)
     weight = np.where(finite, np.clip(peak, 0.0, None), 0.0)
     uv = np.where((weight > 0)[..., None], uv, np.nan)
-    joints = triangulate(uv, cameras if isinstance(cameras, CameraRig) else CameraRig(tuple(cameras)), weight)
+    joints = triangulate(uv, rig, weight)
     used = np.sum(weight > 0, axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         confidence = np.where(used > 0, np.sum(weight, axis=0) / np.maximum(used, 1), 0.0)
@@ -52,12 +52,12 @@ def estimate_pose(maps: np.ndarray, cameras: Sequence[Camera] | CameraRig, metho
         raise MvposeError(f"parameter 'method' must be one of {list(POSE_METHODS)}, got '{method}'")
     if maps.ndim != 4 or maps.shape[0] != len(cameras) or maps.shape[1] != skeleton.num_joints:
         raise MvposeError(f"heatmaps must be (V={len(cameras)}, J={skeleton.num_joints}, h, w), got {maps.shape}")
+    rig = cameras if isinstance(cameras, CameraRig) else CameraRig(tuple(cameras))
     if method == "triangulation":
-        joints, confidence = _triangulate_peaks(maps, cameras, config)
+        joints, confidence = _triangulate_peaks(maps, rig, config)
     else:
         config = replace(config, passes=0) if method == "psm" else config
-        result = estimate_psm(maps, cameras if isinstance(cameras, CameraRig) else list(cameras), priors, config,
-                              skeleton)
+        result = estimate_psm(maps, rig, priors, config, skeleton)
         joints, confidence = result.joints, result.scores
     confidence = np.where(np.all(np.isfinite(joints), axis=-1), confidence, 0.0)
     return joints, np.clip(confidence, 0.0, 1.0).astype(np.float32)
