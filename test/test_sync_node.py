@@ -256,10 +256,13 @@ def test_shm_profile_is_found_and_only_set_when_the_user_did_not():
 
 
 def test_message_checks_name_the_topic():
+    from rclpy.serialization import serialize_message
+
     from mvpose_ros.core.camera import Camera
     from mvpose_ros.errors import MvposeError
     from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info
-    from mvpose_ros.ros.sync import camera_topics, check_camera_info, check_image
+    from mvpose_ros.ros.image_cdr import parse_image
+    from mvpose_ros.ros.sync import camera_topics, check_camera_info
 
     camera = Camera(K=[[60, 0, 32], [0, 60, 24], [0, 0, 1]], R=np.eye(3), t=np.zeros(3), width=64, height=48)
     check_camera_info(camera_to_camera_info(camera), "/cam_0/camera_info")
@@ -271,11 +274,11 @@ def test_message_checks_name_the_topic():
     info.width = 0
     with pytest.raises(MvposeError, match="/cam_0/camera_info: CameraInfo has zero image size"):
         check_camera_info(info, "/cam_0/camera_info")
-    image = array_to_image(np.zeros((4, 4, 3), np.uint8), "rgb8")
-    check_image(image, "/cam_0/image_raw")
+    image = array_to_image(np.zeros((4, 4, 3), np.uint8), "rgb8")  # sync_node reads images as serialized bytes
+    parse_image(serialize_message(image), "/cam_0/image_raw")
     image.height = 40
     with pytest.raises(MvposeError, match="/cam_0/image_raw: image data"):
-        check_image(image, "/cam_0/image_raw")
+        parse_image(serialize_message(image), "/cam_0/image_raw")
     assert camera_topics("rig/cam_1")["sync_image"] == "rig/cam_1/sync/image_raw"
     with pytest.raises(MvposeError, match="parameter 'cameras': 'cam 1'"):
         camera_topics("cam 1")

@@ -18,7 +18,7 @@ from mvpose_ros.ros.params import ParamSpec
 from mvpose_ros.ros.qos import QOS_CHOICES
 
 __all__ = ["CameraSynchronizer", "SyncSet", "SYNC_PARAMS", "stamp_ns", "ns_to_stamp", "camera_topics",
-           "check_image", "check_camera_info", "set_report"]
+           "check_camera_info", "set_report"]
 
 #: Parameters of sync_node (see config/graph.yaml).
 SYNC_PARAMS = (
@@ -60,13 +60,6 @@ def camera_topics(camera: str) -> dict[str, str]:
         raise MvposeError(f"parameter 'cameras': '{camera}' is not a valid ROS namespace")
     return {"image": f"{camera}/image_raw", "info": f"{camera}/camera_info",
             "sync_image": f"{camera}/sync/image_raw", "sync_info": f"{camera}/sync/camera_info"}
-
-
-def check_image(msg, topic: str) -> None:
-    """Raise MvposeError naming ``topic`` when an Image's encoding or size is inconsistent with its data."""
-    from mvpose_ros.ros.convert import image_to_array
-
-    image_to_array(msg, topic)
 
 
 def check_camera_info(msg, topic: str) -> None:
