@@ -53,7 +53,7 @@ from mvpose_ros.core.limb_priors import LimbPriors
 from mvpose_ros.io.render import render_view
 from mvpose_ros.io.synthetic import load_motion
 from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info
-from mvpose_ros.ros.graph_params import rpsm_config
+from mvpose_ros.ros.graph_params import RPSM_PARAMS, rpsm_config
 from mvpose_ros.ros.image_cdr import restamp
 from mvpose_ros.ros.markers import pose_array
 from mvpose_ros.ros.qos import shm_profile_path, use_shm_profile
@@ -70,9 +70,8 @@ PARAMS = {"sync_node": {"cameras": CAMS, "input_qos": "reliable", "slop": 0.005}
           "rpsm_node": {"cameras": CAMS, "rig_file": "h36m_S9"}}
 
 
-def prepare() -> dict:
+def camera_frames(rig, motion) -> list:
     """Serialized messages of DISTINCT frames: per frame 4 images, 4 infos, 1 ground truth."""
-    rig, motion = load_shipped_rig("h36m_S9"), load_motion()
     frames = []
     for k in range(DISTINCT):
         joints = motion.joints[k * 25]
@@ -83,7 +82,7 @@ def prepare() -> dict:
                  for c, cam in zip(CAMS, rig)]
         msgs.append(("/human_pose_3d/ground_truth", PoseArray, serialize_message(pose_array(joints, ns_to_stamp(0)))))
         frames.append(msgs)
-    return {"rig": rig, "motion": motion, "frames": frames}
+    return frames
 
 
 def emulate(rate: float, count: int) -> int:
@@ -91,7 +90,7 @@ def emulate(rate: float, count: int) -> int:
 
     Waits until every topic has a subscriber, then prints the capture stamps as one JSON line.
     """
-    frames = prepare()["frames"]
+    frames = camera_frames(load_shipped_rig("h36m_S9"), load_motion())
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("camera_emulator", context=context)
@@ -173,12 +172,6 @@ def collect(node, executor, env: dict, rate: float, count: int, procs=()) -> dic
             "stage_latency_ms_median": stage_ms | {"/human_pose_3d": float(np.median(latency)) if latency else None}}
 
 
-def executor_spin(executor, seconds: float) -> None:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.01)
-
-
 def free_domain() -> int:
     return 1 + zlib.crc32(f"bench-graph-{os.getpid()}".encode()) % 101
 
@@ -189,7 +182,7 @@ def graph_env(domain: int) -> dict:
                 FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()))
 
 
-def in_process(prepared, rate, count, method) -> dict:
+def in_process(rate, count, method) -> dict:
     from mvpose_ros.ros.nodes.fusion_node import FusionNode
     from mvpose_ros.ros.nodes.rpsm_node import RpsmNode
     from mvpose_ros.ros.nodes.sync_node import SyncNode
@@ -212,7 +205,7 @@ def in_process(prepared, rate, count, method) -> dict:
         context.try_shutdown()
 
 
-def processes(prepared, rate, count, method) -> dict:
+def processes(rate, count, method) -> dict:
     did = free_domain()
     env = graph_env(did)
     procs = []
@@ -239,14 +232,12 @@ def processes(prepared, rate, count, method) -> dict:
                 proc.wait()
 
 
-def core_baseline(prepared, method: str, repeats: int = 40) -> float:
-    """Sets/s of the 3D stage alone (heatmap rendering + estimate_pose) on the same frames."""
-    grids = [heatmap_camera(c, 64, 64) for c in prepared["rig"]]
-    config = rpsm_config({"bins": 16, "cube_size": 2.0, "epsilon": 0.15, "passes": 10, "refine_grid": 3,
-                          "outside_policy": "zero", "unary_floor": 1e-6, "peak_method": "gaussian",
-                          "interpolation": "bilinear", "refine_interpolation": "bicubic"} | RPSM_OVERRIDES)
+def core_baseline(rig, motion, method: str, repeats: int = 40) -> float:
+    """Sets/s of the 3D stage alone (heatmap rendering + estimate_pose) on the same frames, same parameters."""
+    grids = [heatmap_camera(c, 64, 64) for c in rig]
+    config = rpsm_config({spec.name: spec.default for spec in RPSM_PARAMS} | RPSM_OVERRIDES)
     priors = LimbPriors.default()
-    joints = prepared["motion"].joints
+    joints = motion.joints
     start = time.perf_counter()
     for k in range(repeats):
         estimate_pose(render_ground_truth(joints[(k % DISTINCT) * 25], grids, 2.0), grids, method, config, priors)
@@ -278,18 +269,18 @@ def main() -> int:
     use_shm_profile()
     if args.emulate:
         return emulate(float(args.rates), args.sets)
-    prepared = prepare()
+    rig, motion = load_shipped_rig("h36m_S9"), load_motion()
     results = {}
     rates = [float(r) for r in args.rates.split(",")]
     layouts = {"in_process": in_process, "processes": processes}
     for method in args.methods.split(","):
-        core = core_baseline(prepared, method)
+        core = core_baseline(rig, motion, method)
         results[f"core_{method}_sets_per_s"] = core
         for offered in rates:
             for mode in args.modes.split(","):
                 runs = []
                 for _ in range(args.repeat):
-                    measured = layouts[mode](prepared, offered, args.sets, method)
+                    measured = layouts[mode](offered, args.sets, method)
                     rate = measured["sustained_sets_per_s"]
                     measured["graph_vs_core"] = rate / core if rate else None
                     measured["meets_targets"] = bool(measured["latency_ms_median"] is not None
@@ -301,7 +292,7 @@ def main() -> int:
     report = {"date": datetime.now(UTC).isoformat(timespec="seconds"), "machine": platform.node(),
               "cpu_count": os.cpu_count(), "load_average_at_end": os.getloadavg(),
               "python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
-              "cameras": len(CAMS), "image_size": [prepared["rig"][0].width, prepared["rig"][0].height],
+              "cameras": len(CAMS), "image_size": [rig[0].width, rig[0].height],
               "heatmap_size": [64, 64], "source": "ground_truth", "offered_rates_hz": rates, "sets": args.sets,
               "repeat": args.repeat, "rpsm_overrides": RPSM_OVERRIDES,
               "targets": {"latency_ms_median": 50, "sets_per_s": 25, "sets_dropped": 0},

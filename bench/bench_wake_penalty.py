@@ -4,7 +4,7 @@ In the graph rpsm_node sleeps between sets; on this VM a thread that wakes from 
 numpy/torch code 20-40 % slower than one that never stopped (cold caches, the vCPU descheduled by
 the host). The core benchmarks run estimates back to back, so this says how far their per-set
 figures are from what a node at a given rate sees. Same scene as bench_graph's core baseline (H36M
-S9 rig, 64x64 ground-truth heatmaps of the shipped motion clip, graph.yaml's RPSM parameters).
+S9 rig, 64x64 ground-truth heatmaps of the shipped motion clip, rpsm_node's default parameters).
 
 Run: ``.venv/bin/python bench/bench_wake_penalty.py`` (about 30 s). Writes
 ``bench/results/wake_penalty.json``.
@@ -28,7 +28,7 @@ from mvpose_ros.core.heatmap_pose import estimate_pose  # noqa: E402
 from mvpose_ros.core.heatmap_sources import heatmap_camera, render_ground_truth  # noqa: E402
 from mvpose_ros.core.limb_priors import LimbPriors  # noqa: E402
 from mvpose_ros.io.synthetic import load_motion  # noqa: E402
-from mvpose_ros.ros.graph_params import rpsm_config  # noqa: E402
+from mvpose_ros.ros.graph_params import RPSM_PARAMS, rpsm_config  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "wake_penalty.json"
 GAPS_MS = (0, 5, 15, 33)
@@ -38,9 +38,7 @@ CALLS = 80
 def main() -> int:
     rig = CameraRig(tuple(heatmap_camera(c, 64, 64) for c in load_shipped_rig("h36m_S9")))
     motion = load_motion()
-    config = rpsm_config({"bins": 16, "cube_size": 2.0, "epsilon": 0.15, "passes": 10, "refine_grid": 3,
-                          "outside_policy": "zero", "unary_floor": 1e-6, "peak_method": "gaussian",
-                          "interpolation": "bilinear", "refine_interpolation": "bicubic"})
+    config = rpsm_config({spec.name: spec.default for spec in RPSM_PARAMS})  # what rpsm_node runs by default
     priors = LimbPriors.default()
     maps = [render_ground_truth(motion.joints[k * 25], rig, 2.0) for k in range(8)]
     for m in maps:
@@ -60,7 +58,7 @@ def main() -> int:
     summary = {name: {"median_ms_per_round": v, "ratio_to_back_to_back": float(np.mean(v)) / back_to_back}
                for name, v in results.items()}
     write_result(OUT, {"benchmark": "wake_penalty", "calls_per_round": CALLS,
-                                       "method": "rpsm 16^3 + 10 passes (graph.yaml)", "results": summary})
+                                       "method": "rpsm 16^3 + 10 passes (rpsm_node defaults)", "results": summary})
     for name, row in summary.items():
         print(name, row)
     return 0
