@@ -297,9 +297,21 @@ class Camera:
 
 def _normalized_to_pixels(K: np.ndarray, xy: np.ndarray) -> np.ndarray:
     """(..., 2) normalized coordinates -> pixels; ``K`` (3, 3) or broadcastable (..., 3, 3)."""
-    u = K[..., 0, 0] * xy[..., 0] + K[..., 0, 1] * xy[..., 1] + K[..., 0, 2]
-    v = K[..., 1, 1] * xy[..., 1] + K[..., 1, 2]
-    return np.stack([u, v], axis=-1)
+    return np.stack(_pixels_xy(_k_terms(K), xy[..., 0], xy[..., 1]), axis=-1)
+
+
+def _k_terms(K: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(fx, skew, cx, fy, cy) of ``K`` (..., 3, 3), each (...)."""
+    return K[..., 0, 0], K[..., 0, 1], K[..., 0, 2], K[..., 1, 1], K[..., 1, 2]
+
+
+def _pixels_xy(k: tuple[np.ndarray, ...], x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normalized (x, y) planes -> pixel (u, v) planes through ``_k_terms``.
+
+    The camera maths works on separate planes: numpy is slow along a trailing axis of 2.
+    """
+    fx, skew, cx, fy, cy = k
+    return fx * x + skew * y + cx, fy * y + cy
 
 
 def _pixels_to_normalized(K: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -311,16 +323,27 @@ def _pixels_to_normalized(K: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
 def _undistort(xy_d: np.ndarray, model: str, coeffs: np.ndarray) -> np.ndarray:
     """Invert ``_distort`` by fixed-point iteration (as OpenCV does); the one loop cameras and rigs share."""
-    xy = xy_d.copy()
+    c = _coefficients(coeffs)
+    xd, yd = xy_d[..., 0], xy_d[..., 1]
+    x, y = xd, yd
     for _ in range(_UNDISTORT_ITERATIONS):
-        xy = xy + (xy_d - _distort(xy, model, coeffs))
-    return xy
+        dx, dy = _distort_xy(x, y, model, c)
+        x, y = x + (xd - dx), y + (yd - dy)
+    return np.stack([x, y], axis=-1)
+
+
+def _coefficients(coeffs: np.ndarray) -> list[np.ndarray]:
+    """The 5 distortion coefficients of (5,) or (..., 5) ``coeffs``, each (...)."""
+    return [np.asarray(coeffs)[..., i] for i in range(5)]
 
 
 def _distort(xy: np.ndarray, model: str, coeffs: np.ndarray) -> np.ndarray:
     """Distort (..., 2) normalized points; ``coeffs`` (5,) or broadcastable (..., 5) in ``model``'s order."""
-    x, y = xy[..., 0], xy[..., 1]
-    c = [np.asarray(coeffs)[..., i] for i in range(5)]
+    return np.stack(_distort_xy(xy[..., 0], xy[..., 1], model, _coefficients(coeffs)), axis=-1)
+
+
+def _distort_xy(x: np.ndarray, y: np.ndarray, model: str, c: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """``_distort`` on separate x and y planes, with ``_coefficients``."""
     r2 = x * x + y * y
     if model == "plumb_bob":
         k1, k2, p1, p2, k3 = c
@@ -332,7 +355,7 @@ def _distort(xy: np.ndarray, model: str, coeffs: np.ndarray) -> np.ndarray:
         scale = 1 + r2 * (k1 + r2 * (k2 + r2 * k3)) + p1 * y + p2 * x
         xd = x * scale + p2 * r2
         yd = y * scale + p1 * r2
-    return np.stack([xd, yd], axis=-1)
+    return xd, yd
 
 
 @dataclass(frozen=True)
@@ -377,24 +400,32 @@ class CameraRig:
     def project(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) world points -> (V, ..., 2) pixels in every camera (full model, as Camera.project).
 
-        All cameras are projected at once: one einsum for the poses, one distortion call per model.
+        All cameras are projected at once: one matmul for the poses, one distortion call per model.
         """
         points = np.asarray(points, dtype=np.float64)
-        lead = points.shape[:-1]
+        u, v = self.project_planes(points.reshape(-1, 3))
+        return np.stack([u, v], axis=-1).reshape((len(self),) + points.shape[:-1] + (2,))
+
+    def project_planes(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) world points -> pixel planes (u, v), each (V, N), NaN where ``project`` gives NaN.
+
+        ``project`` without its final stack, for callers that map the pixels further (heatmap grids).
+        """
         p = self._stacked
-        cam = np.matmul(p["R"], points.reshape(-1, 3).T) + p["t"][:, :, None]  # (V, 3, N)
+        cam = np.matmul(p["R"], np.asarray(points, dtype=np.float64).T) + p["t"][:, :, None]  # (V, 3, N)
         z = cam[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             x, y = cam[:, 0] / z, cam[:, 1] / z
-            radius_ok = x * x + y * y <= (p["valid_radius"] ** 2)[:, None]
-        valid = (z > 0) & (radius_ok | p["undistorted"][:, None])
-        xy = np.where(valid[..., None], np.stack([x, y], axis=-1), np.nan)  # (V, N, 2)
-        for model, views in p["groups"].items():
+            radius_ok = x * x + y * y <= p["valid_radius2"]
+        valid = (z > 0) & (radius_ok | p["undistorted"])
+        if not valid.all():
+            x, y = np.where(valid, x, np.nan), np.where(valid, y, np.nan)
+        for model, (views, coeffs) in p["groups"].items():
             if len(views) == len(self):  # one model for every view: no gather/scatter copies
-                xy = _distort(xy, model, p["dist"][:, None, :])
+                x, y = _distort_xy(x, y, model, coeffs)
             else:
-                xy[views] = _distort(xy[views], model, p["dist"][views][:, None, :])
-        return _normalized_to_pixels(p["K"][:, None], xy).reshape((len(self),) + lead + (2,))
+                x[views], y[views] = _distort_xy(x[views], y[views], model, coeffs)
+        return _pixels_xy(p["k"], x, y)
 
     def undistort_points(self, uv: np.ndarray) -> np.ndarray:
         """(V, ..., 2) observed pixels of each camera -> ideal-pinhole pixels (as Camera.undistort_points).
@@ -407,7 +438,7 @@ class CameraRig:
         p, lead = self._stacked, uv.shape[1:-1]
         K = p["K"].reshape((len(self),) + (1,) * len(lead) + (3, 3))
         xy = _pixels_to_normalized(K, uv)
-        for model, views in p["groups"].items():
+        for model, (views, _) in p["groups"].items():
             xy[views] = _undistort(xy[views], model, p["dist"][views].reshape((len(views),) + (1,) * len(lead) + (5,)))
         return _normalized_to_pixels(K, xy)
 
@@ -418,14 +449,17 @@ class CameraRig:
         for i, c in enumerate(self.cameras):
             if c.dist_model != "none" and np.any(c.dist):
                 groups.setdefault(c.dist_model, []).append(i)
+        dist = np.stack([c.dist if c.dist.size == 5 else np.zeros(5) for c in self.cameras])
+        K = np.stack([c.K for c in self.cameras])
         return {
             "R": np.stack([c.R for c in self.cameras]),
             "t": np.stack([c.t for c in self.cameras]),
-            "K": np.stack([c.K for c in self.cameras]),
-            "dist": np.stack([c.dist if c.dist.size == 5 else np.zeros(5) for c in self.cameras]),
-            "valid_radius": np.array([c._valid_radius for c in self.cameras]),
-            "undistorted": np.array([c.dist_model == "none" for c in self.cameras]),
-            "groups": {m: np.array(v) for m, v in groups.items()},
+            "K": K,
+            "k": tuple(term[:, None] for term in _k_terms(K)),  # (V, 1) columns for (V, N) planes
+            "dist": dist,
+            "valid_radius2": np.array([c._valid_radius for c in self.cameras])[:, None] ** 2,
+            "undistorted": np.array([c.dist_model == "none" for c in self.cameras])[:, None],
+            "groups": {m: (np.array(v), _coefficients(dist[v][:, None, :])) for m, v in groups.items()},
         }
 
     def subset(self, keys: Iterable[int | str]) -> CameraRig:

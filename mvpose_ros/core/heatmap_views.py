@@ -27,10 +27,10 @@ import numpy as np
 import torch
 
 from mvpose_ros.core.camera import Camera, CameraRig
-from mvpose_ros.core.heatmaps import apply_affine, invert_affine, sample_torch
+from mvpose_ros.core.heatmaps import apply_affine, invert_affine, sample_flat
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["HeatmapViews", "OUTSIDE_POLICIES", "mean_heatmap", "usable_views"]
+__all__ = ["HeatmapViews", "OUTSIDE_POLICIES", "UnarySampler", "mean_heatmap", "usable_views"]
 
 OUTSIDE_POLICIES = ("zero", "visible")
 _MIN_VISIBLE_VIEWS = 2
@@ -84,16 +84,25 @@ class HeatmapViews:
     def project(self, points: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """(B, M, 3) world points of frames ``frames`` (B,) -> (B, V, M, 2) heatmap pixels (NaN behind)."""
         if self.rig is not None:
-            uv = np.moveaxis(self.rig.project(points), 0, 1)
-        else:
-            P = self._pick(self.projections, frames)  # (B, V, 3, 4)
-            h = np.einsum("bvij,bmj->bvmi", P[..., :3], points) + P[:, :, None, :, 3]
-            with np.errstate(divide="ignore", invalid="ignore"):
-                uv = h[..., :2] / h[..., 2:]
-            uv = np.where(h[..., 2:] > 0, uv, np.nan)
+            return self._project_rig(points, frames)
+        P = self._pick(self.projections, frames)  # (B, V, 3, 4)
+        h = np.einsum("bvij,bmj->bvmi", P[..., :3], points) + P[:, :, None, :, 3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = h[..., :2] / h[..., 2:]
+        uv = np.where(h[..., 2:] > 0, uv, np.nan)
         if self._identity:  # heatmap-grid cameras (the graph's case): the affine is the identity
             return uv
         return apply_affine(self._pick(self.image_to_heatmap, frames), uv)
+
+    def _project_rig(self, points: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        """``project`` through the rig, mapping pixel planes (numpy is slow along a trailing axis of 2)."""
+        B, M = points.shape[:2]
+        u, v = (np.swapaxes(plane.reshape(-1, B, M), 0, 1) for plane in self.rig.project_planes(points.reshape(-1, 3)))
+        if not self._identity:
+            A = self._pick(self.image_to_heatmap, frames)[..., None]  # (B, V, 2, 3, 1)
+            u, v = (A[:, :, 0, 0] * u + A[:, :, 0, 1] * v + A[:, :, 0, 2],
+                    A[:, :, 1, 0] * u + A[:, :, 1, 1] * v + A[:, :, 1, 2])
+        return np.stack([u, v], axis=-1)
 
     @cached_property
     def _identity(self) -> bool:
@@ -133,6 +142,58 @@ def usable_views(heatmaps: np.ndarray) -> np.ndarray:
     return np.all(np.isfinite(heatmaps), axis=(-2, -1)).astype(np.float32)
 
 
+class UnarySampler:
+    """The PSM unary of one batch of frames: the maps laid out for sampling and the view weights, once.
+
+    ``estimate_psm`` samples the same maps 12 times per frame (t = 0, each refinement pass, the final
+    score); building the tensors and checking the weights once is most of the cost at these sizes.
+    heatmaps : (B, V, J, H, W) float32 with NaN maps already zeroed; usable : (B, V, J) 1/0
+    (``usable_views``); policy : one of ``OUTSIDE_POLICIES``.
+    """
+
+    def __init__(self, heatmaps: np.ndarray | torch.Tensor, usable: np.ndarray, policy: str = "zero") -> None:
+        if policy not in OUTSIDE_POLICIES:
+            raise MvposeError(f"parameter 'outside_policy' must be one of {OUTSIDE_POLICIES}, got {policy!r}")
+        maps = heatmaps if isinstance(heatmaps, torch.Tensor) else torch.from_numpy(np.ascontiguousarray(heatmaps))
+        self.shape = tuple(maps.shape)  # (B, V, J, H, W)
+        B, V, J, H, W = self.shape
+        self._by_view = maps.reshape(B * V, J, H, W)  # points shared by a view's joints: joints are channels
+        self._by_map = maps.reshape(B * V * J, 1, H, W)  # points per joint
+        self.policy = policy
+        self.weight = torch.from_numpy(np.ascontiguousarray(usable, dtype=np.float32))  # (B, V, J)
+        self.all_usable = bool(torch.all(self.weight == 1.0))
+
+    def mean(self, uv: np.ndarray, mode: str = "bilinear") -> np.ndarray:
+        """Mean over views of each joint's heatmap at ``uv`` (see ``mean_heatmap``). Returns (B, J, M) float32.
+
+        uv : (B, V, 1, M, 2) points shared by all joints, or (B, V, J, M, 2) per joint, heatmap pixels,
+        NaN for a point behind the camera.
+        """
+        B, V, J, H, W = self.shape
+        M = uv.shape[-2]
+        points = uv.astype(np.float32)
+        if not np.isfinite(uv).all():  # behind a camera: off every grid
+            points[~(np.isfinite(uv[..., 0]) & np.isfinite(uv[..., 1]))] = _FAR_OUTSIDE
+        if uv.shape[2] == 1:
+            flat = sample_flat(self._by_view, points.reshape(B * V, 1, M, 2), mode)
+        else:
+            flat = sample_flat(self._by_map, points.reshape(B * V * J, 1, M, 2), mode)
+        values = flat.reshape(B, V, J, M)
+        if self.policy == "zero":
+            if self.all_usable:  # every view usable: a plain mean
+                return values.mean(dim=1).numpy()
+            total = (values * self.weight[..., None]).sum(dim=1)
+            count = self.weight.sum(dim=1)[..., None]
+        else:
+            u, v = points[..., 0], points[..., 1]
+            inside = torch.from_numpy(((u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)).astype(np.float32))
+            seen = inside * self.weight[..., None]  # (B, V, J, M)
+            total = (values * seen).sum(dim=1)
+            count = seen.sum(dim=1)
+            total = torch.where(count >= _MIN_VISIBLE_VIEWS, total, torch.zeros_like(total))
+        return (total / count.clamp(min=1.0)).numpy()
+
+
 def mean_heatmap(
     heatmaps: np.ndarray | torch.Tensor,
     usable: np.ndarray,
@@ -145,26 +206,7 @@ def mean_heatmap(
     heatmaps : (B, V, J, H, W) float32 with NaN maps already zeroed; usable : (B, V, J) 1/0
     (``usable_views``). uv : (B, V, 1, M, 2) points shared by all joints, or (B, V, J, M, 2) per joint,
     heatmap pixels, NaN for a point behind the camera. policy : one of ``OUTSIDE_POLICIES``;
-    mode : one of ``heatmaps.INTERPOLATIONS``. Returns (B, J, M) float32.
+    mode : one of ``heatmaps.INTERPOLATIONS``. Returns (B, J, M) float32. For repeated sampling of the
+    same maps, build one ``UnarySampler``.
     """
-    if policy not in OUTSIDE_POLICIES:
-        raise MvposeError(f"parameter 'outside_policy' must be one of {OUTSIDE_POLICIES}, got {policy!r}")
-    maps = heatmaps if isinstance(heatmaps, torch.Tensor) else torch.from_numpy(np.ascontiguousarray(heatmaps))
-    H, W = maps.shape[-2:]
-    finite = np.all(np.isfinite(uv), axis=-1)
-    points = np.where(finite[..., None], uv, _FAR_OUTSIDE).astype(np.float32)  # behind: off every grid
-    values = sample_torch(maps, torch.from_numpy(points), mode)  # (B, V, J, M)
-    weight = torch.from_numpy(np.ascontiguousarray(usable, dtype=np.float32))
-    if policy == "zero":
-        if bool(torch.all(weight == 1.0)):  # every view usable: a plain mean
-            return values.mean(dim=1).numpy()
-        total = (values * weight[..., None]).sum(dim=1)
-        count = weight.sum(dim=1)[..., None]
-    else:
-        u, v = points[..., 0], points[..., 1]
-        inside = torch.from_numpy(((u >= -0.5) & (u <= W - 0.5) & (v >= -0.5) & (v <= H - 0.5)).astype(np.float32))
-        seen = inside * weight[..., None]  # (B, V, J, M)
-        total = (values * seen).sum(dim=1)
-        count = seen.sum(dim=1)
-        total = torch.where(count >= _MIN_VISIBLE_VIEWS, total, torch.zeros_like(total))
-    return (total / count.clamp(min=1.0)).numpy()
+    return UnarySampler(heatmaps, usable, policy).mean(uv, mode)

@@ -19,6 +19,7 @@ __all__ = [
     "render_gaussians",
     "sample_bilinear",
     "sample_torch",
+    "sample_flat",
     "argmax_subpixel",
     "SUBPIXEL_METHODS",
     "INTERPOLATIONS",
@@ -183,19 +184,32 @@ def sample_torch(maps: torch.Tensor, uv: torch.Tensor, mode: str = "bilinear") -
     maps : (..., H, W) float tensor, H, W >= 2; uv : (..., N, 2) finite grid pixels, same dtype; the
     leading dims broadcast. mode : one of ``INTERPOLATIONS``. Returns (..., N).
     """
-    H, W = maps.shape[-2:]
-    # Farther than two pixels outside is 0 anyway; clamping keeps the float grid well-behaved.
-    uv = torch.stack([uv[..., 0].clamp(-3.0, W + 2.0), uv[..., 1].clamp(-3.0, H + 2.0)], dim=-1)
     flat_maps, flat_uv, lead = _flatten_for_sampling(maps, uv)
+    return sample_flat(flat_maps, flat_uv.numpy(), mode)[:, :, 0, :].reshape(lead + (uv.shape[-2],))
+
+
+def sample_flat(maps: torch.Tensor, points: np.ndarray, mode: str = "bilinear") -> torch.Tensor:
+    """(nb, nc, H, W) maps at (nb, 1, N, 2) finite grid pixels -> (nb, nc, 1, N), zero outside the grid.
+
+    The core of ``sample_torch``, for callers that lay out their maps once (``heatmap_views``): the
+    points stay in numpy, whose per-call cost on these small arrays is a fraction of torch's.
+    """
+    H, W = maps.shape[-2:]
+    dtype = points.dtype
+    # Farther than two pixels outside is 0 anyway; clamping keeps the float grid well-behaved.
+    # Per coordinate through strided views: numpy ops along a trailing axis of 2 are slow.
+    clamped = np.empty_like(points)
+    for axis, size in ((0, W), (1, H)):
+        np.clip(points[..., axis], dtype.type(-3.0), dtype.type(size + 2.0), out=clamped[..., axis])
     with torch.no_grad():
         if mode == "catmull_rom":
-            out = _sample_catmull_rom(flat_maps, flat_uv)
-        else:
-            scale = torch.tensor([2.0 / (W - 1), 2.0 / (H - 1)], dtype=flat_uv.dtype)
-            out = torch.nn.functional.grid_sample(
-                flat_maps, flat_uv * scale - 1.0, mode=mode, padding_mode="zeros", align_corners=True
-            )
-    return out[:, :, 0, :].reshape(lead + (uv.shape[-2],))
+            return _sample_catmull_rom(maps, torch.from_numpy(clamped))
+        for axis, size in ((0, W), (1, H)):  # pixels -> grid_sample's [-1, 1]
+            view = clamped[..., axis]
+            np.multiply(view, dtype.type(2.0 / (size - 1)), out=view)
+            np.subtract(view, dtype.type(1.0), out=view)
+        return torch.nn.functional.grid_sample(maps, torch.from_numpy(clamped), mode=mode, padding_mode="zeros",
+                                               align_corners=True)
 
 
 def sample_bilinear(heatmaps: np.ndarray, uv: np.ndarray, outside: float = 0.0, mode: str = "bilinear") -> np.ndarray:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mvpose_ros.core.camera import Camera, CameraRig
-from mvpose_ros.core.heatmap_views import OUTSIDE_POLICIES, HeatmapViews, mean_heatmap, usable_views
+from mvpose_ros.core.heatmap_views import OUTSIDE_POLICIES, HeatmapViews, UnarySampler, usable_views
 from mvpose_ros.core.heatmaps import INTERPOLATIONS, SUBPIXEL_METHODS, argmax_subpixel, flush_tiny, torch_threads
 from mvpose_ros.core.pictorial_dp import grid_offsets, max_product_grid, refine_candidates, refine_pass
 from mvpose_ros.core.skeleton import H36M17, Skeleton
@@ -159,19 +159,18 @@ def _root(p: _Problem, maps: np.ndarray, usable: np.ndarray, frames: np.ndarray)
     return root
 
 
-def _psm(p: _Problem, maps: np.ndarray, usable: np.ndarray, frames: np.ndarray,
-         centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _psm(p: _Problem, sampler: UnarySampler, frames: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The PSM (t = 0) on the grid around ``centre`` (B, 3). Returns (joints (B, J, 3), log score (B,))."""
     config, J, n = p.config, p.skeleton.num_joints, p.config.bins
     offsets = grid_offsets(n, config.cube_size)
     uv = p.views.project(centre[:, None, :] + offsets[None], frames)  # (B, V, M, 2)
-    unary = mean_heatmap(maps, usable, uv[:, :, None], config.outside_policy, config.interpolation)  # (B, J, M)
+    unary = sampler.mean(uv[:, :, None], config.interpolation)  # (B, J, M)
     log_unary = _log(unary, config.unary_floor).reshape(len(centre), J, n, n, n)
     bins, score = p.solver(log_unary, p.skeleton, p.lengths, config.epsilon, config.bin_size)
     return centre[:, None, :] + offsets[bins], score
 
 
-def _refine(p: _Problem, maps: np.ndarray, usable: np.ndarray, frames: np.ndarray, joints: np.ndarray,
+def _refine(p: _Problem, sampler: UnarySampler, frames: np.ndarray, joints: np.ndarray,
             score: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
     """The RPSM passes from (B, J, 3) ``joints``. Returns (the estimate after each pass, final log score)."""
     config, (B, J) = p.config, joints.shape[:2]
@@ -180,7 +179,7 @@ def _refine(p: _Problem, maps: np.ndarray, usable: np.ndarray, frames: np.ndarra
         cand = joints[:, :, None, :] + refine_candidates(config.refine_grid, cell)  # (B, J, C, 3)
         C = cand.shape[2]
         uv = p.views.project(cand.reshape(B, J * C, 3), frames).reshape(B, -1, J, C, 2)
-        unary = mean_heatmap(maps, usable, uv, config.outside_policy, config.refine_interpolation)
+        unary = sampler.mean(uv, config.refine_interpolation)
         choice, pass_score = refine_pass(cand, _log(unary, config.unary_floor), p.skeleton, p.lengths, config.epsilon)
         fits = np.isfinite(pass_score)  # no candidate set fits every limb: keep the previous estimate
         chosen = np.take_along_axis(cand, choice[:, :, None, None], axis=2)[:, :, 0]
@@ -253,11 +252,12 @@ def _estimate_frames(p: _Problem, maps: np.ndarray, frames: np.ndarray, out: Psm
     solved = frames[ok]
     if not np.all(ok):
         chunk, usable = chunk[ok], usable[ok]
-    joints, score = _psm(p, chunk, usable, solved, root[ok])
-    steps, score = _refine(p, chunk, usable, solved, joints, score)
+    sampler = UnarySampler(chunk, usable, p.config.outside_policy)
+    joints, score = _psm(p, sampler, solved, root[ok])
+    steps, score = _refine(p, sampler, solved, joints, score)
     seen = np.any(usable > 0, axis=1)[:, :, None]  # (b, J, 1): a joint no view saw stays NaN
     history = np.stack([np.where(seen, h, np.nan) for h in [joints, *steps]])
     out.history[:, solved], out.log_score[solved] = history, score
     uv = p.views.project(np.nan_to_num(history[-1]), solved)[:, :, :, None, :]  # (b, V, J, 1, 2)
-    final = mean_heatmap(chunk, usable, uv, p.config.outside_policy, p.config.refine_interpolation)[..., 0]
+    final = sampler.mean(uv, p.config.refine_interpolation)[..., 0]
     out.scores[solved] = np.where(np.all(np.isfinite(history[-1]), axis=-1), final, 0.0)
