@@ -172,18 +172,39 @@ def refine_candidates(grid: int, edge: float) -> np.ndarray:
     return offsets
 
 
-@lru_cache(maxsize=32)
-def _tree_levels(skeleton: Skeleton) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
-    """(children, parents, edge indices) per depth of the tree, deepest first (edges of one depth are independent)."""
+@dataclass(frozen=True)
+class _RefineTree:
+    """The skeleton's edges sorted by tree depth, deepest first, so each depth is a slice (no fancy copies).
+
+    parents, children : (E,) joints of the sorted edges; levels : (start, stop, children, parents,
+    parents unique) per depth (edges of one depth are independent); lo2, hi2 : (E, 1, 1) squared
+    bounds of the limb lengths that fit.
+    """
+
+    parents: np.ndarray
+    children: np.ndarray
+    levels: tuple[tuple[int, int, np.ndarray, np.ndarray, bool], ...]
+    lo2: np.ndarray
+    hi2: np.ndarray
+
+
+@lru_cache(maxsize=64)
+def _refine_tree(skeleton: Skeleton, lengths: tuple[float, ...], epsilon: float) -> _RefineTree:
     depth = np.zeros(skeleton.num_joints, dtype=np.int64)
     for j in skeleton.topological_order[1:]:
         depth[j] = depth[skeleton.parents[j]] + 1
     edges = np.array(skeleton.edges, dtype=np.int64).reshape(-1, 2)
-    levels = []
+    order = np.argsort(-depth[edges[:, 1]], kind="stable")
+    edges, length = edges[order], np.asarray(lengths, dtype=np.float64)[order]
+    levels, start = [], 0
     for d in range(int(depth.max()), 0, -1):
-        e = np.flatnonzero(depth[edges[:, 1]] == d)
-        levels.append((edges[e, 1], edges[e, 0], e))
-    return tuple(levels)
+        stop = start + int(np.count_nonzero(depth[edges[:, 1]] == d))
+        parents = edges[start:stop, 0]
+        levels.append((start, stop, edges[start:stop, 1], parents, len(set(parents.tolist())) == len(parents)))
+        start = stop
+    lo = np.maximum(length - epsilon, 0.0)[:, None, None]
+    hi = (length + epsilon)[:, None, None]
+    return _RefineTree(edges[:, 0], edges[:, 1], tuple(levels), lo * lo, hi * hi)
 
 
 def refine_pass(
@@ -196,28 +217,27 @@ def refine_pass(
     Returns (choice (B, J) candidate indices, score (B,)); score -inf where no choice fits every limb.
     """
     B, J, C = log_unary.shape
-    lengths = np.asarray(lengths, dtype=np.float64)
+    tree = _refine_tree(skeleton, tuple(np.asarray(lengths, dtype=np.float64).tolist()), float(epsilon))
     totals = np.array(log_unary, dtype=np.float64)
-    best = np.zeros((B, J, C), dtype=np.int64)
+    best = np.zeros((B, len(tree.parents), C), dtype=np.int64)  # per sorted edge: the child's best per parent choice
     sq = np.sum(candidates * candidates, axis=-1)  # (B, J, C)
-    levels = _tree_levels(skeleton)
-    # Which candidate pairs fit each limb, for all edges at once (the levels below only look them up).
-    edges = np.array(skeleton.edges, dtype=np.int64).reshape(-1, 2)
-    pa_all, ch_all = edges[:, 0], edges[:, 1]
-    d2 = sq[:, pa_all, :, None] + sq[:, ch_all, None, :] - 2.0 * (
-        candidates[:, pa_all] @ np.swapaxes(candidates[:, ch_all], -1, -2))  # (B, E, Cp, Cc)
-    lo = np.maximum(lengths - epsilon, 0.0)[:, None, None]
-    hi = (lengths + epsilon)[:, None, None]
-    fits = (d2 >= lo * lo) & (d2 <= hi * hi)
-    for ch, pa, e in levels:
-        table = np.where(fits[:, e], totals[:, ch, None, :], -np.inf)
-        best[:, ch] = np.argmax(table, axis=-1)  # (B, E, Cp)
-        np.add.at(totals, (slice(None), pa), np.max(table, axis=-1))
+    pa, ch = tree.parents, tree.children
+    # Which candidate pairs fit each limb, for all edges at once (the levels below only slice them).
+    d2 = sq[:, pa, :, None] + sq[:, ch, None, :] - 2.0 * (
+        candidates[:, pa] @ np.swapaxes(candidates[:, ch], -1, -2))  # (B, E, Cp, Cc)
+    fits = (d2 >= tree.lo2) & (d2 <= tree.hi2)
+    for start, stop, children, parents, unique in tree.levels:
+        table = np.where(fits[:, start:stop], totals[:, children, None, :], -np.inf)
+        best[:, start:stop] = np.argmax(table, axis=-1)  # (B, E, Cp)
+        if unique:
+            totals[:, parents] += np.max(table, axis=-1)
+        else:
+            np.add.at(totals, (slice(None), parents), np.max(table, axis=-1))
     choice = np.zeros((B, J), dtype=np.int64)
     root = skeleton.root
     batch = np.arange(B)
     choice[:, root] = np.argmax(totals[:, root], axis=1)
     score = totals[batch, root, choice[:, root]]
-    for ch, pa, _ in reversed(levels):
-        choice[:, ch] = best[batch[:, None], ch[None, :], choice[:, pa]]
+    for start, stop, children, parents, _ in reversed(tree.levels):
+        choice[:, children] = best[batch[:, None], np.arange(start, stop)[None, :], choice[:, parents]]
     return choice, score
