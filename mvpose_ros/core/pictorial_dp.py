@@ -16,7 +16,8 @@ The model (Qiu et al. 2019, section 4, as the project's issue 3 specifies; drive
 Fast messages: on a regular grid the limb constraint depends only on the integer offset between bins,
 so the message to a parent is a max of the child's score volume over a spherical shell of offsets.
 The shell is split into runs along z; a run of length l is one slice of a sliding-window max table
-W_l (built once per l with one np.maximum each), so each run costs one np.maximum over the batch.
+W_l (built once per l with one np.maximum each), so each run costs one np.maximum over the batch
+(on the flattened padded volume, where a 3D offset is one contiguous slice).
 Exact: no candidate pruning. Backtracking re-evaluates the child's shell at the chosen parent bin.
 """
 
@@ -70,25 +71,38 @@ def _shell_runs(bin_size: float, length: float, epsilon: float) -> _ShellRuns:
     return _ShellRuns(radius, tuple(runs), tuple(sorted({r[3] for r in runs})))
 
 
-def _shell_max(score: np.ndarray, shell: _ShellRuns) -> np.ndarray:
-    """out[b, x] = max over shell offsets d of score[b, x + d] (-inf off the grid). score: (B, N, N, N)."""
+def _shell_max(score: np.ndarray, shell: _ShellRuns) -> tuple[np.ndarray, np.ndarray]:
+    """out[b, x] = max over shell offsets d of score[b, x + d] (-inf off the grid). score: (B, N, N, N).
+
+    Returns (out (B, N, N, N), the -inf padded score flattened (B, (N + 2 radius)^3), for backtracking).
+
+    Works on the padded volume flattened: a bin offset is then one flat offset, so every run is a max
+    over one contiguous slice (about twice as fast as strided 3D slices). The slices run over padded
+    rows too; those entries are dropped, and the padding (>= the shell radius) keeps every read of an
+    interior bin inside its own row.
+    """
     B, N = score.shape[0], score.shape[1]
-    out = np.full(score.shape, -np.inf, dtype=score.dtype)
     if not shell.runs:
-        return out
+        return np.full(score.shape, -np.inf, dtype=score.dtype), np.full((B, 0), -np.inf, dtype=score.dtype)
     r = shell.radius
-    padded = np.full((B, N + 2 * r, N + 2 * r, N + 2 * r), -np.inf, dtype=score.dtype)
+    P = N + 2 * r
+    padded = np.full((B, P, P, P), -np.inf, dtype=score.dtype)
     padded[:, r:r + N, r:r + N, r:r + N] = score
-    windows = {1: padded}
-    current = padded
-    for length in range(2, shell.lengths[-1] + 1):  # W_l[..., z] = max(padded[..., z : z + l])
-        current = np.maximum(current[..., :-1], padded[..., length - 1:])
+    flat = padded.reshape(B, -1)
+    origin = (r * P + r) * P + r  # flat index of interior bin (0, 0, 0)
+    span = (N - 1) * P * P + (N - 1) * P + N  # interior bins (0, 0, 0) .. (N-1, N-1, N-1)
+    windows = {1: flat}
+    current = flat
+    for length in range(2, shell.lengths[-1] + 1):  # W_l[i] = max(flat[i : i + l])
+        current = np.maximum(current[:, :-1], flat[:, length - 1:])
         if length in shell.lengths:
             windows[length] = current
+    out = np.full((B, N * P * P), -np.inf, dtype=score.dtype)
+    target = out[:, :span]
     for dx, dy, dz, length in shell.runs:
-        x0, y0, z0 = r + dx, r + dy, r + dz
-        np.maximum(out, windows[length][:, x0:x0 + N, y0:y0 + N, z0:z0 + N], out=out)
-    return out
+        start = origin + (dx * P + dy) * P + dz
+        np.maximum(target, windows[length][:, start:start + span], out=target)
+    return out.reshape(B, N, P, P)[:, :, :N, :N], flat
 
 
 def _edge_lengths(skeleton: Skeleton, lengths: np.ndarray) -> dict[int, float]:
@@ -109,32 +123,33 @@ def max_product_grid(
     """
     B, J, N = log_unary.shape[0], log_unary.shape[1], log_unary.shape[2]
     edge_len = _edge_lengths(skeleton, lengths)
+    root = skeleton.root
     totals: dict[int, np.ndarray] = {}
     messages: dict[int, np.ndarray] = {}
+    padded: dict[int, np.ndarray] = {}
     for j in reversed(skeleton.topological_order):
         total = log_unary[:, j].copy()
         for c in skeleton.children(j):
             total += messages.pop(c)
         totals[j] = total
-        if j != skeleton.root:
-            messages[j] = _shell_max(total, _shell_runs(bin_size, edge_len[j], epsilon))
-    flat = {j: t.reshape(B, -1) for j, t in totals.items()}
+        if j != root:
+            messages[j], padded[j] = _shell_max(total, _shell_runs(bin_size, edge_len[j], epsilon))
     bins = np.zeros((B, J), dtype=np.int64)
-    root = skeleton.root
-    bins[:, root] = np.argmax(flat[root], axis=1)
-    score = flat[root][np.arange(B), bins[:, root]]
-    for j in skeleton.topological_order:
-        parent = skeleton.parents[j]
-        if parent < 0:
-            continue
+    root_total = totals[root].reshape(B, -1)
+    bins[:, root] = np.argmax(root_total, axis=1)
+    score = root_total[np.arange(B), bins[:, root]]
+    for j in skeleton.topological_order[1:]:  # each child's best bin on its shell around the parent's
         offsets = limb_shell(bin_size, edge_len[j], epsilon)
-        p = np.stack(np.unravel_index(bins[:, parent], (N, N, N)), axis=-1)  # (B, 3)
-        cand = p[:, None, :] + offsets[None]  # (B, K, 3)
-        inside = np.all((cand >= 0) & (cand < N), axis=-1)
-        idx = np.ravel_multi_index(tuple(np.clip(cand, 0, N - 1).transpose(2, 0, 1)), (N, N, N))
-        vals = np.where(inside, np.take_along_axis(flat[j], idx, axis=1), -np.inf)
-        if vals.shape[1]:
-            bins[:, j] = idx[np.arange(B), np.argmax(vals, axis=1)]
+        if not len(offsets):
+            continue
+        r = _shell_runs(bin_size, edge_len[j], epsilon).radius
+        P = N + 2 * r
+        parent = np.stack(np.unravel_index(bins[:, skeleton.parents[j]], (N, N, N)), axis=-1)  # (B, 3)
+        at = ((parent[:, 0] + r) * P + parent[:, 1] + r) * P + parent[:, 2] + r  # in the padded volume
+        steps = (offsets[:, 0] * P + offsets[:, 1]) * P + offsets[:, 2]
+        best = np.argmax(np.take_along_axis(padded[j], at[:, None] + steps[None], axis=1), axis=1)
+        child = np.clip(parent + offsets[best], 0, N - 1)  # off the grid only where nothing fits (score -inf)
+        bins[:, j] = (child[:, 0] * N + child[:, 1]) * N + child[:, 2]
     infeasible = ~np.isfinite(score)
     if np.any(infeasible):
         bins[infeasible] = np.argmax(log_unary[infeasible].reshape(int(infeasible.sum()), J, -1), axis=-1)
