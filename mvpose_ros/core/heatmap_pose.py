@@ -28,7 +28,7 @@ POSE_METHODS = ("triangulation", "psm", "rpsm")
 
 def _triangulate_peaks(maps: np.ndarray, rig: CameraRig, config: RpsmConfig) -> tuple[np.ndarray, ...]:
     finite = np.all(np.isfinite(maps), axis=(-2, -1))  # (V, J): a NaN map = view missing for that joint
-    uv, peak = argmax_subpixel(np.nan_to_num(maps, nan=0.0), config.peak_method)  # (V, J, 2), (V, J)
+    uv, peak = argmax_subpixel(maps, config.peak_method)  # (V, J, 2), (V, J); maps with NaN get weight 0
     weight = np.where(finite, np.clip(peak, 0.0, None), 0.0)
     uv = np.where((weight > 0)[..., None], uv, np.nan)
     joints = triangulate(uv, rig, weight)

@@ -105,12 +105,16 @@ class HeatmapViews:
         return np.stack([u, v], axis=-1)
 
     @cached_property
+    def _heatmap_to_image(self) -> np.ndarray:
+        return invert_affine(self.image_to_heatmap)
+
+    @cached_property
     def _identity(self) -> bool:
         return bool(np.array_equal(self.image_to_heatmap, np.broadcast_to(np.eye(2, 3), self.image_to_heatmap.shape)))
 
     def ideal_image_points(self, uv_heatmap: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """(B, V, N, 2) heatmap pixels -> ideal-pinhole image pixels (undistorted) for DLT."""
-        uv = apply_affine(invert_affine(self._pick(self.image_to_heatmap, frames)), uv_heatmap)
+        uv = uv_heatmap if self._identity else apply_affine(self._pick(self._heatmap_to_image, frames), uv_heatmap)
         if self.rig is not None:
             uv = np.moveaxis(self.rig.undistort_points(np.moveaxis(uv, 1, 0)), 0, 1)
         return uv

@@ -289,26 +289,29 @@ def argmax_subpixel(heatmaps: np.ndarray, method: str = "gaussian") -> tuple[np.
     """
     if method not in SUBPIXEL_METHODS:
         raise MvposeError(f"argument 'method' must be one of {SUBPIXEL_METHODS}, got {method!r}")
-    maps = np.asarray(heatmaps, dtype=np.float64)
+    maps = np.asarray(heatmaps)
+    if not np.issubdtype(maps.dtype, np.floating):
+        maps = maps.astype(np.float64)
     if maps.ndim < 2 or maps.shape[-1] < 1 or maps.shape[-2] < 1:
         raise MvposeError(f"argument 'heatmaps' must have shape (..., H, W), got {maps.shape}")
     H, W = maps.shape[-2:]
-    clean = np.where(np.isfinite(maps), maps, -np.inf)
-    flat = clean.reshape(maps.shape[:-2] + (H * W,))
+    flat = maps.reshape(maps.shape[:-2] + (H * W,))
+    if not np.isfinite(flat).all():  # the argmax of a float map ignores nothing: NaN and inf must go
+        flat = np.where(np.isfinite(flat), flat, -np.inf)
     index = np.argmax(flat, axis=-1)
-    peak = np.take_along_axis(flat, index[..., None], axis=-1)[..., 0]
     row, col = np.divmod(index, W)
-
-    def at(r: np.ndarray, c: np.ndarray) -> np.ndarray:
-        inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
-        idx = np.clip(r, 0, H - 1) * W + np.clip(c, 0, W - 1)
-        vals = np.take_along_axis(flat, idx[..., None], axis=-1)[..., 0]
-        return np.where(inside & np.isfinite(vals), vals, np.nan)
-
+    # The peak and its 4 neighbours in one gather: centre, left, right, up, down.
+    rows = row[..., None] + np.array([0, 0, 0, -1, 1])
+    cols = col[..., None] + np.array([0, -1, 1, 0, 0])
+    inside = (rows >= 0) & (rows < H) & (cols >= 0) & (cols < W)
+    taps = np.take_along_axis(flat, np.clip(rows, 0, H - 1) * W + np.clip(cols, 0, W - 1), axis=-1)
+    taps = taps.astype(np.float64)  # float32 maps: the offsets are computed in float64 as before
+    peak = taps[..., 0]
+    taps = np.where(inside & np.isfinite(taps), taps, np.nan)
     with np.errstate(invalid="ignore"):  # all-NaN maps: -inf peaks, discarded below
-        du = _refine_offsets(at(row, col - 1), peak, at(row, col + 1), method)
-        dv = _refine_offsets(at(row - 1, col), peak, at(row + 1, col), method)
-    uv = np.stack([col + du, row + dv], axis=-1)
+        # u and v at once: (..., 2) left / right neighbours around the same centre.
+        offsets = _refine_offsets(taps[..., [1, 3]], np.stack([peak, peak], axis=-1), taps[..., [2, 4]], method)
+    uv = np.stack([col, row], axis=-1) + offsets
     found = np.isfinite(peak) & (peak > 0)
     uv = np.where(found[..., None], uv, np.nan)
     return uv, np.where(np.isfinite(peak), peak, 0.0)
