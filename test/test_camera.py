@@ -212,6 +212,9 @@ def test_rig_undistortion_equals_per_camera_undistortion_for_mixed_models():
     uv = rng.uniform(0, 600, (4, 3, 11, 2))
     uv[2, 1, 4] = np.nan
     expected = np.stack([c.undistort_points(uv[v]) for v, c in enumerate(cams)])
-    np.testing.assert_array_equal(rig.undistort_points(uv), expected)  # the same iterations, bit for bit
+    # The same fixed-point iterations; a batch stops when all its points have converged, so the rig's
+    # batch may run an iteration or two more than one camera's: equal to far below a pixel.
+    np.testing.assert_allclose(rig.undistort_points(uv), expected, rtol=0, atol=1e-9)
+    assert np.array_equal(np.isnan(rig.undistort_points(uv)), np.isnan(expected))
     with pytest.raises(MvposeError, match="points of 3 views for a rig of 4 cameras"):
         rig.undistort_points(uv[:3])

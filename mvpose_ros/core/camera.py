@@ -27,6 +27,8 @@ __all__ = ["Camera", "CameraRig", "DISTORTION_MODELS", "rotation_to_quaternion",
 DISTORTION_MODELS = {"none": 0, "plumb_bob": 5, "h36m": 5}
 
 _UNDISTORT_ITERATIONS = 30
+#: Undistortion stops early once no point moves by more than this (normalized units: ~1e-12 px).
+_UNDISTORT_TOLERANCE = 1e-15
 #: Projections beyond this multiple of the image corners' normalized radius are NaN.
 _VALID_RADIUS_FACTOR = 2.0
 
@@ -328,7 +330,10 @@ def _undistort(xy_d: np.ndarray, model: str, coeffs: np.ndarray) -> np.ndarray:
     x, y = xd, yd
     for _ in range(_UNDISTORT_ITERATIONS):
         dx, dy = _distort_xy(x, y, model, c)
-        x, y = x + (xd - dx), y + (yd - dy)
+        step_x, step_y = xd - dx, yd - dy
+        x, y = x + step_x, y + step_y
+        if not (np.any(np.abs(step_x) > _UNDISTORT_TOLERANCE) or np.any(np.abs(step_y) > _UNDISTORT_TOLERANCE)):
+            break  # converged (NaN points never block this)
     return np.stack([x, y], axis=-1)
 
 
