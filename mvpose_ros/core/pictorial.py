@@ -239,7 +239,7 @@ def estimate_psm(
 
 def _estimate_frames(p: _Problem, maps: np.ndarray, frames: np.ndarray, out: PsmResult) -> None:
     """Solve the batch ``frames`` of (F, V, J, H, W) ``maps`` and write into the (F, ...) arrays of ``out``."""
-    chunk = np.array(maps[frames], dtype=np.float32)  # a copy: flushed and cleaned in place
+    chunk = maps[frames].astype(np.float32, copy=False)  # indexing copies: flushed and cleaned in place
     usable = usable_views(chunk)
     if not np.all(usable):
         chunk[~np.isfinite(chunk)] = 0.0

@@ -124,7 +124,7 @@ def image_to_array(msg: Image, topic: str = "image") -> np.ndarray:
 
 
 def array_to_image(pixels: np.ndarray, encoding: str, frame_id: str = "", stamp: Time | None = None) -> Image:
-    """(H, W[, C]) array -> sensor_msgs/Image, filling ``data`` from bytes (fast path)."""
+    """(H, W[, C]) array -> sensor_msgs/Image, filling ``data`` as an array.array (rclpy's fast path)."""
     pixels = np.ascontiguousarray(pixels)
     if pixels.ndim == 2:
         pixels = pixels[:, :, None]
@@ -140,5 +140,7 @@ def array_to_image(pixels: np.ndarray, encoding: str, frame_id: str = "", stamp:
     msg.encoding = encoding
     msg.is_bigendian = 0
     msg.step = msg.width * channels * dtype.itemsize
-    msg.data = array.array("B", pixels.tobytes())
+    data = array.array("B")
+    data.frombytes(memoryview(pixels).cast("B"))  # one copy (array.array(b, tobytes()) makes two)
+    msg.data = data
     return msg

@@ -32,7 +32,9 @@ def heatmaps_to_image(maps: np.ndarray, frame_id: str, stamp):
 def image_to_heatmaps(msg, topic: str, num_joints: int, size: tuple[int, int] | None = None) -> np.ndarray:
     """Image '32FC<J>' -> (J, h, w) float32; ``size`` = (width, height) the camera_info says.
 
-    Raises MvposeError naming ``topic`` for another encoding, joint count or size, or NaN/Inf values.
+    The result is a read-only strided view of the message's buffer, not a copy: the caller that
+    stacks the views of a set (rpsm_node) copies each map once. Raises MvposeError naming ``topic``
+    for another encoding, joint count or size, or NaN/Inf values.
     """
     if msg.encoding != f"32FC{num_joints}":
         raise MvposeError(f"{topic}: heatmap encoding '{msg.encoding}' is not 32FC{num_joints}")
@@ -40,6 +42,7 @@ def image_to_heatmaps(msg, topic: str, num_joints: int, size: tuple[int, int] | 
         raise MvposeError(f"{topic}: heatmap is {msg.width}x{msg.height} but its camera_info says "
                           f"{size[0]}x{size[1]}")
     maps = np.moveaxis(image_to_array(msg, topic), -1, 0)
-    if not np.all(np.isfinite(maps)):
+    if not np.isfinite(maps).all():
         raise MvposeError(f"{topic}: heatmap holds NaN or Inf values")
-    return np.ascontiguousarray(maps)
+    maps.flags.writeable = False
+    return maps

@@ -75,7 +75,7 @@ class FusionNode(GraphNode):
         if p["source"] == "blazepose":
             self.detector = self._blazepose(p["min_confidence"])
         self.seconds = {"source": 0.0, "epipolar": 0.0}  # summed over published sets, for the status
-        self.camera_cache = CameraCache(self._grid_camera)
+        self.camera_cache = CameraCache(self._grid_view)
         self.pubs = {}
         for cam in self.cameras:
             names = camera_topics(cam)
@@ -124,27 +124,34 @@ class FusionNode(GraphNode):
     def _on_gt(self, msg: PoseArray) -> None:
         self._run(self.sets.add(stamp_ns(msg), None, "gt", pose_array_to_numpy(msg), time.monotonic()))
 
-    def _grid_camera(self, camera):
-        """The camera of the heatmap grid the source draws on, for an image camera."""
-        if self.network is not None:
-            return self.network.grid_camera(camera)
-        return heatmap_camera(camera, self.p["heatmap_width"], self.p["heatmap_height"])
+    def _grid_view(self, camera) -> tuple:
+        """(the camera of the heatmap grid the source draws on, its CameraInfo) for an image camera.
 
-    def _grid_cameras(self, entry) -> tuple[list[str], list]:
-        cams, grids = [], []
+        The CameraInfo is built once and only restamped per set (publish serializes it at once).
+        """
+        if self.network is not None:
+            grid = self.network.grid_camera(camera)
+        else:
+            grid = heatmap_camera(camera, self.p["heatmap_width"], self.p["heatmap_height"])
+        return grid, camera_to_camera_info(grid)
+
+    def _grid_cameras(self, entry) -> tuple[list[str], list, list]:
+        cams, grids, infos = [], [], []
         for cam in (c for c in self.cameras if c in entry.whole(self.parts)):
             info = entry.cameras[cam]["info"]
             pose = self.rig.pose_for(info.header.frame_id, cam)
             if pose is None:
                 self.invalid_input(cam, MvposeError(f"{cam}: no rig camera has frame_id '{info.header.frame_id}'"))
                 continue
+            grid, grid_info = self.camera_cache.camera(cam, info, pose, cam)[1]
             cams.append(cam)
-            grids.append(self.camera_cache.camera(cam, info, pose, cam)[1])
-        return cams, grids
+            grids.append(grid)
+            infos.append(grid_info)
+        return cams, grids, infos
 
     def _run(self, entries) -> None:
         for entry in self.with_rig(entries):
-            cams, grids = self._grid_cameras(entry)
+            cams, grids, infos = self._grid_cameras(entry)
             if not cams:
                 self.count_drop("no_cameras")
                 continue
@@ -160,9 +167,10 @@ class FusionNode(GraphNode):
             self.seconds["source"] += toc - tic
             self.seconds["epipolar"] += time.perf_counter() - toc
             stamp = ns_to_stamp(entry.stamp_ns)
-            for cam, grid, view in zip(cams, grids, maps):
+            for cam, grid, grid_info, view in zip(cams, grids, infos, maps):
                 self.pubs[cam]["maps"].publish(heatmaps_to_image(view, grid.frame_id, stamp))
-                self.pubs[cam]["info"].publish(camera_to_camera_info(grid, stamp))
+                grid_info.header.stamp = stamp
+                self.pubs[cam]["info"].publish(grid_info)
                 if self.p["publish_preview"] and self.pubs[cam]["preview"].get_subscription_count():
                     self.pubs[cam]["preview"].publish(array_to_image(preview_rgb(view), "rgb8", grid.frame_id, stamp))
             self.sets_pub.publish(String(data=json.dumps({"stamp_ns": entry.stamp_ns, "cameras": cams})))
