@@ -22,6 +22,7 @@ from rclpy.parameter import Parameter
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.bag_play import BagMessages
 from mvpose_ros.ros.graph_params import EVAL_PARAMS, FUSION_PARAMS, REPLAY_PARAMS, RPSM_PARAMS
+from mvpose_ros.ros.heap import keep_freed_memory
 from mvpose_ros.ros.node_shell import make_executor
 from mvpose_ros.ros.params import load_params_file, validate_all
 from mvpose_ros.ros.qos import output_qos, status_qos
@@ -92,6 +93,7 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
         raise MvposeError(f"bag '{bag}' has no /cam_<i>/image_raw topics")
     has_gt = "/human_pose_3d/ground_truth" in topics
     cams = {"cameras": cameras}
+    keep_freed_memory()
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
     nodes, received, started = [], {}, time.monotonic()

@@ -2,9 +2,9 @@
 
 ``GraphNode`` declares its ParamSpecs (values in ``self.p``), checks the camera namespaces, opens the
 rig source when it has a ``rig_file`` parameter, and counts invalid inputs per camera and dropped
-sets per reason. ``spin_main`` is the body of every node's ``main``: the shared-memory profile, init,
-spin (EventsExecutor unless ``MVPOSE_EXECUTOR=single``), and exit code 2 with a one-line message on a
-parameter error.
+sets per reason. ``spin_main`` is the body of every node's ``main``: the shared-memory profile, the
+heap tuning (``heap``), init, spin (EventsExecutor unless ``MVPOSE_EXECUTOR=single``), and exit code 2
+with a one-line message on a parameter error.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.heap import keep_freed_memory
 from mvpose_ros.ros.params import declare_parameters
 from mvpose_ros.ros.qos import use_shm_profile
 from mvpose_ros.ros.rig_source import RigSource
@@ -116,6 +117,7 @@ def spin_node(node, executor) -> None:
 def spin_main(node_class, args=None, name: str | None = None) -> int:
     """Run one node until Ctrl-C or shutdown; 2 (one line on stderr) on an MvposeError."""
     use_shm_profile()
+    keep_freed_memory()
     try:
         with rclpy.init(args=args):
             executor = make_executor()
