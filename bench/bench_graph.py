@@ -8,6 +8,8 @@ sync_node -> fusion_node (ground_truth source, 64x64) -> rpsm_node; latency = re
 /human_pose_3d in this process minus its capture stamp, also given per stage (``sync/sets``,
 ``heatmaps/sets``). Modes: ``in_process`` (all nodes in one executor in this process) and
 ``processes`` (sync, fusion, rpsm each a process, Fast DDS shared-memory profile, EventsExecutor).
+The graph's processes tune their heap as the product does (``ros.heap``); the emulator keeps glibc's
+defaults.
 ``cpu_ms_per_set`` is each process's CPU time (all threads) per set sent (the emulator's while it
 publishes): on 2 cores the graph can
 sustain at most 2000 / (their sum) sets/s. Baseline in the same process: the 3D stage alone
@@ -54,6 +56,7 @@ from mvpose_ros.io.render import render_view
 from mvpose_ros.io.synthetic import load_motion
 from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info
 from mvpose_ros.ros.graph_params import RPSM_PARAMS, rpsm_config
+from mvpose_ros.ros.heap import keep_freed_memory
 from mvpose_ros.ros.image_cdr import restamp
 from mvpose_ros.ros.markers import pose_array
 from mvpose_ros.ros.qos import shm_profile_path, use_shm_profile
@@ -122,11 +125,17 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def page_faults(pid: int) -> int:
+    """Minor page faults of process ``pid`` so far (Linux /proc), all its threads."""
+    return int(Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[7])
+
+
 def collect(node, executor, env: dict, rate: float, count: int, procs=()) -> dict:
     """Start the camera emulator once the graph is up; gather latencies of the poses that come back.
 
     ``cpu_ms_per_set``: CPU time each process spent while the sets flowed, per set sent (``bench`` is
-    this process: the latency probe, and in process mode the whole graph; ``emulator`` the cameras).
+    this process: the latency probe, and in process mode the whole graph; ``emulator`` the cameras);
+    ``page_faults_per_set`` the same for minor page faults (the emulator's not counted).
     """
     got, stages = {}, {"sync/sets": {}, "heatmaps/sets": {}}
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
@@ -144,13 +153,15 @@ def collect(node, executor, env: dict, rate: float, count: int, procs=()) -> dic
     pids = {"bench": os.getpid()}
     pids |= {p.args[p.args.index("-m") + 1].rpartition(".")[2]: p.pid for p in procs}
     cpu_start = {name: cpu_seconds(pid) for name, pid in pids.items()}
+    faults_start = {name: page_faults(pid) for name, pid in pids.items()}
     last = time.monotonic()
     while emulator.poll() is None or time.monotonic() - last < 2.0:
         size = len(got)
         executor.spin_once(timeout_sec=0.01)
         if len(got) != size or emulator.poll() is None:
             last = time.monotonic()
-    cpu_end = {name: cpu_seconds(pid) for name, pid in pids.items() if name != "emulator"}
+    cpu_end = {name: cpu_seconds(pid) for name, pid in pids.items()}
+    faults = {name: (page_faults(pid) - faults_start[name]) / count for name, pid in pids.items()}
     lines = emulator.stdout.read().splitlines()
     if emulator.returncode != 0 or not lines:
         raise RuntimeError(f"the camera emulator failed (exit code {emulator.returncode})")
@@ -169,6 +180,7 @@ def collect(node, executor, env: dict, rate: float, count: int, procs=()) -> dic
             "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
             "latency_ms_max": float(np.max(latency)) if latency else None,
             "sustained_sets_per_s": len(arrivals) / span if arrivals else None, "cpu_ms_per_set": cpu,
+            "page_faults_per_set": faults,
             "stage_latency_ms_median": stage_ms | {"/human_pose_3d": float(np.median(latency)) if latency else None}}
 
 
@@ -187,6 +199,7 @@ def in_process(rate, count, method) -> dict:
     from mvpose_ros.ros.nodes.rpsm_node import RpsmNode
     from mvpose_ros.ros.nodes.sync_node import SyncNode
 
+    keep_freed_memory()  # as mvpose run does for its in-process graph (the emulator keeps glibc's defaults)
     did = free_domain()
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=did)
