@@ -176,13 +176,14 @@ def _refine(p: _Problem, sampler: UnarySampler, frames: np.ndarray, joints: np.n
     config, (B, J) = p.config, joints.shape[:2]
     steps, cell = [], config.bin_size  # the t = 0 bin, then halving (see pictorial_dp)
     for _ in range(config.passes):
-        cand = joints[:, :, None, :] + refine_candidates(config.refine_grid, cell)  # (B, J, C, 3)
+        offsets = refine_candidates(config.refine_grid, cell)  # (C, 3)
+        cand = joints[:, :, None, :] + offsets  # (B, J, C, 3)
         C = cand.shape[2]
         uv = p.views.project(cand.reshape(B, J * C, 3), frames).reshape(B, -1, J, C, 2)
         unary = sampler.mean(uv, config.refine_interpolation)
         choice, pass_score = refine_pass(cand, _log(unary, config.unary_floor), p.skeleton, p.lengths, config.epsilon)
         fits = np.isfinite(pass_score)  # no candidate set fits every limb: keep the previous estimate
-        chosen = np.take_along_axis(cand, choice[:, :, None, None], axis=2)[:, :, 0]
+        chosen = joints + offsets[choice]  # the same sums as cand's, so the chosen candidates exactly
         joints = np.where(fits[:, None, None], chosen, joints)
         score = np.where(fits, pass_score, score)
         steps.append(joints)
