@@ -14,12 +14,14 @@ defaults.
 publishes): on 2 cores the graph can
 sustain at most 2000 / (their sum) sets/s. Baseline in the same process: the 3D stage alone
 (``estimate_pose`` on the same heatmaps), so ``graph_vs_core`` says what the ROS plumbing costs.
-Targets (2 cores): median latency <= 50 ms, >= 25 sets/s, no set dropped.
+Targets (2 cores): median latency <= 50 ms, >= 25 sets/s, no set dropped. The sustained rate is the
+output rate of poses after the 10 warm-up sets, (poses - 1) / (last - first arrival); a run meets the
+rate target within 1 % (the two arrivals' jitter), so an offered 25 Hz is a test of the target rate.
 
 Each method (rpsm, triangulation) runs at every offered rate in each mode; ``BENCH_EXECUTOR=single``
 uses rclpy's SingleThreadedExecutor in process instead of the EventsExecutor.
 
-Run: ``.venv/bin/python bench/bench_graph.py [--sets 150] [--rates 30,15] [--modes ...] [--methods ...]
+Run: ``.venv/bin/python bench/bench_graph.py [--sets 150] [--rates 30,25] [--modes ...] [--methods ...]
 [--repeat N]`` (about 3 minutes per repeat). Writes ``bench/results/graph.json``.
 """
 
@@ -174,14 +176,19 @@ def collect(node, executor, env: dict, rate: float, count: int, procs=()) -> dic
     stage_ms = {topic: float(np.median([(seen[s] - s) / 1e6 for s in warm if s in seen])) if seen else None
                 for topic, seen in stages.items()}
     arrivals = sorted(got[s] for s in warm if s in got)
-    span = (arrivals[-1] - warm[0]) / 1e9 if arrivals else float("nan")  # first capture -> last pose
+    span = (arrivals[-1] - arrivals[0]) / 1e9 if len(arrivals) > 1 else float("nan")  # first -> last pose
     return {"sets_sent": len(sent), "poses_out": len(got), "sets_dropped": len(sent) - len(got),
             "latency_ms_median": float(np.median(latency)) if latency else None,
             "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
             "latency_ms_max": float(np.max(latency)) if latency else None,
-            "sustained_sets_per_s": len(arrivals) / span if arrivals else None, "cpu_ms_per_set": cpu,
+            "sustained_sets_per_s": (len(arrivals) - 1) / span if len(arrivals) > 1 else None, "cpu_ms_per_set": cpu,
             "page_faults_per_set": faults,
             "stage_latency_ms_median": stage_ms | {"/human_pose_3d": float(np.median(latency)) if latency else None}}
+
+
+RATE_TARGET = 25.0
+#: The output rate is (poses - 1) / (last - first arrival): their jitter moves it by a few 0.1 % over 140 sets.
+RATE_TOLERANCE = 0.01
 
 
 def free_domain() -> int:
@@ -269,7 +276,7 @@ def summarize(runs: list[dict]) -> dict:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sets", type=int, default=150)
-    parser.add_argument("--rates", default="30,15", help="offered set rates (Hz), comma-separated")
+    parser.add_argument("--rates", default="30,25", help="offered set rates (Hz), comma-separated")
     parser.add_argument("--modes", default="in_process,processes", help="graph layouts to run, comma-separated")
     parser.add_argument("--methods", default="rpsm,triangulation", help="3D methods to run, comma-separated")
     parser.add_argument("--out", type=Path, default=OUT, help="where the JSON goes")
@@ -297,7 +304,8 @@ def main() -> int:
                     rate = measured["sustained_sets_per_s"]
                     measured["graph_vs_core"] = rate / core if rate else None
                     measured["meets_targets"] = bool(measured["latency_ms_median"] is not None
-                                                     and measured["latency_ms_median"] <= 50 and rate and rate >= 25
+                                                     and measured["latency_ms_median"] <= 50
+                                                     and rate and rate >= RATE_TARGET * (1 - RATE_TOLERANCE)
                                                      and measured["sets_dropped"] == 0)
                     runs.append(measured)
                     print(mode, method, offered, json.dumps(measured), flush=True)
@@ -308,7 +316,8 @@ def main() -> int:
               "cameras": len(CAMS), "image_size": [rig[0].width, rig[0].height],
               "heatmap_size": [64, 64], "source": "ground_truth", "offered_rates_hz": rates, "sets": args.sets,
               "repeat": args.repeat, "rpsm_overrides": RPSM_OVERRIDES,
-              "targets": {"latency_ms_median": 50, "sets_per_s": 25, "sets_dropped": 0},
+              "targets": {"latency_ms_median": 50, "sets_per_s": RATE_TARGET, "sets_per_s_tolerance": RATE_TOLERANCE,
+                          "sets_dropped": 0},
               "results": results}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
