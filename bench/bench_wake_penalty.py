@@ -1,10 +1,14 @@
 """What one RPSM estimate costs when it follows an idle gap, as in the graph, against back to back.
 
 In the graph rpsm_node sleeps between sets; on this VM a thread that wakes from idle runs the same
-numpy/torch code 20-40 % slower than one that never stopped (cold caches, the vCPU descheduled by
-the host). The core benchmarks run estimates back to back, so this says how far their per-set
-figures are from what a node at a given rate sees. Same scene as bench_graph's core baseline (H36M
-S9 rig, 64x64 ground-truth heatmaps of the shipped motion clip, rpsm_node's default parameters).
+numpy/torch code 10-90 % slower than one that never stopped, depending on the moment (three runs on
+2026-12-13: 1.12-1.27x, 1.36-1.40x, 1.8-1.9x). In one-off checks (not committed) pure-Python loops
+barely slowed down while memory-heavy numpy work did, pinning the process to one CPU or spinning for
+3 ms before the estimate did not help, and neither did the heap tuning of ``ros.heap``: the host's
+power and memory state is the likely cause. The core benchmarks run estimates back to back, so this
+says how far their per-set figures are from what a node at a given rate sees. Same scene as
+bench_graph's core baseline (H36M S9 rig, 64x64 ground-truth heatmaps of the shipped motion clip,
+rpsm_node's default parameters).
 
 Run: ``.venv/bin/python bench/bench_wake_penalty.py`` (about 30 s). Writes
 ``bench/results/wake_penalty.json``.
