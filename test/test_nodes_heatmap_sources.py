@@ -113,3 +113,26 @@ def test_network_source_runs_a_checkpoint_with_its_epipolar_fusion(scene, tmp_pa
     with torch.no_grad():
         x = normalize_images(np.stack([cv2.resize(im, (128, 128), interpolation=cv2.INTER_AREA) for im in images]))
         np.testing.assert_allclose(three, source.model.backbone(x[:3]).numpy(), rtol=1e-4, atol=1e-5)
+
+
+def test_set_source_is_the_one_its_parameters_name(scene):
+    from mvpose_ros.core.heatmap_corruption import corruption_preset, render_corrupted
+    from mvpose_ros.core.heatmap_sources import SetHeatmapSource
+
+    rig, grids, joints = scene
+    clean = SetHeatmapSource("ground_truth", (64, 64), 2.0)
+    assert not clean.needs_images
+    from mvpose_ros.core.heatmap_sources import camera_key
+
+    assert [camera_key(clean.grid_camera(c)) for c in rig] == [camera_key(g) for g in grids]
+    np.testing.assert_array_equal(clean(grids, ground_truth=joints[7]), render_ground_truth(joints[7], grids, 2.0))
+    noisy = SetHeatmapSource("ground_truth", (64, 64), 2.0, corruption="realistic", corruption_seed=5)
+    expected = render_corrupted(joints[7], grids, (64, 64), 2.0, corruption_preset("realistic", 5), 123)
+    np.testing.assert_array_equal(noisy(grids, ground_truth=joints[7], stamp_ns=123), expected)
+    assert not np.array_equal(expected, render_ground_truth(joints[7], grids, 2.0))
+    with pytest.raises(MvposeError, match="parameter 'checkpoint' is needed for source 'network'"):
+        SetHeatmapSource("network", (64, 64), 2.0)
+    with pytest.raises(MvposeError, match="parameter 'corruption' applies to source 'ground_truth' only"):
+        SetHeatmapSource("network", (64, 64), 2.0, checkpoint="x.pt", corruption="realistic")
+    with pytest.raises(MvposeError, match="parameter 'source' must be one of"):
+        SetHeatmapSource("openpose", (64, 64), 2.0)

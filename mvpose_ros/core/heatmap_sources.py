@@ -10,7 +10,8 @@ heatmap stacks (J, h, w) on each view's heatmap grid. The grid's camera is the i
 person detector: fine when the person fills much of the view; crops are future work).
 ``blazepose`` runs MediaPipe BlazePose on each view (``core.detectors.blazepose.BlazePoseHeatmapSource``;
 ``image_rgb8`` brings the decoded image to RGB first). ``EpipolarFuser`` applies the training-free
-epipolar fusion (``core.fusion.EpipolarFusion``) on top of any source.
+epipolar fusion (``core.fusion.EpipolarFusion``) on top of any source. ``SetHeatmapSource`` is the
+one the fusion node runs: the source its parameters name, with their checks.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from mvpose_ros.core.heatmaps import flush_tiny, render_gaussians
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["HEATMAP_SOURCES", "EPIPOLAR_REDUCTIONS", "FUSE_FLOOR", "heatmap_camera", "render_ground_truth",
-           "preview_rgb", "image_rgb8", "camera_key", "EpipolarFuser", "NetworkSource"]
+           "preview_rgb", "image_rgb8", "camera_key", "EpipolarFuser", "NetworkSource", "SetHeatmapSource"]
 
 #: Values of fusion_node's ``source`` parameter.
 HEATMAP_SOURCES = ("ground_truth", "network", "blazepose")
@@ -183,3 +184,74 @@ class NetworkSource:
             else:
                 maps = self.model.backbone(x[0])
         return maps.float().numpy()
+
+
+class SetHeatmapSource:
+    """One synchronized set -> (V, J, h, w) heatmaps from the source fusion_node's parameters name.
+
+    source : one of ``HEATMAP_SOURCES``; heatmap_size : (w, h) of the ground-truth grids (a network's
+    grid follows from its input size); sigma in heatmap pixels; checkpoint and input_size (w, h) for
+    ``network``; corruption (``heatmap_corruption.CORRUPTION_PRESETS``) and its seed for
+    ``ground_truth``; min_confidence for ``blazepose``. Raises MvposeError naming the parameter for a
+    missing checkpoint, a corruption of another source, or ``blazepose`` without MediaPipe.
+    """
+
+    def __init__(self, source: str, heatmap_size: tuple[int, int], sigma: float, checkpoint: str = "",
+                 input_size: tuple[int, int] = (256, 256), corruption: str = "none", corruption_seed: int = 0,
+                 min_confidence: float = 0.3) -> None:
+        from mvpose_ros.core.heatmap_corruption import corruption_preset
+
+        if source not in HEATMAP_SOURCES:
+            raise MvposeError(f"parameter 'source' must be one of {list(HEATMAP_SOURCES)}, got '{source}'")
+        self.source, self.heatmap_size, self.sigma = source, (int(heatmap_size[0]), int(heatmap_size[1])), sigma
+        self.corruption = corruption_preset(corruption, corruption_seed)
+        if self.corruption.active and source != "ground_truth":
+            raise MvposeError(f"parameter 'corruption' applies to source 'ground_truth' only, got source "
+                              f"'{source}' with corruption '{corruption}'")
+        self.network = self.detector = None
+        if source == "network":
+            if not checkpoint:
+                raise MvposeError("parameter 'checkpoint' is needed for source 'network'")
+            self.network = NetworkSource(checkpoint, input_size)
+        elif source == "blazepose":
+            try:
+                from mvpose_ros.core.detectors.blazepose import BlazePoseHeatmapSource
+
+                self.detector = BlazePoseHeatmapSource(static_image_mode=True, min_confidence=min_confidence)
+            except MvposeError as exc:
+                raise MvposeError(f"parameter 'source' is 'blazepose' but MediaPipe is missing; install it with: "
+                                  f"pip install .[blazepose]  (mediapipe==0.10.14) ({exc})") from exc
+
+    @property
+    def needs_images(self) -> bool:
+        """Whether a set must carry its images (the ground truth needs none)."""
+        return self.source != "ground_truth"
+
+    def grid_camera(self, camera: Camera) -> Camera:
+        """The camera of the heatmap grid the source draws on, for an image camera."""
+        if self.network is not None:
+            return self.network.grid_camera(camera)
+        return heatmap_camera(camera, *self.heatmap_size)
+
+    def __call__(self, grids: Sequence[Camera], images: Sequence[np.ndarray] | None = None,
+                 ground_truth: np.ndarray | None = None, stamp_ns: int = 0) -> np.ndarray:
+        """The set's heatmaps on ``grids`` (from ``grid_camera``).
+
+        From RGB ``images`` (H, W, 3) uint8, or from ``ground_truth`` (J, 3) world metres, corrupted
+        with draws seeded by ``stamp_ns``.
+        """
+        if self.network is not None:
+            return self.network(images, grids)
+        if self.detector is not None:
+            return self.detector(images, grids, self.sigma)
+        if self.corruption.active:
+            from mvpose_ros.core.heatmap_corruption import render_corrupted
+
+            return render_corrupted(ground_truth, grids, self.heatmap_size, self.sigma, self.corruption, stamp_ns)
+        return render_ground_truth(ground_truth, grids, self.sigma)
+
+    def close(self) -> None:
+        """Release the detector's MediaPipe graphs (a no-op for the other sources)."""
+        if self.detector is not None:
+            self.detector.close()
+            self.detector = None

@@ -28,15 +28,7 @@ from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
-from mvpose_ros.core.heatmap_corruption import corruption_preset, render_corrupted
-from mvpose_ros.core.heatmap_sources import (
-    EpipolarFuser,
-    NetworkSource,
-    heatmap_camera,
-    image_rgb8,
-    preview_rgb,
-    render_ground_truth,
-)
+from mvpose_ros.core.heatmap_sources import EpipolarFuser, SetHeatmapSource, image_rgb8, preview_rgb
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info, image_to_array
@@ -57,23 +49,17 @@ class FusionNode(GraphNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("fusion_node", FUSION_PARAMS, **kwargs)
         p = self.p
-        needs_gt = ("gt",) if p["source"] == "ground_truth" else ()
-        self.parts = ("info",) if needs_gt else ("image", "info")
+        try:
+            self.source = SetHeatmapSource(p["source"], (p["heatmap_width"], p["heatmap_height"]), p["sigma"],
+                                           p["checkpoint"], (p["input_width"], p["input_height"]), p["corruption"],
+                                           p["corruption_seed"], p["min_confidence"])
+        except MvposeError as exc:
+            raise MvposeError(f"fusion_node: {exc}") from exc
+        needs_gt = () if self.source.needs_images else ("gt",)
+        self.parts = ("image", "info") if self.source.needs_images else ("info",)
         self.sets = StampAssembler(self.cameras, self.parts, needs_gt, p["set_timeout"], p["camera_timeout"],
                                    p["min_cameras"])
         self.fuse = EpipolarFuser(p["epipolar"]) if p["epipolar"] != "none" else None
-        self.network = None
-        if p["source"] == "network":
-            if not p["checkpoint"]:
-                raise MvposeError("fusion_node: parameter 'checkpoint' is needed for source 'network'")
-            self.network = NetworkSource(p["checkpoint"], (p["input_width"], p["input_height"]))
-        self.corruption = corruption_preset(p["corruption"], p["corruption_seed"])
-        if self.corruption.active and p["source"] != "ground_truth":
-            raise MvposeError(f"fusion_node: parameter 'corruption' applies to source 'ground_truth' only, "
-                              f"got source '{p['source']}' with corruption '{p['corruption']}'")
-        self.detector = None
-        if p["source"] == "blazepose":
-            self.detector = self._blazepose(p["min_confidence"])
         self.seconds = {"source": 0.0, "epipolar": 0.0}  # summed over published sets, for the status
         self.camera_cache = CameraCache(self._grid_view)
         self.pubs = {}
@@ -95,16 +81,6 @@ class FusionNode(GraphNode):
         self.status_pub = self.create_publisher(String, "heatmaps/status", status_qos())
         self.create_timer(min(0.05, p["set_timeout"] / 2), lambda: self._run(self.sets.poll(time.monotonic())))
         self.create_timer(p["status_period"], self.publish_status)
-
-    @staticmethod
-    def _blazepose(min_confidence: float):
-        try:
-            from mvpose_ros.core.detectors.blazepose import BlazePoseHeatmapSource
-
-            return BlazePoseHeatmapSource(static_image_mode=True, min_confidence=min_confidence)
-        except MvposeError as exc:
-            raise MvposeError(f"fusion_node: parameter 'source' is 'blazepose' but MediaPipe is missing; install it "
-                              f"with: pip install .[blazepose]  (mediapipe==0.10.14) ({exc})") from exc
 
     def _on_part(self, cam: str, part: str, msg) -> None:
         if part == "info":
@@ -129,10 +105,7 @@ class FusionNode(GraphNode):
 
         The CameraInfo is built once and only restamped per set (publish serializes it at once).
         """
-        if self.network is not None:
-            grid = self.network.grid_camera(camera)
-        else:
-            grid = heatmap_camera(camera, self.p["heatmap_width"], self.p["heatmap_height"])
+        grid = self.source.grid_camera(camera)
         return grid, camera_to_camera_info(grid)
 
     def _grid_cameras(self, entry) -> tuple[list[str], list, list]:
@@ -178,27 +151,20 @@ class FusionNode(GraphNode):
 
     def _source(self, entry, cams: list[str], grids: list):
         """(V, J, h, w) heatmaps of one set from the configured source."""
-        if self.network is None and self.detector is None:
-            if self.corruption.active:
-                size = (self.p["heatmap_width"], self.p["heatmap_height"])
-                return render_corrupted(entry.globals["gt"], grids, size, self.p["sigma"], self.corruption,
-                                        entry.stamp_ns)
-            return render_ground_truth(entry.globals["gt"], grids, self.p["sigma"])
-        images = []
-        for cam in cams:
-            msg = entry.cameras[cam]["image"]
-            topic = self.resolve_topic_name(camera_topics(cam)["sync_image"])
-            images.append(image_rgb8(image_to_array(msg, topic), msg.encoding, topic))
-        if self.network is not None:
-            return self.network(images, grids)
-        return self.detector(images, grids, self.p["sigma"])
+        images = None
+        if self.source.needs_images:
+            images = []
+            for cam in cams:
+                msg = entry.cameras[cam]["image"]
+                topic = self.resolve_topic_name(camera_topics(cam)["sync_image"])
+                images.append(image_rgb8(image_to_array(msg, topic), msg.encoding, topic))
+        return self.source(grids, images, entry.globals.get("gt"), entry.stamp_ns)
 
     def destroy_node(self) -> None:
         """Release the detector's MediaPipe graphs, then the node."""
-        detector = getattr(self, "detector", None)  # also when __init__ failed half-way (context shutdown)
-        if detector is not None:
-            detector.close()
-            self.detector = None
+        source = getattr(self, "source", None)  # also when __init__ failed half-way (context shutdown)
+        if source is not None:
+            source.close()
         super().destroy_node()
 
     def publish_status(self) -> None:
