@@ -76,8 +76,8 @@ def test_image_sizes_against_the_videos(rig, video_dir):
     assert video == {"cam01": (1080, 1920), "cam02": (1080, 1920), "cam03": (1088, 1920), "cam04": (1088, 1920)}
     shipped = load_shipped_rig("pose2sim_single")
     assert {c.name: (c.width, c.height) for c in shipped} == video
-    for a, b in zip(shipped, rig):
-        assert np.array_equal(a.K, b.K) and np.array_equal(a.R, b.R) and np.array_equal(a.dist, b.dist)
+    for a, b in zip(shipped, rig):  # R comes from an SVD, whose last bits depend on the CPU's LAPACK kernels
+        assert np.array_equal(a.K, b.K) and np.allclose(a.R, b.R, rtol=0, atol=1e-12) and np.array_equal(a.dist, b.dist)
 
 
 def test_triangulated_pegs_reproject_into_held_out_views(rig):

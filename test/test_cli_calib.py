@@ -6,11 +6,31 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from mvpose_ros.cli import main
 from mvpose_ros.core.calibration import load_rig, load_shipped_rig, shipped_rig_path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _same_tree(a, b, atol: float) -> bool:
+    """YAML trees equal, floats within ``atol``."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same_tree(a[k], b[k], atol) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same_tree(x, y, atol) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float):
+        return abs(a - b) <= atol
+    return type(a) is type(b) and a == b
+
+
+def assert_same_rig_file(path: Path, expected: Path, atol: float) -> None:
+    """The same comment header and YAML tree as ``expected``, numbers within ``atol``."""
+    text, want = path.read_text(), expected.read_text()
+    comments = [line for line in text.splitlines() if line.startswith("#")]
+    assert comments == [line for line in want.splitlines() if line.startswith("#")]
+    assert _same_tree(yaml.safe_load(text), yaml.safe_load(want), atol)
 
 
 def test_convert_h36m_reproduces_the_shipped_rig(shared_dir, tmp_path, capsys):
@@ -27,7 +47,8 @@ def test_convert_qualisys_with_video_sizes_reproduces_shipped_rig(shared_dir, tm
     qca = shared_dir / "data/video/pose2sim_single/Calib.qca.txt"
     assert main(["calib", "convert", str(qca), "--image-size", "cam01=1080x1920", "--image-size", "cam02=1080x1920",
                  "--out", str(out)]) == 0
-    assert out.read_text() == shipped_rig_path("pose2sim_single").read_text()
+    # The rotations come from an SVD, whose last bits depend on the CPU's LAPACK kernels: equal within 1e-12.
+    assert_same_rig_file(out, shipped_rig_path("pose2sim_single"), atol=1e-12)
 
 
 def test_convert_between_formats(tmp_path):
