@@ -176,13 +176,16 @@ def collect(node, executor, env: dict, rate: float, count: int, procs=()) -> dic
     stage_ms = {topic: float(np.median([(seen[s] - s) / 1e6 for s in warm if s in seen])) if seen else None
                 for topic, seen in stages.items()}
     arrivals = sorted(got[s] for s in warm if s in got)
+    by_index = [(k, (got[s] - s) / 1e6) for k, s in enumerate(sent) if s in got]
+    slowest = sorted(by_index, key=lambda item: -item[1])[:5]  # where stalls fall: start-up or mid-run
     span = (arrivals[-1] - arrivals[0]) / 1e9 if len(arrivals) > 1 else float("nan")  # first -> last pose
     return {"sets_sent": len(sent), "poses_out": len(got), "sets_dropped": len(sent) - len(got),
             "latency_ms_median": float(np.median(latency)) if latency else None,
             "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
             "latency_ms_max": float(np.max(latency)) if latency else None,
             "sustained_sets_per_s": (len(arrivals) - 1) / span if len(arrivals) > 1 else None, "cpu_ms_per_set": cpu,
-            "page_faults_per_set": faults,
+            "page_faults_per_set": faults, "dropped_set_indices": [k for k, s in enumerate(sent) if s not in got],
+            "slowest_sets_ms": [[k, round(ms, 1)] for k, ms in slowest],
             "stage_latency_ms_median": stage_ms | {"/human_pose_3d": float(np.median(latency)) if latency else None}}
 
 
