@@ -7,12 +7,18 @@ cameras a set holds, so the 3D stage knows when a set is whole.
 
 from __future__ import annotations
 
-import numpy as np
+import json
 
+import numpy as np
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import String
+
+from mvpose_ros.core.heatmap_sources import preview_rgb
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.convert import array_to_image, image_to_array
+from mvpose_ros.ros.sync import ns_to_stamp
 
-__all__ = ["heatmap_topics", "heatmaps_to_image", "image_to_heatmaps", "SETS_TOPIC"]
+__all__ = ["heatmap_topics", "heatmaps_to_image", "image_to_heatmaps", "HeatmapPublishers", "SETS_TOPIC"]
 
 SETS_TOPIC = "heatmaps/sets"
 
@@ -46,3 +52,28 @@ def image_to_heatmaps(msg, topic: str, num_joints: int, size: tuple[int, int] | 
         raise MvposeError(f"{topic}: heatmap holds NaN or Inf values")
     maps.flags.writeable = False
     return maps
+
+
+class HeatmapPublishers:
+    """A 2D stage's outputs: per camera the maps, their grid's camera_info and the preview, then the set report.
+
+    The rgb8 preview is rendered only while somebody subscribes to it (as image_transport publishers do).
+    """
+
+    def __init__(self, node, cameras, qos) -> None:
+        kinds = {"maps": Image, "info": CameraInfo, "preview": Image}
+        self.per_camera = {cam: {part: node.create_publisher(kinds[part], topic, qos)
+                                 for part, topic in heatmap_topics(cam).items()} for cam in cameras}
+        self.sets = node.create_publisher(String, SETS_TOPIC, qos)
+
+    def publish(self, stamp_ns: int, cameras: list[str], grids: list, infos: list, maps, preview: bool) -> None:
+        """One set: ``maps`` (V, J, h, w) on the ``grids`` cameras, whose CameraInfos ``infos`` are restamped."""
+        stamp = ns_to_stamp(stamp_ns)
+        for cam, grid, info, view in zip(cameras, grids, infos, maps):
+            pubs = self.per_camera[cam]
+            pubs["maps"].publish(heatmaps_to_image(view, grid.frame_id, stamp))
+            info.header.stamp = stamp
+            pubs["info"].publish(info)
+            if preview and pubs["preview"].get_subscription_count():
+                pubs["preview"].publish(array_to_image(preview_rgb(view), "rgb8", grid.frame_id, stamp))
+        self.sets.publish(String(data=json.dumps({"stamp_ns": stamp_ns, "cameras": list(cameras)})))

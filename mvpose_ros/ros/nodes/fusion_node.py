@@ -28,17 +28,17 @@ from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
-from mvpose_ros.core.heatmap_sources import EpipolarFuser, SetHeatmapSource, image_rgb8, preview_rgb
+from mvpose_ros.core.heatmap_sources import EpipolarFuser, SetHeatmapSource, image_rgb8
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.camera_cache import CameraCache
-from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info, image_to_array
+from mvpose_ros.ros.convert import camera_to_camera_info, image_to_array
 from mvpose_ros.ros.graph_params import FUSION_PARAMS
-from mvpose_ros.ros.heatmap_msgs import SETS_TOPIC, heatmap_topics, heatmaps_to_image
+from mvpose_ros.ros.heatmap_msgs import HeatmapPublishers
 from mvpose_ros.ros.markers import pose_array_to_numpy
 from mvpose_ros.ros.node_shell import GraphNode, spin_main
 from mvpose_ros.ros.qos import output_qos, status_qos
 from mvpose_ros.ros.stamp_sets import StampAssembler, parse_set_report
-from mvpose_ros.ros.sync import camera_topics, check_camera_info, ns_to_stamp, stamp_ns
+from mvpose_ros.ros.sync import camera_topics, check_camera_info, stamp_ns
 
 __all__ = ["FusionNode", "main"]
 
@@ -62,7 +62,7 @@ class FusionNode(GraphNode):
         self.fuse = EpipolarFuser(p["epipolar"]) if p["epipolar"] != "none" else None
         self.seconds = {"source": 0.0, "epipolar": 0.0}  # summed over published sets, for the status
         self.camera_cache = CameraCache(self._grid_view)
-        self.pubs = {}
+        self.outputs_pub = HeatmapPublishers(self, self.cameras, output_qos(10))
         for cam in self.cameras:
             names = camera_topics(cam)
             if "image" in self.parts:
@@ -70,14 +70,9 @@ class FusionNode(GraphNode):
                                          output_qos(10))
             self.create_subscription(CameraInfo, names["sync_info"], partial(self._on_part, cam, "info"),
                                      output_qos(10))
-            out = heatmap_topics(cam)
-            self.pubs[cam] = {"maps": self.create_publisher(Image, out["maps"], output_qos(10)),
-                              "info": self.create_publisher(CameraInfo, out["info"], output_qos(10)),
-                              "preview": self.create_publisher(Image, out["preview"], output_qos(10))}
         self.create_subscription(String, "sync/sets", self._on_report, output_qos(10))
         if needs_gt:
             self.create_subscription(PoseArray, "/human_pose_3d/ground_truth", self._on_gt, output_qos(10))
-        self.sets_pub = self.create_publisher(String, SETS_TOPIC, output_qos(10))
         self.status_pub = self.create_publisher(String, "heatmaps/status", status_qos())
         self.create_timer(min(0.05, p["set_timeout"] / 2), lambda: self._run(self.sets.poll(time.monotonic())))
         self.create_timer(p["status_period"], self.publish_status)
@@ -139,14 +134,7 @@ class FusionNode(GraphNode):
             maps = self.fuse(maps, grids) if self.fuse is not None else maps
             self.seconds["source"] += toc - tic
             self.seconds["epipolar"] += time.perf_counter() - toc
-            stamp = ns_to_stamp(entry.stamp_ns)
-            for cam, grid, grid_info, view in zip(cams, grids, infos, maps):
-                self.pubs[cam]["maps"].publish(heatmaps_to_image(view, grid.frame_id, stamp))
-                grid_info.header.stamp = stamp
-                self.pubs[cam]["info"].publish(grid_info)
-                if self.p["publish_preview"] and self.pubs[cam]["preview"].get_subscription_count():
-                    self.pubs[cam]["preview"].publish(array_to_image(preview_rgb(view), "rgb8", grid.frame_id, stamp))
-            self.sets_pub.publish(String(data=json.dumps({"stamp_ns": entry.stamp_ns, "cameras": cams})))
+            self.outputs_pub.publish(entry.stamp_ns, cams, grids, infos, maps, self.p["publish_preview"])
             self.outputs += 1
 
     def _source(self, entry, cams: list[str], grids: list):
