@@ -22,7 +22,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 
-__all__ = ["pose_array", "pose_array_to_numpy", "pose_markers", "confidence_message", "confidence_stamp_ns"]
+__all__ = ["pose_array", "pose_array_to_numpy", "pose_markers", "confidence_message", "confidence_stamp_ns",
+           "PosePublishers"]
 
 _STAMP_LABEL = "stamp_ns="
 
@@ -95,3 +96,22 @@ def confidence_stamp_ns(msg: Float32MultiArray) -> int | None:
         if dim.label.startswith(_STAMP_LABEL):
             return int(dim.label[len(_STAMP_LABEL):])
     return None
+
+
+class PosePublishers:
+    """The 3D stage's outputs on ``/human_pose_3d``, ``.../markers`` and ``.../confidence``, all with one stamp.
+
+    The markers are built only while somebody subscribes to them: they are for viewers.
+    """
+
+    def __init__(self, node, frame_id: str, qos) -> None:
+        self.frame_id = frame_id
+        self.poses = node.create_publisher(PoseArray, "/human_pose_3d", qos)
+        self.markers = node.create_publisher(MarkerArray, "/human_pose_3d/markers", qos)
+        self.confidence = node.create_publisher(Float32MultiArray, "/human_pose_3d/confidence", qos)
+
+    def publish(self, joints: np.ndarray, confidence: np.ndarray, stamp, stamp_ns: int) -> None:
+        self.poses.publish(pose_array(joints, stamp, self.frame_id))
+        if self.markers.get_subscription_count():
+            self.markers.publish(pose_markers(joints, confidence, stamp, self.frame_id))
+        self.confidence.publish(confidence_message(confidence, stamp_ns))

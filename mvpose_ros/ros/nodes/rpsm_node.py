@@ -21,10 +21,8 @@ import time
 from functools import partial
 
 import numpy as np
-from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import CameraInfo, Image
-from std_msgs.msg import Float32MultiArray, String
-from visualization_msgs.msg import MarkerArray
+from std_msgs.msg import String
 
 from mvpose_ros.core.heatmap_pose import estimate_pose
 from mvpose_ros.core.limb_priors import LimbPriors
@@ -32,7 +30,7 @@ from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.graph_params import RPSM_PARAMS, rpsm_config
 from mvpose_ros.ros.heatmap_msgs import SETS_TOPIC, heatmap_topics, image_to_heatmaps
-from mvpose_ros.ros.markers import confidence_message, pose_array, pose_markers
+from mvpose_ros.ros.markers import PosePublishers
 from mvpose_ros.ros.node_shell import GraphNode, spin_main
 from mvpose_ros.ros.qos import output_qos, status_qos
 from mvpose_ros.ros.stamp_sets import StampAssembler, parse_set_report
@@ -58,9 +56,7 @@ class RpsmNode(GraphNode):
                 topic = self.resolve_topic_name(names[part])
                 self.create_subscription(kind, names[part], partial(self._on_part, cam, part, topic), output_qos(10))
         self.create_subscription(String, SETS_TOPIC, self._on_report, output_qos(10))
-        self.pose_pub = self.create_publisher(PoseArray, "/human_pose_3d", output_qos(10))
-        self.marker_pub = self.create_publisher(MarkerArray, "/human_pose_3d/markers", output_qos(10))
-        self.conf_pub = self.create_publisher(Float32MultiArray, "/human_pose_3d/confidence", output_qos(10))
+        self.pose_pubs = PosePublishers(self, p["world_frame"], output_qos(10))
         self.status_pub = self.create_publisher(String, "/human_pose_3d/status", status_qos())
         self.create_timer(min(0.05, p["set_timeout"] / 2), lambda: self._estimate(self.sets.poll(time.monotonic())))
         self.create_timer(p["status_period"], self.publish_status)
@@ -102,11 +98,7 @@ class RpsmNode(GraphNode):
                 continue
             joints, confidence = estimate_pose(np.stack(maps), self.camera_cache.rig(cameras), self.p["method"],
                                                self.config, self.priors)
-            stamp = ns_to_stamp(entry.stamp_ns)
-            self.pose_pub.publish(pose_array(joints, stamp, self.p["world_frame"]))
-            if self.marker_pub.get_subscription_count():  # markers are for viewers: built only for one
-                self.marker_pub.publish(pose_markers(joints, confidence, stamp, self.p["world_frame"]))
-            self.conf_pub.publish(confidence_message(confidence, entry.stamp_ns))
+            self.pose_pubs.publish(joints, confidence, ns_to_stamp(entry.stamp_ns), entry.stamp_ns)
             self.outputs += 1
 
     def publish_status(self) -> None:
