@@ -284,6 +284,22 @@ def test_message_checks_name_the_topic():
         camera_topics("cam 1")
 
 
+def test_cameras_whose_image_and_camera_info_sizes_disagree_leave_the_set():
+    from types import SimpleNamespace as Sized
+
+    from mvpose_ros.ros.sync import SyncSet, without_size_mismatches
+
+    good, small = (Sized(width=64, height=48), Sized(width=64, height=48)), (Sized(width=32, height=48),
+                                                                              Sized(width=64, height=48))
+    cams = ("cam_0", "cam_1", "cam_2")
+    sized, left_out = without_size_mismatches(SyncSet(10, (10, 12, None), (small, good, None)), cams)
+    assert left_out == {"cam_0": "image is 32x48 but its camera_info says 64x48"}
+    assert sized == SyncSet(12, (None, 12, None), (None, good, None))  # the set stamp: the earliest camera kept
+    assert without_size_mismatches(SyncSet(10, (10, None, None), (small, None, None)), cams)[0] is None
+    whole = SyncSet(10, (10, 11, 12), (good, good, good))
+    assert without_size_mismatches(whole, cams) == (whole, {})
+
+
 def test_sync_node_exits_2_on_a_bad_parameter():
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id("bad_param")), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     result = subprocess.run([sys.executable, "-m", "mvpose_ros.ros.nodes.sync_node", "--ros-args", "-p",

@@ -18,7 +18,7 @@ from mvpose_ros.ros.params import ParamSpec
 from mvpose_ros.ros.qos import QOS_CHOICES
 
 __all__ = ["CameraSynchronizer", "SyncSet", "SYNC_PARAMS", "stamp_ns", "ns_to_stamp", "camera_topics",
-           "check_camera_info", "set_report"]
+           "check_camera_info", "set_report", "without_size_mismatches"]
 
 #: Parameters of sync_node (see config/graph.yaml).
 SYNC_PARAMS = (
@@ -74,6 +74,23 @@ def _check_info_fields(topic: str, width: int, height: int, model: str, d: tuple
         raise MvposeError(f"{topic}: CameraInfo has zero image size ({width}x{height})")
     info = {"width": width, "height": height, "distortion_model": model, "d": list(d), "k": list(k)}
     Camera.from_camera_info(info, np.eye(3), np.zeros(3), source=topic)
+
+
+def without_size_mismatches(sync_set: SyncSet, cameras: tuple[str, ...]) -> tuple[SyncSet | None, dict[str, str]]:
+    """The set without the cameras whose Image size disagrees with its CameraInfo, and why each was left out.
+
+    Items are (image, camera_info) pairs with ``width`` and ``height``; the set stamp is recomputed from the
+    cameras kept. None when no camera is kept.
+    """
+    items, stamps, left_out = list(sync_set.items), list(sync_set.stamps_ns), {}
+    for k, (cam, pair) in enumerate(zip(cameras, sync_set.items)):
+        if pair is not None and (pair[0].width, pair[0].height) != (pair[1].width, pair[1].height):
+            left_out[cam] = (f"image is {pair[0].width}x{pair[0].height} but its camera_info says "
+                             f"{pair[1].width}x{pair[1].height}")
+            items[k] = stamps[k] = None
+    if all(s is None for s in stamps):
+        return None, left_out
+    return SyncSet(min(s for s in stamps if s is not None), tuple(stamps), tuple(items)), left_out
 
 
 def set_report(sync_set: SyncSet, cameras: tuple[str, ...]) -> dict:

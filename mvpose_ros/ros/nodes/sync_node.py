@@ -38,6 +38,7 @@ from mvpose_ros.ros.sync import (
     ns_to_stamp,
     set_report,
     stamp_ns,
+    without_size_mismatches,
 )
 
 __all__ = ["SyncNode", "main"]
@@ -90,19 +91,14 @@ class SyncNode(Node):
 
     def _sized(self, sync_set: SyncSet) -> SyncSet | None:
         """The set without cameras whose Image size disagrees with its CameraInfo (counted invalid); None if empty."""
-        items, stamps = list(sync_set.items), list(sync_set.stamps_ns)
-        for k, (cam, pair) in enumerate(zip(self.cameras, sync_set.items)):
-            if pair is not None and (pair[0].width, pair[0].height) != (pair[1].width, pair[1].height):
-                self.invalid[cam] += 1
-                self.get_logger().get_child(cam).warning(
-                    f"skipping camera of set: {self.resolve_topic_name(camera_topics(cam)['image'])}: image is "
-                    f"{pair[0].width}x{pair[0].height} but its camera_info says {pair[1].width}x{pair[1].height}",
-                    throttle_duration_sec=1.0)
-                items[k] = stamps[k] = None
-        if all(s is None for s in stamps):
-            self.size_drops += 1
-            return None
-        return SyncSet(min(s for s in stamps if s is not None), tuple(stamps), tuple(items))
+        sized, left_out = without_size_mismatches(sync_set, self.cameras)
+        for cam, why in left_out.items():
+            self.invalid[cam] += 1
+            self.get_logger().get_child(cam).warning(
+                f"skipping camera of set: {self.resolve_topic_name(camera_topics(cam)['image'])}: {why}",
+                throttle_duration_sec=1.0)
+        self.size_drops += sized is None
+        return sized
 
     def _publish_set(self, sync_set: SyncSet) -> None:
         sync_set = self._sized(sync_set)
