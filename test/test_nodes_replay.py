@@ -87,3 +87,38 @@ def test_replay_node_rejects_a_missing_bag_and_bad_remaps():
                              "bag:=/nonexistent/bag"], capture_output=True, text=True, timeout=30, cwd=REPO)
     assert result.returncode == 2 and "parameter 'bag': '/nonexistent/bag' does not exist" in result.stderr
     assert result.stderr.startswith("replay_node: error:")
+
+
+def test_in_flight_window_waits_for_poses_and_gives_up_on_lost_frames():
+    import threading
+
+    from mvpose_ros.ros.bag_play import InFlightWindow
+
+    stop = threading.Event()
+    window = InFlightWindow(limit=2, timeout=30.0)
+    for stamp in (10, 20):
+        window.wait_for_room(stop)  # room: returns at once
+        window.record(stamp)
+    assert len(window) == 2 and set(window.sent) == {10, 20}
+    threading.Timer(0.05, window.answered, args=(15,)).start()  # a pose of stamp 15 answers frame 10 only
+    window.wait_for_room(stop)
+    assert [s for s, _ in window.pending] == [20] and window.lost == 0
+    stop.set()
+    window.record(30)
+    window.wait_for_room(stop)  # full, but the player is stopping: returns
+    assert len(window) == 2 and window.lost == 0
+    window.answered(30)
+    assert len(window) == 0
+
+    stop.clear()
+    short = InFlightWindow(limit=1, timeout=0.1)
+    short.record(40)
+    start = time.monotonic()
+    short.wait_for_room(stop)  # nobody answers 40: given up after the timeout, counted lost
+    assert time.monotonic() - start >= 0.1 and short.lost == 1 and len(short) == 0
+
+    unlimited = InFlightWindow(limit=0, timeout=0.1)
+    for stamp in range(5):
+        unlimited.wait_for_room(stop)
+        unlimited.record(stamp)
+    assert len(unlimited) == 0 and len(unlimited.sent) == 5

@@ -7,6 +7,9 @@ replay publishes the stored bytes unchanged (exact, original header stamps, no d
 from __future__ import annotations
 
 import importlib
+import threading
+import time
+from collections import deque
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -14,7 +17,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["message_class", "recorded_qos", "split_list", "parse_remaps", "parse_waits", "BagMessages"]
+__all__ = ["message_class", "recorded_qos", "split_list", "parse_remaps", "parse_waits", "BagMessages",
+           "InFlightWindow"]
 
 
 def message_class(msgtype: str) -> type:
@@ -102,3 +106,45 @@ class BagMessages:
 
     def close(self) -> None:
         self.reader.close()
+
+
+class InFlightWindow:
+    """Frames played but not yet answered by a pose of their stamp or later, at most ``limit`` (0: no limit).
+
+    The player thread calls ``wait_for_room`` then ``record``; the pose callback calls ``answered``. A frame
+    unanswered for ``timeout`` s is given up on and counted in ``lost``, so one lost set cannot stall a bag.
+    ``sent`` maps each frame stamp to its monotonic play time (the newest 100,000), for latencies.
+    """
+
+    def __init__(self, limit: int, timeout: float) -> None:
+        self.limit, self.timeout, self.lost = int(limit), float(timeout), 0
+        self.pending: deque[tuple[int, float]] = deque()
+        self.sent: dict[int, float] = {}
+        self._cv = threading.Condition()
+
+    def __len__(self) -> int:
+        return len(self.pending)
+
+    def wait_for_room(self, stop: threading.Event) -> None:
+        with self._cv:
+            while self.limit and len(self.pending) >= self.limit and not stop.is_set():
+                if time.monotonic() - self.pending[0][1] > self.timeout:
+                    self.pending.popleft()
+                    self.lost += 1
+                    continue
+                self._cv.wait(0.01)
+
+    def record(self, stamp_ns: int) -> None:
+        with self._cv:
+            now = time.monotonic()
+            if self.limit:
+                self.pending.append((stamp_ns, now))
+            self.sent[stamp_ns] = now
+            if len(self.sent) > 100_000:
+                self.sent.pop(next(iter(self.sent)))
+
+    def answered(self, stamp_ns: int) -> None:
+        with self._cv:
+            while self.pending and self.pending[0][0] <= stamp_ns:
+                self.pending.popleft()
+            self._cv.notify_all()

@@ -135,7 +135,7 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
                     executor.spin_once(timeout_sec=0.01)
                 break
         wall = time.monotonic() - started
-        latencies = [(received[s] - replay.sent[s]) * 1000 for s in received if s in replay.sent]
+        latencies = [(received[s] - replay.window.sent[s]) * 1000 for s in received if s in replay.window.sent]
         summary = {
             "bag": str(bag), "cameras": cameras, "frames_in": replay.counts["frames"], "poses_out": len(received),
             "sets_dropped": replay.counts["frames"] - len(received), "frames_lost_in_flight": replay.counts["lost"],

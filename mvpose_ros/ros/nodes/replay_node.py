@@ -15,14 +15,21 @@ import json
 import sys
 import threading
 import time
-from collections import deque
 
 from geometry_msgs.msg import PoseArray
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from mvpose_ros.errors import MvposeError
-from mvpose_ros.ros.bag_play import BagMessages, message_class, parse_remaps, parse_waits, recorded_qos, split_list
+from mvpose_ros.ros.bag_play import (
+    BagMessages,
+    InFlightWindow,
+    message_class,
+    parse_remaps,
+    parse_waits,
+    recorded_qos,
+    split_list,
+)
 from mvpose_ros.ros.graph_params import REPLAY_PARAMS
 from mvpose_ros.ros.node_shell import GraphNode, spin_main
 from mvpose_ros.ros.qos import output_qos, status_qos
@@ -32,7 +39,7 @@ __all__ = ["ReplayNode", "main"]
 
 
 class ReplayNode(GraphNode):
-    """Publishes the bag from a thread; ``sent`` maps frame stamps to their monotonic publish time."""
+    """Publishes the bag from a thread; ``window`` holds the frames out and when each was played."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__("replay_node", REPLAY_PARAMS, **kwargs)
@@ -51,26 +58,15 @@ class ReplayNode(GraphNode):
         self.clock_pub = self.create_publisher(Clock, "/clock", output_qos(10)) if p["publish_clock"] else None
         self.status_pub = self.create_publisher(String, "replay/status", status_qos())
         self.create_subscription(PoseArray, "/human_pose_3d", self._on_pose, output_qos(50))
-        self.window, self.sent, self.counts = deque(), {}, {"messages": 0, "frames": 0, "lost": 0, "loops": 0}
-        self.finished, self._stop, self._cv = False, threading.Event(), threading.Condition()
+        self.window = InFlightWindow(p["max_in_flight"], p["in_flight_timeout"])
+        self.counts = {"messages": 0, "frames": 0, "lost": 0, "loops": 0}
+        self.finished, self._stop = False, threading.Event()
         self.create_timer(1.0, self.publish_status)
         self._thread = threading.Thread(target=self._play, name="replay", daemon=True)
         self._thread.start()
 
     def _on_pose(self, msg: PoseArray) -> None:
-        with self._cv:
-            while self.window and self.window[0][0] <= stamp_ns(msg):
-                self.window.popleft()
-            self._cv.notify_all()
-
-    def _wait_for_room(self) -> None:
-        with self._cv:
-            while len(self.window) >= self.p["max_in_flight"] and not self._stop.is_set():
-                if time.monotonic() - self.window[0][1] > self.p["in_flight_timeout"]:
-                    self.window.popleft()
-                    self.counts["lost"] += 1
-                    continue
-                self._cv.wait(0.01)
+        self.window.answered(stamp_ns(msg))
 
     def _play(self) -> None:
         p = self.p
@@ -89,14 +85,10 @@ class ReplayNode(GraphNode):
                 if p["rate"] > 0:
                     self._stop.wait(max(0.0, wall0 + (stamp - origin) * 1e-9 / p["rate"] - time.monotonic()))
                 if topic == p["frame_topic"]:
-                    if p["max_in_flight"]:
-                        self._wait_for_room()
-                    with self._cv:
-                        self.window.append((stamp, time.monotonic())) if p["max_in_flight"] else None
-                        self.sent[stamp] = time.monotonic()
-                        if len(self.sent) > 100_000:
-                            self.sent.pop(next(iter(self.sent)))
+                    self.window.wait_for_room(self._stop)
+                    self.window.record(stamp)
                     self.counts["frames"] += 1
+                    self.counts["lost"] = self.window.lost
                 if self.clock_pub is not None and stamp >= origin:
                     self.clock_pub.publish(Clock(clock=ns_to_stamp(stamp)))
                 if topic in self.pubs:
