@@ -75,3 +75,16 @@ def test_a_restarted_source_is_accepted():
     a = StampAssembler(["a"], ("maps",))
     assert parts(a, 5 * 10**9, ["a"], 0.0, ("maps",))
     assert parts(a, 1, ["a"], 0.1, ("maps",))  # 5 s back: a looping bag, not a late part
+
+
+def test_stamp_pairs_match_exact_stamps_and_count_what_never_will():
+    from mvpose_ros.ros.stamp_sets import StampPairs
+
+    pairs = StampPairs(("pose", "gt"), max_waiting=3)
+    assert pairs.add("gt", 10, "g10") is None and pairs.add("gt", 20, "g20") is None
+    assert pairs.add("pose", 20, "p20") == ("p20", "g20")  # either order; the first side's value first
+    assert pairs.waiting == {"pose": {}, "gt": {}} and pairs.unmatched == {"pose": 0, "gt": 1}  # g10 never will
+    assert pairs.add("pose", 30, "p30") is None and pairs.add("gt", 30, "g30") == ("p30", "g30")
+    for stamp in range(40, 90, 10):  # no ground truth at all: bounded, the oldest poses given up on
+        pairs.add("pose", stamp, stamp)
+    assert sorted(pairs.waiting["pose"]) == [60, 70, 80] and pairs.unmatched == {"pose": 2, "gt": 1}

@@ -20,7 +20,7 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-__all__ = ["StampSet", "StampAssembler", "parse_set_report"]
+__all__ = ["StampSet", "StampAssembler", "StampPairs", "parse_set_report"]
 
 
 @dataclass
@@ -193,6 +193,36 @@ class StampAssembler:
         """JSON-ready counters."""
         return {"sets_emitted": self.emitted, "sets_partial": self.partial, "sets_dropped": dict(self.dropped),
                 "pending": len(self.pending)}
+
+
+class StampPairs:
+    """Two streams paired by exact stamp, each waiting side bounded (an absent partner stream is counted).
+
+    Both streams arrive in stamp order, so once a stamp pairs, anything older still waiting on either side
+    never will: it is counted in ``unmatched`` and let go. ``waiting[side]`` maps stamp -> value.
+    """
+
+    def __init__(self, sides: tuple[str, str], max_waiting: int = 1000) -> None:
+        self.sides, self.max_waiting = sides, max_waiting
+        self.waiting: dict[str, dict[int, object]] = {side: {} for side in sides}
+        self.unmatched = dict.fromkeys(sides, 0)
+
+    def add(self, side: str, stamp_ns: int, value) -> tuple[object, object] | None:
+        """Offer ``value``; returns (first side's value, second side's value) when ``stamp_ns`` pairs."""
+        other = self.sides[1] if side == self.sides[0] else self.sides[0]
+        if stamp_ns not in self.waiting[other]:
+            self.waiting[side][stamp_ns] = value
+            if len(self.waiting[side]) > self.max_waiting:  # the oldest goes first
+                del self.waiting[side][min(self.waiting[side])]
+                self.unmatched[side] += 1
+            return None
+        partner = self.waiting[other].pop(stamp_ns)
+        for s in self.sides:
+            stale = [k for k in self.waiting[s] if k < stamp_ns]
+            self.unmatched[s] += len(stale)
+            for k in stale:
+                del self.waiting[s][k]
+        return (value, partner) if side == self.sides[0] else (partner, value)
 
 
 def parse_set_report(data: str, topic: str) -> tuple[int, list[str]]:

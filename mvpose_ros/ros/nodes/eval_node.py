@@ -22,6 +22,7 @@ from mvpose_ros.ros.graph_params import EVAL_PARAMS
 from mvpose_ros.ros.markers import pose_array_to_numpy
 from mvpose_ros.ros.node_shell import GraphNode, spin_main
 from mvpose_ros.ros.qos import output_qos, status_qos
+from mvpose_ros.ros.stamp_sets import StampPairs
 from mvpose_ros.ros.sync import stamp_ns
 
 __all__ = ["EvalNode", "main"]
@@ -35,9 +36,9 @@ class EvalNode(GraphNode):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("eval_node", EVAL_PARAMS, **kwargs)
-        self.waiting = {"pose": {}, "gt": {}}
+        self.pairs = StampPairs(("pose", "gt"), MAX_WAITING)
+        self.waiting, self.unmatched = self.pairs.waiting, self.pairs.unmatched  # for the status and tests
         self.matched: list[tuple[int, np.ndarray, np.ndarray, str]] = []
-        self.unmatched = {"pose": 0, "gt": 0}
         self.action: str | None = None  # None until the first /dataset/metadata
         self.create_subscription(PoseArray, self.p["pose_topic"], lambda m: self._on_pose("pose", m), output_qos(50))
         self.create_subscription(PoseArray, self.p["ground_truth_topic"], lambda m: self._on_pose("gt", m),
@@ -56,22 +57,11 @@ class EvalNode(GraphNode):
         self.waiting["gt"] = {s: (g, self.action if a is None else a) for s, (g, a) in self.waiting["gt"].items()}
 
     def _on_pose(self, kind: str, msg: PoseArray) -> None:
-        stamp, other = stamp_ns(msg), "gt" if kind == "pose" else "pose"
         value = (pose_array_to_numpy(msg), self.action) if kind == "gt" else pose_array_to_numpy(msg)
-        if stamp not in self.waiting[other]:
-            self.waiting[kind][stamp] = value
-            if len(self.waiting[kind]) > MAX_WAITING:  # the other stream is absent: stay bounded, count it
-                del self.waiting[kind][min(self.waiting[kind])]
-                self.unmatched[kind] += 1
-            return
-        pose, (gt, action) = (value, self.waiting[other].pop(stamp)) if kind == "pose" else \
-            (self.waiting[other].pop(stamp), value)
-        self.matched.append((stamp, pose, gt, action))
-        for side in ("pose", "gt"):  # inputs arrive in stamp order: older leftovers will never match
-            stale = [s for s in self.waiting[side] if s < stamp]
-            self.unmatched[side] += len(stale)
-            for s in stale:
-                del self.waiting[side][s]
+        pair = self.pairs.add(kind, stamp_ns(msg), value)
+        if pair is not None:
+            pose, (gt, action) = pair
+            self.matched.append((stamp_ns(msg), pose, gt, action))
 
     def report(self) -> dict:
         """The evaluation of every match so far (``eval_report.evaluation_report``)."""
