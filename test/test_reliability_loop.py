@@ -78,6 +78,6 @@ def test_looping_bag_sets_continue_after_the_loop(tmp_path):
     assert len(first) == FRAMES and poses[:FRAMES] == first, poses
     second = poses[FRAMES:2 * FRAMES]
     assert second == first, poses  # the second pass: the same stamps again, every one of them
-    assert replay.counts["loops"] >= 2 and replay.counts["lost"] == 0, replay.counts
+    assert replay.counts["loops"] >= 2 and replay.window.lost == 0, replay.counts
     assert status["sync"]["resets"] >= 2 and status["sync"]["sets_dropped"].get("time_jump", 0) == 0, status["sync"]
     assert status["rpsm"]["invalid"] == {f"cam_{i}": 0 for i in range(4)} and status["rpsm"]["sets_dropped"] == {}

@@ -138,7 +138,7 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
         latencies = [(received[s] - replay.window.sent[s]) * 1000 for s in received if s in replay.window.sent]
         summary = {
             "bag": str(bag), "cameras": cameras, "frames_in": replay.counts["frames"], "poses_out": len(received),
-            "sets_dropped": replay.counts["frames"] - len(received), "frames_lost_in_flight": replay.counts["lost"],
+            "sets_dropped": replay.counts["frames"] - len(received), "frames_lost_in_flight": replay.window.lost,
             "latency_ms_median": _percentile(latencies, 50), "latency_ms_p95": _percentile(latencies, 95),
             "wall_s": wall, "poses_per_s": len(received) / wall if wall > 0 else None,
             "sync": sync.sync.stats(), "fusion_dropped": fusion.drops, "rpsm_dropped": rpsm.drops,

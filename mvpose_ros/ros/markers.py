@@ -21,6 +21,7 @@ from std_msgs.msg import ColorRGBA, Float32MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
 
 from mvpose_ros.core.skeleton import H36M17, Skeleton
+from mvpose_ros.ros.sync import ns_to_stamp
 
 __all__ = ["pose_array", "pose_array_to_numpy", "pose_markers", "confidence_message", "confidence_stamp_ns",
            "PosePublishers"]
@@ -110,7 +111,8 @@ class PosePublishers:
         self.markers = node.create_publisher(MarkerArray, "/human_pose_3d/markers", qos)
         self.confidence = node.create_publisher(Float32MultiArray, "/human_pose_3d/confidence", qos)
 
-    def publish(self, joints: np.ndarray, confidence: np.ndarray, stamp, stamp_ns: int) -> None:
+    def publish(self, joints: np.ndarray, confidence: np.ndarray, stamp_ns: int) -> None:
+        stamp = ns_to_stamp(stamp_ns)
         self.poses.publish(pose_array(joints, stamp, self.frame_id))
         if self.markers.get_subscription_count():
             self.markers.publish(pose_markers(joints, confidence, stamp, self.frame_id))

@@ -37,7 +37,6 @@ class EvalNode(GraphNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("eval_node", EVAL_PARAMS, **kwargs)
         self.pairs = StampPairs(("pose", "gt"), MAX_WAITING)
-        self.waiting, self.unmatched = self.pairs.waiting, self.pairs.unmatched  # for the status and tests
         self.matched: list[tuple[int, np.ndarray, np.ndarray, str]] = []
         self.action: str | None = None  # None until the first /dataset/metadata
         self.create_subscription(PoseArray, self.p["pose_topic"], lambda m: self._on_pose("pose", m), output_qos(50))
@@ -56,12 +55,22 @@ class EvalNode(GraphNode):
         self.matched = [(s, p, g, self.action if a is None else a) for s, p, g, a in self.matched]
         self.waiting["gt"] = {s: (g, self.action if a is None else a) for s, (g, a) in self.waiting["gt"].items()}
 
+    @property
+    def waiting(self) -> dict[str, dict]:
+        """Poses and ground truths waiting for their partner, by side then stamp."""
+        return self.pairs.waiting
+
+    @property
+    def unmatched(self) -> dict[str, int]:
+        return self.pairs.unmatched
+
     def _on_pose(self, kind: str, msg: PoseArray) -> None:
+        stamp = stamp_ns(msg)
         value = (pose_array_to_numpy(msg), self.action) if kind == "gt" else pose_array_to_numpy(msg)
-        pair = self.pairs.add(kind, stamp_ns(msg), value)
+        pair = self.pairs.add(kind, stamp, value)
         if pair is not None:
             pose, (gt, action) = pair
-            self.matched.append((stamp_ns(msg), pose, gt, action))
+            self.matched.append((stamp, pose, gt, action))
 
     def report(self) -> dict:
         """The evaluation of every match so far (``eval_report.evaluation_report``)."""

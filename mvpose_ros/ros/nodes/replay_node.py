@@ -59,7 +59,7 @@ class ReplayNode(GraphNode):
         self.status_pub = self.create_publisher(String, "replay/status", status_qos())
         self.create_subscription(PoseArray, "/human_pose_3d", self._on_pose, output_qos(50))
         self.window = InFlightWindow(p["max_in_flight"], p["in_flight_timeout"])
-        self.counts = {"messages": 0, "frames": 0, "lost": 0, "loops": 0}
+        self.counts = {"messages": 0, "frames": 0, "loops": 0}
         self.finished, self._stop = False, threading.Event()
         self.create_timer(1.0, self.publish_status)
         self._thread = threading.Thread(target=self._play, name="replay", daemon=True)
@@ -88,7 +88,6 @@ class ReplayNode(GraphNode):
                     self.window.wait_for_room(self._stop)
                     self.window.record(stamp)
                     self.counts["frames"] += 1
-                    self.counts["lost"] = self.window.lost
                 if self.clock_pub is not None and stamp >= origin:
                     self.clock_pub.publish(Clock(clock=ns_to_stamp(stamp)))
                 if topic in self.pubs:
@@ -102,8 +101,8 @@ class ReplayNode(GraphNode):
 
     def publish_status(self) -> None:
         """Publish the latched JSON counters."""
-        status = self.counts | {"finished": self.finished, "in_flight": len(self.window), "bag": str(self.bag.path),
-                                 "skipped_topics": sorted(self.skipped)}
+        status = self.counts | {"lost": self.window.lost, "finished": self.finished, "in_flight": len(self.window),
+                                 "bag": str(self.bag.path), "skipped_topics": sorted(self.skipped)}
         self.status_pub.publish(String(data=json.dumps(status)))
 
     def destroy_node(self) -> None:

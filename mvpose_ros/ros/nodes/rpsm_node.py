@@ -34,7 +34,7 @@ from mvpose_ros.ros.markers import PosePublishers
 from mvpose_ros.ros.node_shell import GraphNode, spin_main
 from mvpose_ros.ros.qos import output_qos, status_qos
 from mvpose_ros.ros.stamp_sets import StampAssembler, parse_set_report
-from mvpose_ros.ros.sync import check_camera_info, ns_to_stamp, stamp_ns
+from mvpose_ros.ros.sync import check_camera_info, stamp_ns
 
 __all__ = ["RpsmNode", "main"]
 
@@ -98,7 +98,7 @@ class RpsmNode(GraphNode):
                 continue
             joints, confidence = estimate_pose(np.stack(maps), self.camera_cache.rig(cameras), self.p["method"],
                                                self.config, self.priors)
-            self.pose_pubs.publish(joints, confidence, ns_to_stamp(entry.stamp_ns), entry.stamp_ns)
+            self.pose_pubs.publish(joints, confidence, entry.stamp_ns)
             self.outputs += 1
 
     def publish_status(self) -> None:
