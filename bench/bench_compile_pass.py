@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_result  # noqa: E402
+from _common import mean_us, write_result  # noqa: E402
 
 from mvpose_ros.core.calibration import load_shipped_rig  # noqa: E402
 from mvpose_ros.core.camera import CameraRig  # noqa: E402
@@ -102,14 +102,6 @@ def torch_pass(joints: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
     return cand[torch.arange(J), choice]
 
 
-def timed(f, n: int = 300) -> float:
-    f()
-    start = time.perf_counter()
-    for _ in range(n):
-        f()
-    return (time.perf_counter() - start) / n * 1e6
-
-
 def main() -> int:
     torch.set_num_threads(1)
     cells = [2.0 / 15 / 2**k for k in range(10)]
@@ -124,9 +116,9 @@ def main() -> int:
     difference = max(float(np.abs(numpy_pass(joints, c) - compiled(tj, offsets[c]).numpy()).max()) for c in cells)
     rounds = {"numpy_us": [], "torch_eager_us": [], "torch_compiled_us": []}
     for _ in range(3):
-        rounds["numpy_us"].append(timed(lambda: numpy_pass(joints, cells[0])))
-        rounds["torch_eager_us"].append(timed(lambda: torch_pass(tj, offsets[cells[0]])))
-        rounds["torch_compiled_us"].append(timed(lambda: compiled(tj, offsets[cells[0]])))
+        rounds["numpy_us"].append(mean_us(lambda: numpy_pass(joints, cells[0])))
+        rounds["torch_eager_us"].append(mean_us(lambda: torch_pass(tj, offsets[cells[0]])))
+        rounds["torch_compiled_us"].append(mean_us(lambda: compiled(tj, offsets[cells[0]])))
     mean = {k: float(np.mean(v)) for k, v in rounds.items()}
     write_result(Path(__file__).resolve().parent / "results" / "compile_pass.json",
                  {"benchmark": "compile_pass (prototype: torch.compile of one RPSM refinement pass)",

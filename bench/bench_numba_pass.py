@@ -25,7 +25,7 @@ except ImportError:
     sys.exit("bench_numba_pass needs numba importable (see the module docstring)")
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import write_result  # noqa: E402
+from _common import mean_us, write_result  # noqa: E402
 
 from mvpose_ros.core.calibration import load_shipped_rig  # noqa: E402
 from mvpose_ros.core.camera import CameraRig  # noqa: E402
@@ -150,14 +150,6 @@ def compiled_pass(joints, offs, R, t, K, dist, maps, parents, order, edge_of_chi
     return out
 
 
-def timed(f, n=300):
-    f()
-    s = time.perf_counter()
-    for _ in range(n):
-        f()
-    return (time.perf_counter() - s) / n * 1e6
-
-
 def main() -> int:
     offs = np.ascontiguousarray(refine_candidates(3, 2.0 / 15))
     args = (offs, R, t, K, dist, flat_maps, parents, order, edge_of_child, lo2, hi2)
@@ -169,8 +161,8 @@ def main() -> int:
         refine_candidates(3, c)), *args[1:])).max()) for c in cells)
     rounds = {"numpy_us": [], "numba_us": []}
     for _ in range(3):
-        rounds["numpy_us"].append(timed(lambda: numpy_pass(joints, 2.0 / 15)))
-        rounds["numba_us"].append(timed(lambda: compiled_pass(joints[0], *args)))
+        rounds["numpy_us"].append(mean_us(lambda: numpy_pass(joints, 2.0 / 15)))
+        rounds["numba_us"].append(mean_us(lambda: compiled_pass(joints[0], *args)))
     ratio = float(np.mean(rounds["numpy_us"]) / np.mean(rounds["numba_us"]))
     write_result(Path(__file__).resolve().parent / "results" / "numba_pass.json",
                  {"benchmark": "numba_pass (prototype, numba not a dependency)", "numba": nb.__version__,
