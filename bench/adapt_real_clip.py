@@ -37,16 +37,17 @@ from bench_real_clip import GRID, MIN_CONFIDENCE, SIGMA, VIDEO_DIR, heatmaps_and
 
 from mvpose_ros.core.calibration import load_shipped_rig  # noqa: E402
 from mvpose_ros.core.detectors.blazepose import iter_video_frames  # noqa: E402
+from mvpose_ros.core.evaluation.quality import LIMB_JOINTS, assess, json_ready  # noqa: E402
 from mvpose_ros.core.fusion.checkpoints import load_checkpoint  # noqa: E402
-from mvpose_ros.core.fusion.dataset import CropSpec, MultiViewDataset, normalize_images, person_boxes  # noqa: E402
+from mvpose_ros.core.fusion.inputs import CropSpec, normalize_images, person_boxes  # noqa: E402
 from mvpose_ros.core.fusion.model import multiview_loss  # noqa: E402
-from mvpose_ros.core.fusion.train import forward_groups  # noqa: E402
-from mvpose_ros.core.heatmap_sources import heatmap_camera  # noqa: E402
-from mvpose_ros.core.heatmaps import apply_affine, compose_affine, heatmap_affine, invert_affine  # noqa: E402
-from mvpose_ros.core.limb_priors import LimbPriors  # noqa: E402
-from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm  # noqa: E402
-from mvpose_ros.core.quality import LIMB_JOINTS, assess, json_ready  # noqa: E402
-from mvpose_ros.core.triangulation import triangulate_robust  # noqa: E402
+from mvpose_ros.core.geometry.triangulation import triangulate_robust  # noqa: E402
+from mvpose_ros.core.heatmaps.grid import heatmap_camera  # noqa: E402
+from mvpose_ros.core.heatmaps.maps import apply_affine, compose_affine, heatmap_affine, invert_affine  # noqa: E402
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors  # noqa: E402
+from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm  # noqa: E402
+from mvpose_ros.training.dataset import MultiViewDataset  # noqa: E402
+from mvpose_ros.training.train import forward_groups  # noqa: E402
 
 CHECKPOINT = ROOT / "mvpose_ros" / "data" / "models" / "fusion_small_h36m.pt"
 RESULT = ROOT / "bench" / "results" / "real_clip_adapted.json"

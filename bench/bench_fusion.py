@@ -30,7 +30,7 @@ from mvpose_ros.core.calibration import load_shipped_rig  # noqa: E402
 from mvpose_ros.core.fusion.backbone import BackboneConfig, PoseResNet  # noqa: E402
 from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion, SparseCrossViewFusion, module_bytes  # noqa: E402
 from mvpose_ros.core.fusion.geometric import EpipolarBandFusion, EpipolarFusion  # noqa: E402
-from mvpose_ros.core.heatmaps import render_gaussians  # noqa: E402
+from mvpose_ros.core.heatmaps.maps import render_gaussians  # noqa: E402
 
 JOINTS = 17
 

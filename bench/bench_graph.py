@@ -51,9 +51,9 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
 from mvpose_ros.core.calibration import load_shipped_rig
-from mvpose_ros.core.heatmap_pose import estimate_pose
-from mvpose_ros.core.heatmap_sources import heatmap_camera, render_ground_truth
-from mvpose_ros.core.limb_priors import LimbPriors
+from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
+from mvpose_ros.core.pose3d.estimate import estimate_pose
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.io.render import render_view
 from mvpose_ros.io.synthetic import load_motion
 from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 from _common import best_time, environment
 
+from mvpose_ros.core.evaluation.metrics import head_size_from_joints, jdr, mpjpe, pa_mpjpe, procrustes_align
 from mvpose_ros.core.joint_maps import COCO17_TO_H36M17
-from mvpose_ros.core.metrics import head_size_from_joints, jdr, mpjpe, pa_mpjpe, procrustes_align
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"

@@ -28,11 +28,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import mean_us, write_result  # noqa: E402
 
 from mvpose_ros.core.calibration import load_shipped_rig  # noqa: E402
-from mvpose_ros.core.camera import CameraRig  # noqa: E402
-from mvpose_ros.core.heatmap_sources import heatmap_camera, render_ground_truth  # noqa: E402
-from mvpose_ros.core.heatmap_views import HeatmapViews, UnarySampler, usable_views  # noqa: E402
-from mvpose_ros.core.limb_priors import LimbPriors  # noqa: E402
-from mvpose_ros.core.pictorial_dp import refine_candidates, refine_pass  # noqa: E402
+from mvpose_ros.core.geometry.camera import CameraRig  # noqa: E402
+from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth  # noqa: E402
+from mvpose_ros.core.heatmaps.views import HeatmapViews, UnarySampler, usable_views  # noqa: E402
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors  # noqa: E402
+from mvpose_ros.core.pose3d.max_product import refine_candidates, refine_pass  # noqa: E402
 from mvpose_ros.core.skeleton import H36M17  # noqa: E402
 from mvpose_ros.io.synthetic import load_motion  # noqa: E402
 

@@ -40,7 +40,7 @@ from _common import write_result  # noqa: E402
 from bench_soak import CAMS, rss_mib, with_stamp  # noqa: E402
 
 from mvpose_ros.core.calibration import load_shipped_rig  # noqa: E402
-from mvpose_ros.core.heatmap_sources import heatmap_camera, render_ground_truth  # noqa: E402
+from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth  # noqa: E402
 from mvpose_ros.io.synthetic import load_motion  # noqa: E402
 from mvpose_ros.ros.convert import camera_to_camera_info  # noqa: E402
 from mvpose_ros.ros.heatmap_msgs import heatmaps_to_image  # noqa: E402

@@ -24,13 +24,13 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mvpose_ros.core.association import associate  # noqa: E402
 from mvpose_ros.core.calibration import load_shipped_rig  # noqa: E402
 from mvpose_ros.core.detectors.blazepose import detect_images, iter_video_frames, keypoints_to_heatmaps  # noqa: E402
-from mvpose_ros.core.heatmap_sources import heatmap_camera  # noqa: E402
-from mvpose_ros.core.limb_priors import LimbPriors  # noqa: E402
-from mvpose_ros.core.quality import LIMB_JOINTS, assess, json_ready  # noqa: E402
-from mvpose_ros.core.triangulation import triangulate, triangulate_robust  # noqa: E402
+from mvpose_ros.core.evaluation.quality import LIMB_JOINTS, assess, json_ready  # noqa: E402
+from mvpose_ros.core.geometry.triangulation import triangulate, triangulate_robust  # noqa: E402
+from mvpose_ros.core.heatmaps.grid import heatmap_camera  # noqa: E402
+from mvpose_ros.core.people.association import associate  # noqa: E402
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors  # noqa: E402
 
 VIDEO_DIR = ROOT.parent / "shared" / "data" / "video" / "pose2sim_single"
 RESULT = ROOT / "bench" / "results" / "real_clip.json"
@@ -127,8 +127,8 @@ def main() -> int:
         rig[v].name: [int(f) for f in np.flatnonzero(~chosen[:, v])] for v in range(len(rig))}
 
     if not args.no_rpsm:
-        from mvpose_ros.core.heatmap_sources import EpipolarFuser
-        from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm
+        from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm
+        from mvpose_ros.stages.heatmap_sources import EpipolarFuser
 
         priors = LimbPriors.default()
         maps, cams = heatmaps_and_cameras(rig, points, conf)

@@ -105,8 +105,9 @@ def fuse_floor_speed(repeats: int = 5) -> dict:
     import torch
 
     from mvpose_ros.core.calibration import load_shipped_rig
-    from mvpose_ros.core.heatmap_sources import EpipolarFuser, heatmap_camera
-    from mvpose_ros.core.heatmaps import render_gaussians
+    from mvpose_ros.core.heatmaps.grid import heatmap_camera
+    from mvpose_ros.core.heatmaps.maps import render_gaussians
+    from mvpose_ros.stages.heatmap_sources import EpipolarFuser
 
     torch.set_num_threads(1)
     grids = [heatmap_camera(c, 54, 96) for c in load_shipped_rig("pose2sim_single")]

@@ -35,11 +35,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rpsm_scene as scene  # noqa: E402
 
-from mvpose_ros.core.heatmap_views import HeatmapViews  # noqa: E402
-from mvpose_ros.core.limb_priors import LimbPriors  # noqa: E402
-from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm  # noqa: E402
-from mvpose_ros.core.pictorial_dense import max_product_dense_grid  # noqa: E402
-from mvpose_ros.core.pictorial_dp import max_product_grid  # noqa: E402
+from mvpose_ros.core.heatmaps.views import HeatmapViews  # noqa: E402
+from mvpose_ros.core.pose3d.dense_reference import max_product_dense_grid  # noqa: E402
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors  # noqa: E402
+from mvpose_ros.core.pose3d.max_product import max_product_grid  # noqa: E402
+from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm  # noqa: E402
 from mvpose_ros.core.skeleton import H36M17  # noqa: E402
 
 

@@ -31,10 +31,10 @@ CHILD = """
 import json, sys, time
 import numpy as np
 from mvpose_ros.core.calibration import load_shipped_rig
-from mvpose_ros.core.camera import CameraRig
-from mvpose_ros.core.heatmap_pose import estimate_pose
-from mvpose_ros.core.heatmap_sources import heatmap_camera, render_ground_truth
-from mvpose_ros.core.limb_priors import LimbPriors
+from mvpose_ros.core.geometry.camera import CameraRig
+from mvpose_ros.core.pose3d.estimate import estimate_pose
+from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.io.synthetic import load_motion
 from mvpose_ros.ros.graph_params import RPSM_PARAMS, rpsm_config
 rig = CameraRig(tuple(heatmap_camera(c, 64, 64) for c in load_shipped_rig("h36m_S9")))

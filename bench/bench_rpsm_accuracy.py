@@ -32,13 +32,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rpsm_scene as scene  # noqa: E402
 
-from mvpose_ros.core.heatmap_views import HeatmapViews  # noqa: E402
-from mvpose_ros.core.heatmaps import apply_affine, argmax_subpixel, invert_affine  # noqa: E402
-from mvpose_ros.core.limb_priors import LimbPriors  # noqa: E402
-from mvpose_ros.core.metrics import mpjpe, mpjpe_per_joint  # noqa: E402
-from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm  # noqa: E402
+from mvpose_ros.core.evaluation.metrics import mpjpe, mpjpe_per_joint  # noqa: E402
+from mvpose_ros.core.geometry.triangulation import triangulate  # noqa: E402
+from mvpose_ros.core.heatmaps.maps import apply_affine, argmax_subpixel, invert_affine  # noqa: E402
+from mvpose_ros.core.heatmaps.views import HeatmapViews  # noqa: E402
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors  # noqa: E402
+from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm  # noqa: E402
 from mvpose_ros.core.skeleton import H36M17  # noqa: E402
-from mvpose_ros.core.triangulation import triangulate  # noqa: E402
 
 PASSES_REPORTED = (0, 1, 3, 5, 10)
 CONDITIONS = {"clean": (0.0, False), "jitter": (5.0, False), "corrupted": (5.0, True)}

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpose_ros.core.sync_policy import ApproximateTimePolicy, CameraSynchronizer
+from mvpose_ros.core.timing.sync_policy import ApproximateTimePolicy, CameraSynchronizer
 
 OUT = Path(__file__).resolve().parents[1] / "bench" / "results" / "sync_policy.json"
 SEED = 11

@@ -27,8 +27,8 @@ import numpy as np
 from _common import best_time, environment
 
 from mvpose_ros.core.calibration.h36m import load_h36m
-from mvpose_ros.core.camera import CameraRig
-from mvpose_ros.core.triangulation import (
+from mvpose_ros.core.geometry.camera import CameraRig
+from mvpose_ros.core.geometry.triangulation import (
     DEFAULT_THRESHOLD_PX,
     refine_points,
     triangulate,

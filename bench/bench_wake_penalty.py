@@ -27,10 +27,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import write_result  # noqa: E402
 
 from mvpose_ros.core.calibration import load_shipped_rig  # noqa: E402
-from mvpose_ros.core.camera import CameraRig  # noqa: E402
-from mvpose_ros.core.heatmap_pose import estimate_pose  # noqa: E402
-from mvpose_ros.core.heatmap_sources import heatmap_camera, render_ground_truth  # noqa: E402
-from mvpose_ros.core.limb_priors import LimbPriors  # noqa: E402
+from mvpose_ros.core.geometry.camera import CameraRig  # noqa: E402
+from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth  # noqa: E402
+from mvpose_ros.core.pose3d.estimate import estimate_pose  # noqa: E402
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors  # noqa: E402
 from mvpose_ros.io.synthetic import load_motion  # noqa: E402
 from mvpose_ros.ros.graph_params import RPSM_PARAMS, rpsm_config  # noqa: E402
 

@@ -27,12 +27,13 @@ import numpy as np
 import torch
 
 from mvpose_ros.core.calibration import load_shipped_rig
+from mvpose_ros.core.evaluation.metrics import head_size_from_joints, jdr, jdr_report
 from mvpose_ros.core.fusion.checkpoints import load_checkpoint
-from mvpose_ros.core.fusion.dataset import CropSpec, MultiViewDataset
 from mvpose_ros.core.fusion.geometric import EpipolarFusion
-from mvpose_ros.core.heatmaps import apply_affine, argmax_subpixel, invert_affine
-from mvpose_ros.core.metrics import head_size_from_joints, jdr, jdr_report
+from mvpose_ros.core.fusion.inputs import CropSpec
+from mvpose_ros.core.heatmaps.maps import apply_affine, argmax_subpixel, invert_affine
 from mvpose_ros.io.synthetic import Motion, SyntheticScene, load_motion, place_occluders
+from mvpose_ros.training.dataset import MultiViewDataset
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIP = ROOT.parent / "shared" / "data" / "mocap" / "h36m_S11_walking_1.npz"

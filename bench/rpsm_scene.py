@@ -77,7 +77,7 @@ class Views:
 
 def crops(rig, poses: np.ndarray, seed: int = 0) -> Views:
     """Crops around the projected person, with a few percent of random shift and scale (a detector)."""
-    from mvpose_ros.core.heatmaps import crop_affine
+    from mvpose_ros.core.heatmaps.maps import crop_affine
 
     rng = np.random.default_rng(seed)
     uv = np.moveaxis(rig.project(poses), 0, 1)
@@ -89,7 +89,7 @@ def crops(rig, poses: np.ndarray, seed: int = 0) -> Views:
 
 def render(views: Views, jitter_px: float = 0.0, corrupt: bool = False, seed: int = 0) -> np.ndarray:
     """(F, V, J, 64, 64) heatmaps of the views, optionally jittered (image px std) and corrupted."""
-    from mvpose_ros.core.heatmaps import apply_affine, render_gaussians
+    from mvpose_ros.core.heatmaps.maps import apply_affine, render_gaussians
 
     rng = np.random.default_rng(seed)
     uv = views.uv + rng.normal(scale=jitter_px, size=views.uv.shape) if jitter_px else views.uv

@@ -5,7 +5,7 @@
 Data: multi-view crops rendered from the shared motion clips (H36M S1 posing, S11 sitting, CMU 131_01,
 three Bandai clips; ``h36m_S11_walking_1`` is held out for ``bench/eval_fusion_jdr.py``) through the real
 Human3.6M cameras (shipped rig ``h36m_S9``), with 4 pillar occluders per clip hiding joints in some views.
-Three stages, all with ``mvpose_ros.core.fusion.train.train``:
+Three stages, all with ``mvpose_ros.training.train.train``:
 
 1. the single-view backbone (ResNet-18, base width 16, 128 px in, 32 px heatmaps), Adam 1e-3,
    lr x 0.1 for the last epoch (the paper's recipe scaled down to a few minutes);
@@ -30,9 +30,10 @@ import numpy as np
 import torch
 
 from mvpose_ros.core.fusion.checkpoints import read_checkpoint
-from mvpose_ros.core.fusion.dataset import CropSpec, MultiViewDataset
-from mvpose_ros.core.fusion.train import train, validate_config
+from mvpose_ros.core.fusion.inputs import CropSpec
 from mvpose_ros.io.synthetic import SyntheticScene, load_motion, place_occluders, resolve_rig
+from mvpose_ros.training.dataset import MultiViewDataset
+from mvpose_ros.training.train import train, validate_config
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data" / "mocap"

@@ -1,6 +1,6 @@
 # Small CPU training run of the multi-view pose network (minutes on 2 cores).
 #   mvpose train --config config/train_small_cpu.yaml
-# Keys and defaults: mvpose_ros/core/fusion/train.py (DEFAULTS). Paths are relative to where you run it.
+# Keys and defaults: mvpose_ros/training/train.py (DEFAULTS). Paths are relative to where you run it.
 # bench/train_small_model.py trains the committed checkpoint with the same geometry on more clips
 # (the shared H36M / CMU / Bandai motion), in stages. The band fusion re-points at every group's crop
 # cameras each step (about 1 s per group on 2 cores), so this run takes a few minutes.

@@ -88,7 +88,7 @@ def _run_lift(path: Path, work: Path):
 
 # bags --------------------------------------------------------------------------------
 def _tiny_rig():
-    from mvpose_ros.core.camera import Camera, CameraRig
+    from mvpose_ros.core.geometry.camera import Camera, CameraRig
 
     K = [[40.0, 0, 12], [0, 40.0, 8], [0, 0, 1]]
     front = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])

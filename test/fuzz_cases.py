@@ -176,7 +176,7 @@ def _make_priors(folder: Path) -> Path:
 
 
 def _load_priors(path: Path, work: Path):
-    from mvpose_ros.core.limb_priors import LimbPriors
+    from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 
     return LimbPriors.load(path)
 
@@ -186,7 +186,7 @@ def _make_bones(folder: Path) -> Path:
 
 
 def _load_bones(path: Path, work: Path):
-    from mvpose_ros.core.limb_priors import LimbPriors
+    from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 
     return LimbPriors.from_bone_length_file(path)
 
@@ -214,7 +214,7 @@ def _make_train_config(folder: Path) -> Path:
 
 
 def _load_train_config(path: Path, work: Path):
-    from mvpose_ros.core.fusion.train import load_train_config
+    from mvpose_ros.training.train import load_train_config
 
     return load_train_config(path)
 

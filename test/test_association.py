@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mvpose_ros.core.association import Person, Tracker, associate
+from mvpose_ros.core.people.association import Person, Tracker, associate
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.synthetic import load_motion, resolve_rig
 

@@ -6,7 +6,7 @@ import shutil
 import numpy as np
 import pytest
 
-from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_reader import BagReader
 from mvpose_ros.io.bag_writer import BagWriter

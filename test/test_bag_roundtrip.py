@@ -6,7 +6,7 @@ import pytest
 import yaml
 from rosbags.rosbag2 import Reader
 
-from mvpose_ros.core.camera import quaternion_to_rotation
+from mvpose_ros.core.geometry.camera import quaternion_to_rotation
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io import bag_schema as schema
 from mvpose_ros.io.bag_reader import BagReader, read_rig

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from mvpose_ros.core.detectors.blazepose import image_to_grid, iter_video_frames, keypoints_to_heatmaps
-from mvpose_ros.core.heatmaps import argmax_subpixel
+from mvpose_ros.core.heatmaps.maps import argmax_subpixel
 from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.errors import MvposeError
 
@@ -98,7 +98,7 @@ def test_blank_image_finds_nobody(frames):
 def test_heatmap_source_peaks_at_detections(frames):
     from mvpose_ros.core.calibration import load_shipped_rig
     from mvpose_ros.core.detectors.blazepose import BlazePoseHeatmapSource
-    from mvpose_ros.core.heatmap_sources import heatmap_camera
+    from mvpose_ros.core.heatmaps.grid import heatmap_camera
 
     rig = load_shipped_rig("pose2sim_single").subset(["cam01", "cam03"])
     grids = [heatmap_camera(c, 54, 96) for c in rig]

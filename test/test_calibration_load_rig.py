@@ -14,7 +14,7 @@ from mvpose_ros.core.calibration import (
     shipped_rig_path,
     with_image_sizes,
 )
-from mvpose_ros.core.camera import quaternion_to_rotation
+from mvpose_ros.core.geometry.camera import quaternion_to_rotation
 from mvpose_ros.errors import MvposeError
 
 

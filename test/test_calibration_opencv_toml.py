@@ -8,7 +8,7 @@ import pytest
 
 from mvpose_ros.core.calibration import load_rig, load_shipped_rig, save_rig
 from mvpose_ros.core.calibration.opencv_toml import load_opencv_toml, opencv_toml_text
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 
 #: Pose2Sim's layout as its calibration step writes it (values: cam01 of the Pose2Sim demo rig as

@@ -9,7 +9,7 @@ import pytest
 
 from mvpose_ros.core.calibration import load_rig, load_shipped_rig
 from mvpose_ros.core.calibration.qualisys import load_qualisys
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 
 #: Hand-picked in frame 0 of each video: the centre of the open top of the two black pegs that

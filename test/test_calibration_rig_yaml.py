@@ -7,7 +7,7 @@ import yaml
 from mvpose_ros.core.calibration import SHIPPED_RIG_DIR, load_rig, load_shipped_rig, shipped_rig_path
 from mvpose_ros.core.calibration.h36m import load_h36m
 from mvpose_ros.core.calibration.rig_yaml import load_rig_yaml, rig_to_dict, save_rig_yaml
-from mvpose_ros.core.camera import Camera, CameraRig, quaternion_to_rotation
+from mvpose_ros.core.geometry.camera import Camera, CameraRig, quaternion_to_rotation
 from mvpose_ros.errors import MvposeError
 
 SHIPPED_H36M = ("S1", "S5", "S6", "S7", "S8", "S9", "S11")

@@ -5,7 +5,7 @@ import pytest
 
 from mvpose_ros.core.calibration import load_rig
 from mvpose_ros.core.calibration.totalcapture import TOTALCAPTURE_Z_UP_FROM_Y_UP, load_totalcapture
-from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.errors import MvposeError
 
 

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from mvpose_ros.core.camera import Camera, CameraRig, quaternion_to_rotation, rotation_to_quaternion
+from mvpose_ros.core.geometry.camera import Camera, CameraRig, quaternion_to_rotation, rotation_to_quaternion
 from mvpose_ros.errors import MvposeError
 
 #: World points (metres) behind the sanity-check names in h36m_cameras.json.

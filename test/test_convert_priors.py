@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from mvpose_ros.cli import main
-from mvpose_ros.core.camera import Camera, CameraRig
-from mvpose_ros.core.limb_priors import LimbPriors
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.io.bag_writer import BagWriter
 from mvpose_ros.io.synthetic import load_motion

@@ -12,7 +12,7 @@ import pytest
 
 from mvpose_ros.cli import main
 from mvpose_ros.core.calibration.totalcapture import TOTALCAPTURE_Z_UP_FROM_Y_UP
-from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_reader import BagReader

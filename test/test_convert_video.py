@@ -8,7 +8,7 @@ import pytest
 
 from mvpose_ros.cli import main
 from mvpose_ros.core.calibration import load_rig, save_rig
-from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_reader import BagReader
 from mvpose_ros.io.video import convert_videos

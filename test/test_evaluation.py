@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mvpose_ros.core.calibration import load_shipped_rig
-from mvpose_ros.core.evaluation import (
+from mvpose_ros.core.evaluation.methods import (
     H36M_COLUMNS,
     PASS_STEPS,
     EvalOptions,
@@ -18,9 +18,9 @@ from mvpose_ros.core.evaluation import (
     totalcapture_labels,
     totalcapture_table,
 )
-from mvpose_ros.core.heatmap_corruption import Corruption, left_right_pairs, render_corrupted
-from mvpose_ros.core.heatmap_sources import heatmap_camera, render_ground_truth
-from mvpose_ros.core.limb_priors import LimbPriors
+from mvpose_ros.core.heatmaps.corruption import Corruption, left_right_pairs, render_corrupted
+from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_reader import BagReader

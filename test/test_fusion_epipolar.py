@@ -16,7 +16,7 @@ from mvpose_ros.core.fusion.epipolar import (
 )
 from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion, SparseCrossViewFusion, module_bytes
 from mvpose_ros.core.fusion.geometric import EpipolarBandFusion, EpipolarFusion
-from mvpose_ros.core.heatmaps import crop_affine, render_gaussians, sample_bilinear
+from mvpose_ros.core.heatmaps.maps import crop_affine, render_gaussians, sample_bilinear
 from mvpose_ros.errors import MvposeError
 
 SIZE = 32

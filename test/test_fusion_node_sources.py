@@ -11,17 +11,10 @@ import pytest
 import yaml
 
 from mvpose_ros.core.calibration import load_shipped_rig
-from mvpose_ros.core.heatmap_corruption import CORRUPTION_PRESETS, Corruption, corruption_preset
-from mvpose_ros.core.heatmap_sources import (
-    FUSE_FLOOR,
-    HEATMAP_SOURCES,
-    EpipolarFuser,
-    camera_key,
-    heatmap_camera,
-    image_rgb8,
-    render_ground_truth,
-)
+from mvpose_ros.core.heatmaps.corruption import CORRUPTION_PRESETS, Corruption, corruption_preset
+from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.stages.heatmap_sources import FUSE_FLOOR, HEATMAP_SOURCES, EpipolarFuser, camera_key, image_rgb8
 
 GRID = (32, 32)
 
@@ -110,11 +103,11 @@ def test_graph_with_corruption_gives_the_offline_heatmaps_and_mpjpe(tmp_path, mo
     from test_graph_processes import write_bag
     from test_graph_run import free_domain
 
-    from mvpose_ros.core.evaluation import EvalOptions, evaluate
-    from mvpose_ros.core.heatmap_corruption import render_corrupted
-    from mvpose_ros.core.limb_priors import LimbPriors
-    from mvpose_ros.core.metrics import mpjpe
-    from mvpose_ros.core.pictorial import RpsmConfig
+    from mvpose_ros.core.evaluation.methods import EvalOptions, evaluate
+    from mvpose_ros.core.evaluation.metrics import mpjpe
+    from mvpose_ros.core.heatmaps.corruption import render_corrupted
+    from mvpose_ros.core.pose3d.limb_priors import LimbPriors
+    from mvpose_ros.core.pose3d.pictorial import RpsmConfig
     from mvpose_ros.io.bag_reader import BagReader
     from mvpose_ros.io.bag_schema import typestore
     from mvpose_ros.ros.graph import run_graph

@@ -14,11 +14,12 @@ import yaml
 from mvpose_ros.cli import main
 from mvpose_ros.core.calibration import load_shipped_rig
 from mvpose_ros.core.fusion.checkpoints import load_checkpoint
-from mvpose_ros.core.fusion.dataset import CropSpec, MultiViewDataset, person_boxes
-from mvpose_ros.core.fusion.train import forward_groups, load_train_config, train, validate_config
-from mvpose_ros.core.heatmaps import apply_affine, argmax_subpixel, invert_affine
+from mvpose_ros.core.fusion.inputs import CropSpec, person_boxes
+from mvpose_ros.core.heatmaps.maps import apply_affine, argmax_subpixel, invert_affine
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.synthetic import SyntheticScene, load_motion, place_occluders
+from mvpose_ros.training.dataset import MultiViewDataset
+from mvpose_ros.training.train import forward_groups, load_train_config, train, validate_config
 
 REPO = Path(__file__).resolve().parents[1]
 CHECKPOINT = REPO / "mvpose_ros" / "data" / "models" / "fusion_small_h36m.pt"

@@ -6,7 +6,7 @@ pytest.importorskip("rclpy", reason="rclpy is not installed")
 
 from test_sync_node import REPO  # noqa: E402
 
-from mvpose_ros.core.pictorial import RpsmConfig  # noqa: E402
+from mvpose_ros.core.pose3d.pictorial import RpsmConfig  # noqa: E402
 from mvpose_ros.errors import MvposeError  # noqa: E402
 from mvpose_ros.ros.graph import node_overrides  # noqa: E402
 from mvpose_ros.ros.graph_params import EVAL_PARAMS, FUSION_PARAMS, REPLAY_PARAMS, RPSM_PARAMS, rpsm_config  # noqa: E402

@@ -11,12 +11,13 @@ import pytest
 from mvpose_ros.cli import main
 from mvpose_ros.core.calibration import load_shipped_rig
 from mvpose_ros.core.fusion.checkpoints import load_checkpoint
-from mvpose_ros.core.fusion.dataset import CropSpec, MultiViewDataset
-from mvpose_ros.core.fusion.harvest import backbone_heatmaps, harvest_bag, load_labels, save_labels
-from mvpose_ros.core.fusion.train import train, validate_config
+from mvpose_ros.core.fusion.inputs import CropSpec
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_reader import BagReader
 from mvpose_ros.io.synthetic import SyntheticScene, load_motion, place_occluders, write_synthetic_bag
+from mvpose_ros.training.dataset import MultiViewDataset
+from mvpose_ros.training.harvest import backbone_heatmaps, harvest_bag, load_labels, save_labels
+from mvpose_ros.training.train import train, validate_config
 
 REPO = Path(__file__).resolve().parents[1]
 CHECKPOINT = REPO / "mvpose_ros" / "data" / "models" / "fusion_small_h36m.pt"

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from mvpose_ros.core.camera import Camera
-from mvpose_ros.core.heatmaps import (
+from mvpose_ros.core.geometry.camera import Camera
+from mvpose_ros.core.heatmaps.maps import (
     apply_affine,
     argmax_subpixel,
     compose_affine,

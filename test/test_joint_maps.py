@@ -3,7 +3,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mvpose_ros.core.camera import quaternion_to_rotation
+from mvpose_ros.core.geometry.camera import quaternion_to_rotation
 from mvpose_ros.core.joint_maps import (
     BLAZEPOSE33_TO_H36M17,
     COCO17_TO_H36M17,

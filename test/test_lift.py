@@ -7,10 +7,10 @@ import pytest
 
 from mvpose_ros.cli import main
 from mvpose_ros.core.calibration import load_shipped_rig
-from mvpose_ros.core.camera import Camera, CameraRig
-from mvpose_ros.core.heatmaps import apply_affine, crop_affine, invert_affine, render_gaussians
-from mvpose_ros.core.lift import LiftOptions, lift, lift_input
-from mvpose_ros.core.limb_priors import LimbPriors
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
+from mvpose_ros.core.heatmaps.maps import apply_affine, crop_affine, invert_affine, render_gaussians
+from mvpose_ros.core.pose3d.lift import LiftOptions, lift, lift_input
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.synthetic import load_motion
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import yaml
 
-from mvpose_ros.core.limb_priors import DEFAULT_PRIORS_RESOURCE, TEST_SUBJECTS, LimbPriors
+from mvpose_ros.core.pose3d.limb_priors import DEFAULT_PRIORS_RESOURCE, TEST_SUBJECTS, LimbPriors
 from mvpose_ros.core.skeleton import H36M17, MPII16, Skeleton
 from mvpose_ros.errors import MvposeError
 

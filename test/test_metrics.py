@@ -3,9 +3,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mvpose_ros.core.camera import quaternion_to_rotation
-from mvpose_ros.core.limb_priors import LimbPriors
-from mvpose_ros.core.metrics import (
+from mvpose_ros.core.evaluation.metrics import (
     head_size_from_crop,
     head_size_from_joints,
     jdr,
@@ -19,6 +17,8 @@ from mvpose_ros.core.metrics import (
     per_frame_errors,
     procrustes_align,
 )
+from mvpose_ros.core.geometry.camera import quaternion_to_rotation
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.core.skeleton import H36M17, H36M_MPII_UNION20, MPII16, TOTALCAPTURE21
 from mvpose_ros.errors import MvposeError
 

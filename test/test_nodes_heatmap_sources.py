@@ -4,13 +4,14 @@ import numpy as np
 import pytest
 
 from mvpose_ros.core.calibration import load_shipped_rig
-from mvpose_ros.core.heatmap_pose import estimate_pose
-from mvpose_ros.core.heatmap_sources import EpipolarFuser, heatmap_camera, preview_rgb, render_ground_truth
-from mvpose_ros.core.heatmaps import argmax_subpixel
-from mvpose_ros.core.limb_priors import LimbPriors
-from mvpose_ros.core.pictorial import RpsmConfig
+from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
+from mvpose_ros.core.heatmaps.maps import argmax_subpixel
+from mvpose_ros.core.pose3d.estimate import estimate_pose
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
+from mvpose_ros.core.pose3d.pictorial import RpsmConfig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.synthetic import load_motion
+from mvpose_ros.stages.heatmap_sources import EpipolarFuser, preview_rgb
 
 
 @pytest.fixture(scope="module")
@@ -88,8 +89,8 @@ def test_network_source_runs_a_checkpoint_with_its_epipolar_fusion(scene, tmp_pa
     import torch
 
     from mvpose_ros.core.fusion import build_model, save_checkpoint
-    from mvpose_ros.core.heatmap_sources import NetworkSource
     from mvpose_ros.io.render import render_view
+    from mvpose_ros.stages.heatmap_sources import NetworkSource
 
     rig, _, joints = scene
     torch.manual_seed(0)
@@ -108,7 +109,7 @@ def test_network_source_runs_a_checkpoint_with_its_epipolar_fusion(scene, tmp_pa
     assert fused_cameras and three.shape == (3, 17, 16, 16)
     import cv2
 
-    from mvpose_ros.core.fusion.dataset import normalize_images
+    from mvpose_ros.core.fusion.inputs import normalize_images
 
     with torch.no_grad():
         x = normalize_images(np.stack([cv2.resize(im, (128, 128), interpolation=cv2.INTER_AREA) for im in images]))
@@ -116,13 +117,13 @@ def test_network_source_runs_a_checkpoint_with_its_epipolar_fusion(scene, tmp_pa
 
 
 def test_set_source_is_the_one_its_parameters_name(scene):
-    from mvpose_ros.core.heatmap_corruption import corruption_preset, render_corrupted
-    from mvpose_ros.core.heatmap_sources import SetHeatmapSource
+    from mvpose_ros.core.heatmaps.corruption import corruption_preset, render_corrupted
+    from mvpose_ros.stages.heatmap_sources import SetHeatmapSource
 
     rig, grids, joints = scene
     clean = SetHeatmapSource("ground_truth", (64, 64), 2.0)
     assert not clean.needs_images
-    from mvpose_ros.core.heatmap_sources import camera_key
+    from mvpose_ros.stages.heatmap_sources import camera_key
 
     assert [camera_key(clean.grid_camera(c)) for c in rig] == [camera_key(g) for g in grids]
     np.testing.assert_array_equal(clean(grids, ground_truth=joints[7]), render_ground_truth(joints[7], grids, 2.0))

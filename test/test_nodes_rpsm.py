@@ -33,7 +33,7 @@ CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
 
 def test_rpsm_node_estimates_poses_and_survives_bad_heatmaps(tmp_path):
     from mvpose_ros.core.calibration import load_shipped_rig
-    from mvpose_ros.core.heatmap_sources import heatmap_camera, render_ground_truth
+    from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
     from mvpose_ros.io.synthetic import load_motion
     from mvpose_ros.ros.convert import camera_to_camera_info
     from mvpose_ros.ros.heatmap_msgs import heatmaps_to_image

@@ -4,14 +4,20 @@ import numpy as np
 import pytest
 
 from mvpose_ros.core.calibration import load_shipped_rig
-from mvpose_ros.core.heatmap_views import HeatmapViews, mean_heatmap
-from mvpose_ros.core.heatmaps import apply_affine, crop_affine, render_gaussians, sample_bilinear
-from mvpose_ros.core.limb_priors import LimbPriors
-from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm
-from mvpose_ros.core.pictorial_dense import max_product_dense, max_product_dense_grid
-from mvpose_ros.core.pictorial_dp import grid_offsets, limb_shell, max_product_grid, refine_candidates, refine_pass
+from mvpose_ros.core.geometry.triangulation import triangulate
+from mvpose_ros.core.heatmaps.maps import apply_affine, crop_affine, render_gaussians, sample_bilinear
+from mvpose_ros.core.heatmaps.views import HeatmapViews, mean_heatmap
+from mvpose_ros.core.pose3d.dense_reference import max_product_dense, max_product_dense_grid
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
+from mvpose_ros.core.pose3d.max_product import (
+    grid_offsets,
+    limb_shell,
+    max_product_grid,
+    refine_candidates,
+    refine_pass,
+)
+from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm
 from mvpose_ros.core.skeleton import H36M17, Skeleton
-from mvpose_ros.core.triangulation import triangulate
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.synthetic import load_motion
 

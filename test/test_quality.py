@@ -10,7 +10,7 @@ import pytest
 
 from mvpose_ros.cli import main
 from mvpose_ros.cli.detect import write_pose_bag
-from mvpose_ros.core.quality import (
+from mvpose_ros.core.evaluation.quality import (
     LIMB_JOINTS,
     assess,
     bone_length_std,
@@ -18,7 +18,7 @@ from mvpose_ros.core.quality import (
     pose_rate,
     reprojection_px,
 )
-from mvpose_ros.core.triangulation import triangulate
+from mvpose_ros.core.geometry.triangulation import triangulate
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.synthetic import SyntheticScene, load_motion, resolve_rig, write_synthetic_bag
 

@@ -77,7 +77,7 @@ def stamp_of(step):
 
 def test_bad_inputs_are_logged_counted_skipped_and_sets_continue(capfd):
     from mvpose_ros.core.calibration import load_shipped_rig
-    from mvpose_ros.core.heatmap_sources import heatmap_camera, render_ground_truth
+    from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
     from mvpose_ros.io.synthetic import load_motion
     from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info
     from mvpose_ros.ros.heatmap_msgs import heatmaps_to_image

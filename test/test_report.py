@@ -10,8 +10,8 @@ import pytest
 
 from mvpose_ros.cli import main
 from mvpose_ros.core.calibration import load_shipped_rig
-from mvpose_ros.core.evaluation import H36M_COLUMNS
-from mvpose_ros.core.report import draw_overlay, markdown
+from mvpose_ros.core.evaluation.methods import H36M_COLUMNS
+from mvpose_ros.core.evaluation.report import draw_overlay, markdown
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.synthetic import SyntheticScene, load_motion, write_synthetic_bag
 

@@ -5,7 +5,7 @@ import pytest
 
 pytest.importorskip("sensor_msgs.msg", reason="ROS 2 message packages are not installed")
 
-from mvpose_ros.core.camera import Camera  # noqa: E402
+from mvpose_ros.core.geometry.camera import Camera  # noqa: E402
 from mvpose_ros.errors import MvposeError  # noqa: E402
 from mvpose_ros.ros.convert import (  # noqa: E402
     array_to_image,

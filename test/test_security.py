@@ -23,9 +23,9 @@ import yaml
 from mvpose_ros.cli import main
 from mvpose_ros.core.calibration import load_rig, save_rig
 from mvpose_ros.core.calibration.camera_info_yaml import load_camera_info_rig, save_camera_info_dir
-from mvpose_ros.core.camera import CameraRig
 from mvpose_ros.core.fusion.checkpoints import import_official, load_checkpoint, read_checkpoint
-from mvpose_ros.core.limb_priors import LimbPriors
+from mvpose_ros.core.geometry.camera import CameraRig
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.core.safe_load import child_path, load_npz, relative_path, restricted_unpickle
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_reader import BagReader

@@ -45,7 +45,7 @@ def skipped(plan, cam, frame):
 
 def publish_cameras(plan):
     """Child process: publish 64x48 rgb8 frames + CameraInfo per camera, as the plan says."""
-    from mvpose_ros.core.camera import Camera
+    from mvpose_ros.core.geometry.camera import Camera
     from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info
     from mvpose_ros.ros.sync import ns_to_stamp
 
@@ -258,7 +258,7 @@ def test_shm_profile_is_found_and_only_set_when_the_user_did_not():
 def test_message_checks_name_the_topic():
     from rclpy.serialization import serialize_message
 
-    from mvpose_ros.core.camera import Camera
+    from mvpose_ros.core.geometry.camera import Camera
     from mvpose_ros.errors import MvposeError
     from mvpose_ros.ros.convert import array_to_image, camera_to_camera_info
     from mvpose_ros.ros.image_cdr import parse_image

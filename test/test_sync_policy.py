@@ -5,7 +5,7 @@ import threading
 import numpy as np
 import pytest
 
-from mvpose_ros.core.sync_policy import ApproximateTimePolicy, CameraSynchronizer, ExactPairer
+from mvpose_ros.core.timing.sync_policy import ApproximateTimePolicy, CameraSynchronizer, ExactPairer
 from mvpose_ros.errors import MvposeError
 
 MS = 1_000_000  # ns per millisecond

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mvpose_ros.core.calibration import load_shipped_rig
-from mvpose_ros.core.time_offsets import estimate_frame_offsets, shifted_views
+from mvpose_ros.core.timing.time_offsets import estimate_frame_offsets, shifted_views
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.synthetic import load_motion
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from mvpose_ros.core.calibration.h36m import load_h36m
-from mvpose_ros.core.camera import Camera, CameraRig
-from mvpose_ros.core.triangulation import (
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.triangulation import (
     DEFAULT_THRESHOLD_PX,
     refine_points,
     reprojection_errors,

@@ -20,7 +20,7 @@ import numpy as np
 from mvpose_ros.core.calibration import LOAD_FORMATS, SAVE_FORMATS, detect_format, load_rig, save_rig, with_image_sizes
 from mvpose_ros.core.calibration.h36m import H36M_DISTORTIONS
 from mvpose_ros.core.calibration.totalcapture import BOUNDS_ORDERS
-from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["register", "run", "camera_summary"]

@@ -114,10 +114,10 @@ def _graph_json(graph: dict | None) -> dict | None:
 
 def run(args: argparse.Namespace) -> int:
     """Build the bag, evaluate, run the graph, write the report, print."""
-    from mvpose_ros.core.evaluation import summary as make_summary
-    from mvpose_ros.core.limb_priors import LimbPriors
-    from mvpose_ros.core.metrics import mpjpe
-    from mvpose_ros.core.report import write_report
+    from mvpose_ros.core.evaluation.methods import summary as make_summary
+    from mvpose_ros.core.evaluation.metrics import mpjpe
+    from mvpose_ros.core.evaluation.report import write_report
+    from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 
     if not 2 <= args.frames <= 500:
         raise MvposeError(f"option --frames must be in [2, 500], got {args.frames}")

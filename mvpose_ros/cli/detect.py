@@ -84,9 +84,9 @@ def detect_bag(bag: Path, cache: Path) -> tuple[object, np.ndarray, np.ndarray, 
 
 def estimate_poses(points: np.ndarray, confidence: np.ndarray, rig, method: str = "association") -> np.ndarray:
     """(F, 17, 3) world metres from (F, V, 17, 2) detections and (F, V, 17) confidences by ``method``."""
-    from mvpose_ros.core.association import associate
-    from mvpose_ros.core.quality import confident_points
-    from mvpose_ros.core.triangulation import triangulate, triangulate_robust
+    from mvpose_ros.core.evaluation.quality import confident_points
+    from mvpose_ros.core.geometry.triangulation import triangulate, triangulate_robust
+    from mvpose_ros.core.people.association import associate
 
     if method not in METHODS:
         raise MvposeError(f"--method must be one of {list(METHODS)}, got '{method}'")
@@ -104,9 +104,9 @@ def estimate_poses(points: np.ndarray, confidence: np.ndarray, rig, method: str 
     if method == "association":
         return triangulate(np.where(keep[:, :, None, None], usable, np.nan), rig, weights * keep[:, :, None])
     from mvpose_ros.core.detectors.blazepose import keypoints_to_heatmaps
-    from mvpose_ros.core.heatmap_sources import heatmap_camera
-    from mvpose_ros.core.limb_priors import LimbPriors
-    from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm
+    from mvpose_ros.core.heatmaps.grid import heatmap_camera
+    from mvpose_ros.core.pose3d.limb_priors import LimbPriors
+    from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm
 
     grid = (max(2, round(rig[0].width / 10)), max(2, round(rig[0].height / 10)))
     cams = [heatmap_camera(c, *grid) for c in rig]
@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
         summary.update(poses=str(args.poses), method=args.method,
                        pose_rate=float(np.mean(np.isfinite(poses).all(-1).any(-1))) if len(poses) else 0.0)
     if args.estimate_offsets is not None:
-        from mvpose_ros.core.time_offsets import estimate_frame_offsets
+        from mvpose_ros.core.timing.time_offsets import estimate_frame_offsets
 
         usable = np.where(conf >= _MIN_CONFIDENCE, conf, 0.0)
         estimate = estimate_frame_offsets(points, usable, rig, max_shift=args.estimate_offsets)

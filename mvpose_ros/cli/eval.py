@@ -81,9 +81,9 @@ def find_bags(path: str | Path) -> list[Path]:
 
 def options_from_args(args: argparse.Namespace, methods: tuple[str, ...]):
     """``EvalOptions`` from the shared options; MvposeError naming a bad one."""
-    from mvpose_ros.core.evaluation import EvalOptions
-    from mvpose_ros.core.heatmap_corruption import Corruption
-    from mvpose_ros.core.pictorial import RpsmConfig
+    from mvpose_ros.core.evaluation.methods import EvalOptions
+    from mvpose_ros.core.heatmaps.corruption import Corruption
+    from mvpose_ros.core.pose3d.pictorial import RpsmConfig
 
     if args.heatmap_size < 8 or args.sigma <= 0:
         raise MvposeError("options --heatmap-size must be >= 8 and --sigma > 0")
@@ -138,7 +138,7 @@ def _with_bag_labels(frames: Iterator, bag: Path) -> Iterator:
 def evaluate_bags(bags: list[Path], options, priors, max_frames: int | None, progress: Progress,
                   keep: int = 0) -> tuple:
     """Evaluate every bag; returns (merged EvalResult, {'frame', 'index', 'rig'} of the ``keep``-th frame)."""
-    from mvpose_ros.core.evaluation import evaluate, merge_results
+    from mvpose_ros.core.evaluation.methods import evaluate, merge_results
     from mvpose_ros.io.bag_reader import BagReader
 
     results, kept, total = [], {}, 0
@@ -185,9 +185,9 @@ def print_table(summary: dict, file=sys.stdout) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate, print, write the report."""
-    from mvpose_ros.core.evaluation import summary as make_summary
-    from mvpose_ros.core.limb_priors import LimbPriors
-    from mvpose_ros.core.report import write_report
+    from mvpose_ros.core.evaluation.methods import summary as make_summary
+    from mvpose_ros.core.evaluation.report import write_report
+    from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 
     if args.max_frames is not None and args.max_frames < 1:
         raise MvposeError("option --max-frames must be >= 1")
@@ -199,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
     summary["bags"] = [str(b) for b in bags]
     summary["seconds"] = round(time.perf_counter() - start, 3)
     if args.out:
-        from mvpose_ros.core.metrics import mpjpe
+        from mvpose_ros.core.evaluation.metrics import mpjpe
 
         history = None if result.history is None else np.array([1000 * mpjpe(h, result.gt) for h in result.history])
         method = options.methods[-1]

@@ -5,7 +5,7 @@
 
 Runs the checkpoint's backbone (no fusion) on every view, triangulates, keeps joints whose detections
 agree across views within --threshold-px (image pixels) and writes the label .npz described in
-``mvpose_ros.core.fusion.harvest`` (weight 0 for the rest). Then train the fusion for this rig:
+``mvpose_ros.training.harvest`` (weight 0 for the rest). Then train the fusion for this rig:
 ``mvpose train`` with ``data: {source: bag, bags: [BAG], labels: [labels.npz]}``.
 """
 
@@ -37,8 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Harvest and write the labels."""
     from mvpose_ros.core.fusion.checkpoints import load_checkpoint
-    from mvpose_ros.core.fusion.dataset import CropSpec
-    from mvpose_ros.core.fusion.harvest import backbone_heatmaps, harvest_bag, save_labels
+    from mvpose_ros.core.fusion.inputs import CropSpec
+    from mvpose_ros.training.harvest import backbone_heatmaps, harvest_bag, save_labels
 
     model = load_checkpoint(args.checkpoint)
     spec = CropSpec(args.input_size, args.input_size // model.backbone.config.stride)

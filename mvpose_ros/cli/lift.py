@@ -3,7 +3,7 @@
     mvpose lift INPUT.npz --method {triangulate,psm,rpsm} [--iterations T] [--bins N] [--limb-prior FILE]
                 [--subject NAME] [--calibration FILE] --out OUT.npz [--json]
 
-INPUT fields (F frames, V >= 2 views, J joints; see ``mvpose_ros.core.lift`` for every detail):
+INPUT fields (F frames, V >= 2 views, J joints; see ``mvpose_ros.core.pose3d.lift`` for every detail):
 ``keypoints_2d`` (F, V, J, 2) pixels (NaN: missing) with optional ``confidences`` (F, V, J), or ``heatmaps``
 (F, V, J, H, W) with optional ``heatmap_to_image`` (F, V, 2, 3); cameras as ``projections`` (V or F,V, 3, 4),
 or ``K``, ``dist``, ``R``, ``t`` (x_cam = R x + t), or --calibration; optional ``image_sizes`` (V, 2),
@@ -54,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _priors(args: argparse.Namespace, skeleton):
-    from mvpose_ros.core.limb_priors import LimbPriors
+    from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 
     if args.limb_prior:
         path = Path(args.limb_prior)
@@ -77,8 +77,8 @@ def _finite_or_none(value: float) -> float | None:
 
 def run(args: argparse.Namespace) -> int:
     """Load, lift, save, report."""
-    from mvpose_ros.core.lift import UNITS, LiftOptions, lift, lift_input
-    from mvpose_ros.core.pictorial import RpsmConfig
+    from mvpose_ros.core.pose3d.lift import UNITS, LiftOptions, lift, lift_input
+    from mvpose_ros.core.pose3d.pictorial import RpsmConfig
 
     start = time.perf_counter()
     rig = None
@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
               "frames_per_second": round(inp.num_frames / seconds, 2) if seconds > 0 else None,
               "output": str(args.out)}
     if inp.keypoints_3d_gt is not None:
-        from mvpose_ros.core.metrics import mpjpe, mpjpe_per_joint
+        from mvpose_ros.core.evaluation.metrics import mpjpe, mpjpe_per_joint
 
         report["mpjpe_mm"] = _finite_or_none(1000 * mpjpe(result.keypoints_3d, inp.keypoints_3d_gt))
         per_joint = mpjpe_per_joint(result.keypoints_3d, inp.keypoints_3d_gt)

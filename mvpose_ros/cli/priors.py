@@ -49,7 +49,7 @@ def collect_poses(motions: list[str], bags: list[str]) -> np.ndarray:
 
 def run(args: argparse.Namespace) -> int:
     """Learn the priors and write them."""
-    from mvpose_ros.core.limb_priors import LimbPriors
+    from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 
     poses = collect_poses(args.motion, args.bag)
     sources = ", ".join([*args.motion, *args.bag])

@@ -24,7 +24,7 @@ import numpy as np
 import yaml
 
 from mvpose_ros.core.detectors.cache import read_detection_cache, write_detection_cache
-from mvpose_ros.core.quality import LIMB_JOINTS, assess, draw_overlay, json_ready
+from mvpose_ros.core.evaluation.quality import LIMB_JOINTS, assess, draw_overlay, json_ready
 from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.errors import MvposeError
 

@@ -4,7 +4,7 @@
     torchrun --nproc_per_node 4 -m mvpose_ros.cli train --config config/train_h36m_paper.yaml
 
 The config's sections and defaults (the paper's recipe) are described in
-``mvpose_ros.core.fusion.train``. Outputs go to ``output_dir``: model.pt, last.pt, train_state.pt,
+``mvpose_ros.training.train``. Outputs go to ``output_dir``: model.pt, last.pt, train_state.pt,
 log.jsonl, config.yaml.
 """
 
@@ -30,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Validate the config, train, report."""
-    from mvpose_ros.core.fusion.train import load_train_config, train
+    from mvpose_ros.training.train import load_train_config, train
 
     cfg = load_train_config(args.config)
     if args.output_dir:

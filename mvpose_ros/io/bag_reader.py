@@ -29,7 +29,7 @@ from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.serde import SerdeError
 
 from mvpose_ros.core.calibration.rig_yaml import rig_from_dict
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io import bag_schema as schema
 

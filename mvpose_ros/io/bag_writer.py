@@ -24,7 +24,7 @@ from rosbags.rosbag2 import Writer, WriterError
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode, StoragePlugin
 
 from mvpose_ros.core.calibration.rig_yaml import rig_yaml_text
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io import bag_schema as schema
 

@@ -35,7 +35,7 @@ import cv2
 import numpy as np
 
 from mvpose_ros.core.calibration._fields import camera_or_error
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.core.safe_load import relative_path, restricted_unpickle
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_writer import BagWriter

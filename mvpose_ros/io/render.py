@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 
 __all__ = ["Occluder", "BodyStyle", "render_view", "joint_visibility", "H36M_BONE_RADII"]

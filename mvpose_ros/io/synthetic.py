@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpose_ros.core.calibration import load_rig, load_shipped_rig
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.core.safe_load import load_npz
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError

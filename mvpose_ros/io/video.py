@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from mvpose_ros.core.calibration import load_rig, with_image_sizes
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_writer import BagWriter
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.ros.convert import camera_info_to_camera
 
 __all__ = ["CameraCache", "info_key"]

@@ -13,7 +13,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import CameraInfo, Image
 
-from mvpose_ros.core.camera import Camera
+from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.errors import MvposeError
 
 __all__ = [

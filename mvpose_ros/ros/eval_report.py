@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mvpose_ros.core.metrics import missing_joints, mpjpe, mpjpe_per_action, mpjpe_per_joint
+from mvpose_ros.core.evaluation.metrics import missing_joints, mpjpe, mpjpe_per_action, mpjpe_per_joint
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 
 __all__ = ["evaluation_report", "report_markdown", "write_report"]

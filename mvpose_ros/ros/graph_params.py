@@ -5,13 +5,13 @@ Descriptions and ranges reach ``ros2 param describe``; defaults match ``config/g
 
 from __future__ import annotations
 
-from mvpose_ros.core.heatmap_corruption import CORRUPTION_PRESETS
-from mvpose_ros.core.heatmap_pose import POSE_METHODS
-from mvpose_ros.core.heatmap_sources import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES
-from mvpose_ros.core.heatmap_views import OUTSIDE_POLICIES
-from mvpose_ros.core.heatmaps import SUBPIXEL_METHODS
-from mvpose_ros.core.pictorial import INTERPOLATIONS, RpsmConfig
+from mvpose_ros.core.heatmaps.corruption import CORRUPTION_PRESETS
+from mvpose_ros.core.heatmaps.maps import SUBPIXEL_METHODS
+from mvpose_ros.core.heatmaps.views import OUTSIDE_POLICIES
+from mvpose_ros.core.pose3d.estimate import POSE_METHODS
+from mvpose_ros.core.pose3d.pictorial import INTERPOLATIONS, RpsmConfig
 from mvpose_ros.ros.params import ParamSpec
+from mvpose_ros.stages.heatmap_sources import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES
 
 __all__ = ["CAMERAS_PARAM", "RIG_PARAM", "FUSION_PARAMS", "RPSM_PARAMS", "REPLAY_PARAMS", "EVAL_PARAMS",
            "rpsm_config"]

@@ -13,10 +13,10 @@ import numpy as np
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
-from mvpose_ros.core.heatmap_sources import preview_rgb
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.convert import array_to_image, image_to_array
 from mvpose_ros.ros.sync import ns_to_stamp
+from mvpose_ros.stages.heatmap_sources import preview_rgb
 
 __all__ = ["heatmap_topics", "heatmaps_to_image", "image_to_heatmaps", "HeatmapPublishers", "SETS_TOPIC"]
 

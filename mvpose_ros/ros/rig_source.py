@@ -15,7 +15,7 @@ from std_msgs.msg import String
 
 from mvpose_ros.core.calibration import load_rig, load_shipped_rig
 from mvpose_ros.core.calibration.rig_yaml import rig_from_dict
-from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.qos import status_qos
 

@@ -1,6 +1,6 @@
 """Message-level helpers of the sync node: stamps, checks, topic names, set reports, parameters.
 
-The matching itself is the pure ``mvpose_ros.core.sync_policy`` (re-exported here); this module only
+The matching itself is the pure ``mvpose_ros.core.timing.sync_policy`` (re-exported here); this module only
 turns messages into what it needs and its results into what the graph publishes.
 """
 
@@ -11,8 +11,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from mvpose_ros.core.camera import Camera
-from mvpose_ros.core.sync_policy import CameraSynchronizer, SyncSet
+from mvpose_ros.core.geometry.camera import Camera
+from mvpose_ros.core.timing.sync_policy import CameraSynchronizer, SyncSet
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.params import ParamSpec
 from mvpose_ros.ros.qos import QOS_CHOICES

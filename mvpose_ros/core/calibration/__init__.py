@@ -39,7 +39,7 @@ from mvpose_ros.core.calibration.qualisys import load_qualisys, looks_like_quali
 from mvpose_ros.core.calibration.rig_edit import change_world, with_image_sizes
 from mvpose_ros.core.calibration.rig_yaml import is_rig_dict, load_rig_yaml, save_rig_yaml
 from mvpose_ros.core.calibration.totalcapture import load_totalcapture, looks_like_totalcapture
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 
 __all__ = [

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from mvpose_ros.core.camera import Camera
+from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.errors import MvposeError
 
 __all__ = [

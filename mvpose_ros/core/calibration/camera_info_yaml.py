@@ -28,7 +28,7 @@ import numpy as np
 import yaml
 
 from mvpose_ros.core.calibration._fields import integer, number_matrix, parse_yaml, read_text, text, write_text
-from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.core.safe_load import child_path
 from mvpose_ros.errors import MvposeError
 

@@ -27,7 +27,7 @@ from mvpose_ros.core.calibration._fields import (
     parse_json,
     read_text,
 )
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["H36M_CAMERAS", "H36M_DISTORTIONS", "load_h36m", "h36m_subjects", "is_h36m_dict"]

@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from mvpose_ros.core.calibration._fields import camera_or_error, integer, number_matrix, read_text, text, write_text
-from mvpose_ros.core.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["load_opencv_toml", "save_opencv_toml", "opencv_toml_text"]

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpose_ros.core.calibration._fields import camera_or_error, checked_rotation, read_text
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["QUALISYS_SUBPIXELS", "load_qualisys", "looks_like_qualisys"]

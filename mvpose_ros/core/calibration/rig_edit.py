@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from mvpose_ros.core.calibration._fields import checked_rotation, number_matrix
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["change_world", "with_image_sizes"]

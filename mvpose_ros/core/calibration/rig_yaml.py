@@ -43,7 +43,7 @@ from mvpose_ros.core.calibration._fields import (
     text,
     write_text,
 )
-from mvpose_ros.core.camera import DISTORTION_MODELS, Camera, CameraRig
+from mvpose_ros.core.geometry.camera import DISTORTION_MODELS, Camera, CameraRig
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["load_rig_yaml", "save_rig_yaml", "rig_from_dict", "rig_to_dict", "is_rig_dict", "rig_yaml_text"]

@@ -39,7 +39,7 @@ import numpy as np
 
 from mvpose_ros.core.calibration._fields import camera_or_error, checked_rotation, read_text
 from mvpose_ros.core.calibration.rig_edit import change_world
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["TOTALCAPTURE_Z_UP_FROM_Y_UP", "BOUNDS_ORDERS", "load_totalcapture", "looks_like_totalcapture"]

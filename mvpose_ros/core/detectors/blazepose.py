@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mvpose_ros.core.heatmaps import render_gaussians
+from mvpose_ros.core.heatmaps.maps import render_gaussians
 from mvpose_ros.core.joint_maps import BLAZEPOSE33_TO_H36M17
 from mvpose_ros.core.skeleton import BLAZEPOSE33
 from mvpose_ros.errors import MvposeError

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from mvpose_ros.core.camera import Camera
+from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.errors import MvposeError
 
 __all__ = [

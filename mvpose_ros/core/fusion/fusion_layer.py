@@ -24,9 +24,9 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from mvpose_ros.core.camera import Camera
 from mvpose_ros.core.fusion.epipolar import epipolar_band_mask, epipolar_matrix
 from mvpose_ros.core.fusion.sparse_ops import csr_matmul, csr_structure
+from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.errors import MvposeError
 
 __all__ = [

@@ -24,9 +24,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from mvpose_ros.core.camera import Camera
 from mvpose_ros.core.fusion.epipolar import epipolar_band, epipolar_operator, epipolar_samples
 from mvpose_ros.core.fusion.fusion_layer import PairFusion, check_heatmaps
+from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["CameraFusion", "EpipolarFusion", "EpipolarBandFusion", "REDUCTIONS"]

@@ -11,10 +11,10 @@ from collections.abc import Mapping, Sequence
 import torch
 from torch import nn
 
-from mvpose_ros.core.camera import Camera
 from mvpose_ros.core.fusion.backbone import BackboneConfig, PoseResNet
 from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion, PairFusion, SparseCrossViewFusion
 from mvpose_ros.core.fusion.geometric import EpipolarBandFusion, EpipolarFusion
+from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.errors import MvposeError
 
 __all__ = [

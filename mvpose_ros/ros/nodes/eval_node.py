@@ -16,7 +16,7 @@ import numpy as np
 from geometry_msgs.msg import PoseArray
 from std_msgs.msg import String
 
-from mvpose_ros.core.metrics import mpjpe
+from mvpose_ros.core.evaluation.metrics import mpjpe
 from mvpose_ros.ros.eval_report import evaluation_report, write_report
 from mvpose_ros.ros.graph_params import EVAL_PARAMS
 from mvpose_ros.ros.markers import pose_array_to_numpy

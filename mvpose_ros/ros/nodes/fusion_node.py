@@ -28,7 +28,6 @@ from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
-from mvpose_ros.core.heatmap_sources import EpipolarFuser, SetHeatmapSource, image_rgb8
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.convert import camera_to_camera_info, image_to_array
@@ -39,6 +38,7 @@ from mvpose_ros.ros.node_shell import GraphNode, spin_main
 from mvpose_ros.ros.qos import output_qos, status_qos
 from mvpose_ros.ros.stamp_sets import StampAssembler, parse_set_report
 from mvpose_ros.ros.sync import camera_topics, check_camera_info, stamp_ns
+from mvpose_ros.stages.heatmap_sources import EpipolarFuser, SetHeatmapSource, image_rgb8
 
 __all__ = ["FusionNode", "main"]
 

@@ -24,8 +24,8 @@ import numpy as np
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
-from mvpose_ros.core.heatmap_pose import estimate_pose
-from mvpose_ros.core.limb_priors import LimbPriors
+from mvpose_ros.core.pose3d.estimate import estimate_pose
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.graph_params import RPSM_PARAMS, rpsm_config

@@ -29,11 +29,11 @@ import cv2
 import numpy as np
 import torch
 
-from mvpose_ros.core.camera import CameraRig
-from mvpose_ros.core.fusion.dataset import CropSpec, normalize_images, person_boxes
-from mvpose_ros.core.heatmaps import apply_affine, argmax_subpixel, invert_affine
+from mvpose_ros.core.fusion.inputs import CropSpec, normalize_images, person_boxes
+from mvpose_ros.core.geometry.camera import CameraRig
+from mvpose_ros.core.geometry.triangulation import triangulate_robust
+from mvpose_ros.core.heatmaps.maps import apply_affine, argmax_subpixel, invert_affine
 from mvpose_ros.core.safe_load import load_npz
-from mvpose_ros.core.triangulation import triangulate_robust
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["HeatmapFn", "HarvestResult", "backbone_heatmaps", "harvest_frames", "harvest_bag", "save_labels",

@@ -22,13 +22,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from mvpose_ros.core.camera import CameraRig
-from mvpose_ros.core.heatmap_corruption import Corruption, render_corrupted, render_points_corrupted
-from mvpose_ros.core.heatmap_pose import estimate_pose
-from mvpose_ros.core.heatmap_sources import heatmap_camera
-from mvpose_ros.core.heatmaps import argmax_subpixel
-from mvpose_ros.core.metrics import head_size_from_joints, jdr, jdr_report, mpjpe, mpjpe_per_joint
-from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm
+from mvpose_ros.core.evaluation.metrics import head_size_from_joints, jdr, jdr_report, mpjpe, mpjpe_per_joint
+from mvpose_ros.core.geometry.camera import CameraRig
+from mvpose_ros.core.heatmaps.corruption import Corruption, render_corrupted, render_points_corrupted
+from mvpose_ros.core.heatmaps.grid import heatmap_camera
+from mvpose_ros.core.heatmaps.maps import argmax_subpixel
+from mvpose_ros.core.pose3d.estimate import estimate_pose
+from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
 

@@ -28,9 +28,9 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
+from mvpose_ros.core.geometry.triangulation import triangulate, triangulate_robust
 from mvpose_ros.core.skeleton import H36M17, Skeleton
-from mvpose_ros.core.triangulation import triangulate, triangulate_robust
 from mvpose_ros.errors import MvposeError
 
 __all__ = [

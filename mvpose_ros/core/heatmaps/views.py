@@ -26,8 +26,8 @@ from functools import cached_property
 import numpy as np
 import torch
 
-from mvpose_ros.core.camera import Camera, CameraRig
-from mvpose_ros.core.heatmaps import apply_affine, invert_affine, sample_flat
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
+from mvpose_ros.core.heatmaps.maps import apply_affine, invert_affine, sample_flat
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["HeatmapViews", "OUTSIDE_POLICIES", "UnarySampler", "mean_heatmap", "usable_views"]

@@ -14,7 +14,7 @@ from functools import cached_property
 
 import numpy as np
 
-from mvpose_ros.core.rotations import quaternion_to_rotation, rotation_to_quaternion
+from mvpose_ros.core.geometry.rotations import quaternion_to_rotation, rotation_to_quaternion
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["Camera", "CameraRig", "DISTORTION_MODELS", "rotation_to_quaternion", "quaternion_to_rotation"]

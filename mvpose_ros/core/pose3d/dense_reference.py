@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mvpose_ros.core.pictorial_dp import grid_offsets
+from mvpose_ros.core.pose3d.max_product import grid_offsets
 from mvpose_ros.core.skeleton import Skeleton
 
 __all__ = ["limb_table", "max_product_dense", "max_product_dense_grid"]

@@ -28,9 +28,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from mvpose_ros.core.camera import Camera, CameraRig
-from mvpose_ros.core.heatmap_views import HeatmapViews
-from mvpose_ros.core.heatmaps import (
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.triangulation import triangulate, triangulate_dlt
+from mvpose_ros.core.heatmaps.maps import (
     apply_affine,
     argmax_subpixel,
     crop_affine,
@@ -38,9 +38,9 @@ from mvpose_ros.core.heatmaps import (
     render_gaussians,
     resize_affine,
 )
-from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm
+from mvpose_ros.core.heatmaps.views import HeatmapViews
+from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm
 from mvpose_ros.core.skeleton import H36M17, SKELETONS, Skeleton
-from mvpose_ros.core.triangulation import triangulate, triangulate_dlt
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["METHODS", "UNITS", "LiftInput", "LiftOptions", "LiftResult", "lift_input", "lift", "render_crops"]

@@ -1,11 +1,10 @@
-"""Heatmap sources of the graph's 2D stage, pure: ground truth rendered through the cameras, previews.
+"""The 2D stages of the graph: heatmap sources (ground truth, network, BlazePose), their previews, fusion on top.
 
 A source turns one synchronized set (V images + their cameras, optionally 3D ground truth) into V
-heatmap stacks (J, h, w) on each view's heatmap grid. The grid's camera is the image camera resized
-(``heatmap_camera``), so the 3D stage projects world points straight into heatmap pixels.
+heatmap stacks (J, h, w) on each view's heatmap grid (``core.heatmaps.grid.heatmap_camera``).
 
-``ground_truth`` renders a Gaussian at the projection of every ground-truth joint: it exercises the
-3D stage alone (its error is the 3D method's, not a detector's). ``network`` runs a project checkpoint
+``ground_truth`` renders the ground-truth joints (``core.heatmaps.grid.render_ground_truth``, optionally
+corrupted): it exercises the 3D stage alone. ``network`` runs a project checkpoint
 (``core.fusion``: pose ResNet + cross-view fusion) on the whole images resized to its input size (no
 person detector: fine when the person fills much of the view; crops are future work).
 ``blazepose`` runs MediaPipe BlazePose on each view (``core.detectors.blazepose.BlazePoseHeatmapSource``;
@@ -18,18 +17,19 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Sequence
-from dataclasses import replace
 
 import cv2
 import numpy as np
 import torch
 
-from mvpose_ros.core.camera import Camera
-from mvpose_ros.core.heatmaps import flush_tiny, render_gaussians
+from mvpose_ros.core.geometry.camera import Camera
+from mvpose_ros.core.heatmaps.corruption import corruption_preset, render_corrupted
+from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
+from mvpose_ros.core.heatmaps.maps import flush_tiny
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["HEATMAP_SOURCES", "EPIPOLAR_REDUCTIONS", "FUSE_FLOOR", "heatmap_camera", "render_ground_truth",
-           "preview_rgb", "image_rgb8", "camera_key", "EpipolarFuser", "NetworkSource", "SetHeatmapSource"]
+__all__ = ["HEATMAP_SOURCES", "EPIPOLAR_REDUCTIONS", "FUSE_FLOOR", "preview_rgb", "image_rgb8", "camera_key",
+           "EpipolarFuser", "NetworkSource", "SetHeatmapSource"]
 
 #: Values of fusion_node's ``source`` parameter.
 HEATMAP_SOURCES = ("ground_truth", "network", "blazepose")
@@ -38,33 +38,6 @@ EPIPOLAR_REDUCTIONS = ("none", "sum", "max", "mean")
 #: Heatmap values below this are set to 0 before epipolar fusion: rendered Gaussian tails are otherwise
 #: float32 subnormals, and every operation on one is 10-50 times slower on x86 CPUs.
 FUSE_FLOOR = 1e-6
-
-
-def heatmap_camera(camera: Camera, width: int, height: int) -> Camera:
-    """The camera of a ``width`` x ``height`` heatmap grid covering the whole image of ``camera``."""
-    if width < 2 or height < 2:
-        raise MvposeError(f"heatmap grid must be at least 2x2 pixels, got {width}x{height}")
-    grid = camera.scaled(width / camera.width, height / camera.height)
-    if (grid.width, grid.height) != (width, height):  # rounding in Camera.scaled: pin the grid size
-        grid = replace(grid, width=width, height=height)
-    return grid
-
-
-def render_ground_truth(joints: np.ndarray, cameras: Sequence[Camera], sigma: float) -> np.ndarray:
-    """Gaussian heatmaps at the projections of ``joints`` (J, 3) world metres in each heatmap camera.
-
-    sigma in heatmap pixels. A joint that is NaN or behind a camera gives an all-zero map there.
-    Returns (V, J, h, w) float32 (all cameras share one grid size). Raises MvposeError otherwise.
-    """
-    joints = np.asarray(joints, dtype=np.float64)
-    if joints.ndim != 2 or joints.shape[1] != 3:
-        raise MvposeError(f"ground truth joints must be (J, 3), got {joints.shape}")
-    sizes = {(c.width, c.height) for c in cameras}
-    if len(sizes) != 1:
-        raise MvposeError(f"heatmap cameras must share one grid size, got {sorted(sizes)}")
-    width, height = sizes.pop()
-    uv = np.stack([camera.project(joints) for camera in cameras])  # (V, J, 2), NaN behind a camera
-    return render_gaussians(uv, width, height, sigma)
 
 
 def image_rgb8(pixels: np.ndarray, encoding: str, topic: str = "image") -> np.ndarray:
@@ -166,7 +139,7 @@ class NetworkSource:
 
     def __call__(self, images: Sequence[np.ndarray], cameras: Sequence[Camera]) -> np.ndarray:
         """V images of ``cameras`` -> (V, J, h, w) float32 heatmaps on ``grid_camera`` grids."""
-        from mvpose_ros.core.fusion.dataset import normalize_images
+        from mvpose_ros.core.fusion.inputs import normalize_images
 
         resized = np.stack([cv2.resize(np.asarray(im), self.input_size, interpolation=cv2.INTER_AREA) for im in images])
         x = normalize_images(resized)[None]  # (1, V, 3, H, W)
@@ -199,8 +172,6 @@ class SetHeatmapSource:
     def __init__(self, source: str, heatmap_size: tuple[int, int], sigma: float, checkpoint: str = "",
                  input_size: tuple[int, int] = (256, 256), corruption: str = "none", corruption_seed: int = 0,
                  min_confidence: float = 0.3) -> None:
-        from mvpose_ros.core.heatmap_corruption import corruption_preset
-
         if source not in HEATMAP_SOURCES:
             raise MvposeError(f"parameter 'source' must be one of {list(HEATMAP_SOURCES)}, got '{source}'")
         self.source, self.heatmap_size, self.sigma = source, (int(heatmap_size[0]), int(heatmap_size[1])), sigma
@@ -245,8 +216,6 @@ class SetHeatmapSource:
         if self.detector is not None:
             return self.detector(images, grids, self.sigma)
         if self.corruption.active:
-            from mvpose_ros.core.heatmap_corruption import render_corrupted
-
             return render_corrupted(ground_truth, grids, self.heatmap_size, self.sigma, self.corruption, stamp_ns)
         return render_ground_truth(ground_truth, grids, self.sigma)
 

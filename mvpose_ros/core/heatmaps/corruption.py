@@ -16,9 +16,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from mvpose_ros.core.camera import Camera
-from mvpose_ros.core.heatmap_sources import heatmap_camera
-from mvpose_ros.core.heatmaps import render_gaussians
+from mvpose_ros.core.geometry.camera import Camera
+from mvpose_ros.core.heatmaps.grid import heatmap_camera
+from mvpose_ros.core.heatmaps.maps import render_gaussians
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
 

@@ -15,7 +15,7 @@ from itertools import combinations
 
 import numpy as np
 
-from mvpose_ros.core.camera import CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 
 __all__ = [

@@ -13,11 +13,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from mvpose_ros.core.camera import Camera, CameraRig
-from mvpose_ros.core.heatmaps import argmax_subpixel
-from mvpose_ros.core.pictorial import RpsmConfig, estimate_psm
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.triangulation import triangulate
+from mvpose_ros.core.heatmaps.maps import argmax_subpixel
+from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm
 from mvpose_ros.core.skeleton import H36M17, Skeleton
-from mvpose_ros.core.triangulation import triangulate
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["POSE_METHODS", "estimate_pose"]

@@ -36,11 +36,12 @@ import yaml
 from torch.utils.data import DataLoader
 
 from mvpose_ros.core.fusion.checkpoints import load_state_strict, read_checkpoint, save_checkpoint
-from mvpose_ros.core.fusion.dataset import CropSpec, MultiViewDataset
 from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion, SparseCrossViewFusion
 from mvpose_ros.core.fusion.geometric import CameraFusion
+from mvpose_ros.core.fusion.inputs import CropSpec
 from mvpose_ros.core.fusion.model import MultiViewPoseNet, build_fusion, build_model, joints_mse_loss
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.training.dataset import MultiViewDataset
 
 __all__ = ["DEFAULTS", "load_train_config", "validate_config", "build_dataset", "build_training_model",
            "reference_cameras", "forward_groups", "train", "TrainResult"]

@@ -17,7 +17,6 @@ in the mvpose layout (``BagReader``), labelled by its 2D ground-truth topics or 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -25,66 +24,12 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from mvpose_ros.core.camera import Camera, CameraRig
-from mvpose_ros.core.heatmaps import apply_affine, crop_affine, heatmap_affine, render_gaussians
+from mvpose_ros.core.fusion.inputs import CropSpec, normalize_images, person_boxes
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
+from mvpose_ros.core.heatmaps.maps import apply_affine, render_gaussians
 from mvpose_ros.errors import MvposeError
 
-__all__ = [
-    "CropSpec",
-    "IMAGENET_MEAN",
-    "IMAGENET_STD",
-    "person_boxes",
-    "MultiViewDataset",
-    "normalize_images",
-]
-
-IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
-IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
-
-
-@dataclass(frozen=True)
-class CropSpec:
-    """Crop geometry: square network input (px), square heatmap (px), target sigma (heatmap px), box margin."""
-
-    input_size: int = 128
-    heatmap_size: int = 32
-    sigma: float = 1.0
-    margin: float = 1.25
-    min_box_px: float = 32.0
-
-    def __post_init__(self) -> None:
-        if self.input_size < 8 or self.heatmap_size < 2 or self.input_size % self.heatmap_size:
-            raise MvposeError(f"crop: 'input_size' ({self.input_size}) must be a multiple of 'heatmap_size' "
-                              f"({self.heatmap_size}), both positive")
-        if not self.sigma > 0 or not self.margin > 0 or not self.min_box_px > 0:
-            raise MvposeError("crop: 'sigma', 'margin' and 'min_box_px' must be positive")
-
-    def affines(self, centers: np.ndarray, sides: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(image -> crop (..., 2, 3), image -> heatmap (..., 2, 3)) for boxes centres (..., 2), sides (...)."""
-        crop = crop_affine(centers, sides, (self.input_size, self.input_size))
-        size = (self.input_size, self.input_size)
-        return crop, heatmap_affine(size, (self.heatmap_size, self.heatmap_size), crop)
-
-
-def person_boxes(keypoints_2d: np.ndarray, margin: float = 1.25, min_side: float = 32.0) -> tuple:
-    """Square boxes around 2D joints: (centres (..., 2), sides (...)), NaN joints ignored.
-
-    keypoints_2d: (..., J, 2) pixels. Side = margin * the larger extent, at least ``min_side``.
-    Raises MvposeError where a box has no finite joint.
-    """
-    uv = np.asarray(keypoints_2d, dtype=np.float64)
-    finite = np.isfinite(uv).all(axis=-1)
-    if not finite.any(axis=-1).all():
-        raise MvposeError("person box: a view has no finite 2D joint to place its crop")
-    lo = np.where(finite[..., None], uv, np.inf).min(axis=-2)
-    hi = np.where(finite[..., None], uv, -np.inf).max(axis=-2)
-    return (lo + hi) / 2, np.maximum(margin * (hi - lo).max(axis=-1), min_side)
-
-
-def normalize_images(images: np.ndarray) -> torch.Tensor:
-    """uint8 (..., H, W, 3) RGB -> float32 (..., 3, H, W), ImageNet-normalized."""
-    x = (np.asarray(images, dtype=np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
-    return torch.from_numpy(np.ascontiguousarray(np.moveaxis(x, -1, -3)))
+__all__ = ["MultiViewDataset"]
 
 
 class MultiViewDataset(Dataset):
@@ -190,8 +135,8 @@ class MultiViewDataset(Dataset):
         (F,)), matched to the bag by stamp. Without it the bag's ``/human_pose_2d`` topics are used
         (z = visibility). Raises MvposeError naming the bag when neither gives labels.
         """
-        from mvpose_ros.core.fusion.harvest import load_labels
         from mvpose_ros.io.bag_reader import BagReader
+        from mvpose_ros.training.harvest import load_labels
 
         spec = spec or CropSpec()
         table = load_labels(labels) if labels is not None else None

@@ -23,8 +23,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mvpose_ros.core.camera import CameraRig
-from mvpose_ros.core.triangulation import reprojection_errors, triangulate
+from mvpose_ros.core.geometry.camera import CameraRig
+from mvpose_ros.core.geometry.triangulation import reprojection_errors, triangulate
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["Person", "associate", "Tracker", "MAX_COMBINATIONS"]

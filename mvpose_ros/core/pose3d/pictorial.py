@@ -13,12 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mvpose_ros.core.camera import Camera, CameraRig
-from mvpose_ros.core.heatmap_views import OUTSIDE_POLICIES, HeatmapViews, UnarySampler, usable_views
-from mvpose_ros.core.heatmaps import INTERPOLATIONS, SUBPIXEL_METHODS, argmax_subpixel, flush_tiny, torch_threads
-from mvpose_ros.core.pictorial_dp import grid_offsets, max_product_grid, refine_candidates, refine_pass
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.triangulation import triangulate_dlt
+from mvpose_ros.core.heatmaps.maps import INTERPOLATIONS, SUBPIXEL_METHODS, argmax_subpixel, flush_tiny, torch_threads
+from mvpose_ros.core.heatmaps.views import OUTSIDE_POLICIES, HeatmapViews, UnarySampler, usable_views
+from mvpose_ros.core.pose3d.max_product import grid_offsets, max_product_grid, refine_candidates, refine_pass
 from mvpose_ros.core.skeleton import H36M17, Skeleton
-from mvpose_ros.core.triangulation import triangulate_dlt
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["RpsmConfig", "PsmResult", "estimate_psm", "limb_lengths", "GridSolver", "INTERPOLATIONS"]

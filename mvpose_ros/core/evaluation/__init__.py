@@ -1,0 +1,1 @@
+"""Scores and reports: metrics (MPJPE, JDR), methods run over frames, label-free quality, report files."""

@@ -1,0 +1,1 @@
+"""Several people: grouping detections across views (association); tracking and filtering arrive here."""

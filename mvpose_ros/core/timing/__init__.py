@@ -1,0 +1,1 @@
+"""Time across cameras: set synchronization policy and per-camera time offsets."""

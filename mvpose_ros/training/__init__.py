@@ -1,0 +1,1 @@
+"""Training and pseudo-label harvesting of the fusion network: scenes rendered or read from bags (uses io)."""
