@@ -5,7 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mvpose_ros.core.people.association import Person, Tracker, associate
+from mvpose_ros.core.people.association import Person, associate
+from mvpose_ros.core.people.tracking import Tracker, TrackerConfig, track_persons
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.synthetic import load_motion, resolve_rig
 
@@ -75,11 +76,11 @@ def test_inconsistent_view_is_rejected(rig, two_people):
 
 def test_tracker_keeps_identities_over_time(rig, two_people):
     rng = np.random.default_rng(9)
-    tracker = Tracker(max_jump=0.5)
+    tracker = Tracker(TrackerConfig(gate_m=0.5, min_hits=1))
     identity = {}
-    for frame in two_people:
+    for k, frame in enumerate(two_people):
         dets, confs, orders = _views(rig, frame, rng)
-        for person in tracker.update(associate(dets, confs, rig)):
+        for person in track_persons(tracker, k * 3 / 50, associate(dets, confs, rig)):
             truth = int(orders[0][person.views[0]])
             identity.setdefault(person.track, truth)
             assert identity[person.track] == truth
@@ -96,17 +97,17 @@ def test_one_view_person_and_errors(rig, two_people):
     assert associate([d[:0] for d in dets], [c[:0] for c in confs], rig) == []
     with pytest.raises(MvposeError, match="one .* per view"):
         associate(dets[:3], confs[:3], rig)
-    tracker = Tracker()
-    first = tracker.update([Person((0, 0, -1, -1), frame[0], 1.0)])
-    far = tracker.update([Person((0, 0, -1, -1), frame[0] + 2.0, 1.0)])  # jumped 3.5 m: a new person
+    tracker = Tracker(TrackerConfig(min_hits=1))
+    first = track_persons(tracker, 0.0, [Person((0, 0, -1, -1), frame[0], 1.0)])
+    far = track_persons(tracker, 0.04, [Person((0, 0, -1, -1), frame[0] + 2.0, 1.0)])  # jumped 3.5 m: new
     assert first[0].track != far[0].track
 
 
 def test_tracker_many_people_and_a_missed_frame(two_people):
     rng = np.random.default_rng(11)
     base = two_people[0, 0]
-    offsets = np.array([[1.2 * i, 0.0, 0.0] for i in range(8)])  # 8 people: the greedy path
-    tracker = Tracker(max_jump=0.4, max_age=2)
+    offsets = np.array([[1.2 * i, 0.0, 0.0] for i in range(8)])  # 8 people: one 16 x 16 assignment
+    tracker = Tracker(TrackerConfig(gate_m=0.4, max_unseen_s=0.08, min_hits=1))
     ids = None
     for step in range(4):
         order = rng.permutation(8)
@@ -115,6 +116,6 @@ def test_tracker_many_people_and_a_missed_frame(two_people):
         if step == 2:
             people = people[1:]  # one person unseen for a frame keeps their track
             order = order[1:]
-        tracks = {int(i): p.track for i, p in zip(order, tracker.update(people))}
+        tracks = {int(i): p.track for i, p in zip(order, track_persons(tracker, step * 0.04, people))}
         ids = tracks if ids is None else ids
         assert all(ids[i] == t for i, t in tracks.items())
