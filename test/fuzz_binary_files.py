@@ -7,6 +7,7 @@ plain unpickle); the readers are the project's (see ``fuzz_cases``).
 
 from __future__ import annotations
 
+import contextlib
 import io
 import pickle
 import shutil
@@ -79,11 +80,19 @@ def make_lift(folder: Path) -> Path:
 
 
 def _run_lift(path: Path, work: Path):
+    """``mvpose lift`` on the file; exit 2 (user error) is clean, exit 1 (the CLI's internal error) a crash.
+
+    The CLI turns any exception into one line and an exit code, so the code is what tells them apart.
+    """
     from mvpose_ros.cli import main
 
-    code = main(["lift", str(path), "--method", "triangulate", "--out", str(work / "out.npz")])
+    stderr = io.StringIO()
+    with contextlib.redirect_stderr(stderr):
+        code = main(["lift", str(path), "--method", "triangulate", "--out", str(work / "out.npz")])
+    if code == 2:
+        raise MvposeError(stderr.getvalue().strip())
     if code != 0:
-        raise MvposeError(f"exit code {code}")
+        raise RuntimeError(f"exit code {code}: {stderr.getvalue().strip()}")
 
 
 # bags --------------------------------------------------------------------------------

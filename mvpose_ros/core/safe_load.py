@@ -43,12 +43,14 @@ NUMPY_PICKLE_GLOBALS = frozenset({
 def load_npz(path: str | Path, what: str = "input") -> dict[str, np.ndarray]:
     """Every array of the .npz at ``path``, read without pickles.
 
-    Raises MvposeError naming ``what`` and the file for a missing, damaged or
+    Raises MvposeError naming ``what`` and the file for a missing, empty, damaged or
     truncated archive, a plain .npy, or a field that needs pickle (object arrays).
     """
     path = Path(path)
     if not path.is_file():
         raise MvposeError(f"{what} file '{path}' does not exist")
+    if path.stat().st_size == 0:  # numpy says only "No data left in file"
+        raise MvposeError(f"{what} file '{path}' is empty (0 bytes), not an .npz archive")
     try:
         archive = np.load(path, allow_pickle=False)
         if not isinstance(archive, np.lib.npyio.NpzFile):
