@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["environment", "best_time", "mean_us", "write_result"]
+__all__ = ["environment", "best_time", "write_result"]
 
 
 def environment() -> dict:
@@ -38,15 +38,6 @@ def best_time(fn: Callable[[], object], repeats: int = 3) -> float:
         fn()
         times.append(time.perf_counter() - start)
     return min(times)
-
-
-def mean_us(fn: Callable[[], object], calls: int = 300) -> float:
-    """Mean microseconds per call of ``fn`` over ``calls`` calls after one untimed warm-up call."""
-    fn()
-    start = time.perf_counter()
-    for _ in range(calls):
-        fn()
-    return (time.perf_counter() - start) / calls * 1e6
 
 
 def write_result(path: Path, payload: dict) -> None:
