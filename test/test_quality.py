@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from mvpose_ros.cli import main
-from mvpose_ros.cli.detect import write_pose_bag
 from mvpose_ros.core.evaluation.quality import (
     LIMB_JOINTS,
     assess,
@@ -20,6 +19,7 @@ from mvpose_ros.core.evaluation.quality import (
 )
 from mvpose_ros.core.geometry.triangulation import triangulate
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.io.pose_bag import write_pose_bag
 from mvpose_ros.io.synthetic import SyntheticScene, load_motion, resolve_rig, write_synthetic_bag
 
 ROOT = Path(__file__).resolve().parents[1]
