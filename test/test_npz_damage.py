@@ -66,7 +66,7 @@ def test_undamaged_lift_file_still_reads(lift_file, tmp_path):
 
 def test_fuzz_harness_counts_the_clis_internal_error_as_a_crash(lift_file, tmp_path, monkeypatch):
     """The CLI turns any exception into exit 1; the lift fuzz category must still see it as a crash."""
-    import mvpose_ros.cli.lift as lift_cli
+    import mvpose_ros.io.lift_files as lift_cli
 
     def broken(*_args, **_kwargs):
         raise ValueError("a bug, not bad input")

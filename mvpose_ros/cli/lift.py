@@ -19,12 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
-from pathlib import Path
 
-import numpy as np
-
-from mvpose_ros.core.safe_load import load_npz
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["register", "run"]
@@ -53,40 +48,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _priors(args: argparse.Namespace, skeleton):
-    from mvpose_ros.core.pose3d.limb_priors import LimbPriors
-
-    if args.limb_prior:
-        path = Path(args.limb_prior)
-        priors = LimbPriors.from_bone_length_file(path) if path.suffix == ".json" else LimbPriors.load(path)
-    elif skeleton.name == "h36m17":
-        priors = LimbPriors.default()
-    else:
-        raise MvposeError(f"skeleton '{skeleton.name}' has no shipped limb priors: give --limb-prior")
-    if args.subject:
-        if args.subject not in priors.subjects:
-            raise MvposeError(f"option --subject: the priors hold no subject '{args.subject}' "
-                              f"(have {', '.join(sorted(priors.subjects)) or 'none'})")
-        priors = priors.for_subject(args.subject)
-    return priors
-
-
-def _finite_or_none(value: float) -> float | None:
-    return round(float(value), 3) if np.isfinite(value) else None
-
-
-def run(args: argparse.Namespace) -> int:
-    """Load, lift, save, report."""
-    from mvpose_ros.core.pose3d.lift import UNITS, LiftOptions, lift, lift_input
+def _options(args: argparse.Namespace):
+    """``LiftOptions`` from the options; MvposeError naming the bad ones."""
+    from mvpose_ros.core.pose3d.lift import LiftOptions
     from mvpose_ros.core.pose3d.pictorial import RpsmConfig
 
-    start = time.perf_counter()
-    rig = None
-    if args.calibration:
-        from mvpose_ros.core.calibration import load_rig
-
-        rig = load_rig(args.calibration)
-    inp = lift_input(load_npz(args.input, "input"), source=f"input {args.input}", rig=rig)
     try:
         config = RpsmConfig(bins=args.bins, cube_size=args.cube_size, epsilon=args.epsilon, passes=args.iterations,
                             refine_grid=args.grid, outside_policy=args.outside_policy)
@@ -94,32 +60,18 @@ def run(args: argparse.Namespace) -> int:
         raise MvposeError(f"{exc} (set by --bins, --cube-size, --epsilon, --iterations, --grid)") from exc
     if args.sigma <= 0 or args.heatmap_size < 2:
         raise MvposeError("options --sigma must be > 0 and --heatmap-size >= 2")
-    priors = None if args.method == "triangulate" else _priors(args, inp.skeleton)
-    options = LiftOptions(method=args.method, config=config, sigma=args.sigma, heatmap_size=args.heatmap_size)
-    result = lift(inp, options, priors)
-    scale = UNITS[inp.unit]
-    try:
-        np.savez(args.out, keypoints_3d=result.keypoints_3d / scale, scores=result.scores.astype(np.float32),
-                 joint_names=np.array(inp.skeleton.joint_names), world_unit=np.array(inp.unit),
-                 method=np.array(args.method))
-    except OSError as exc:
-        raise MvposeError(f"output {args.out}: cannot write ({exc})") from exc
-    seconds = time.perf_counter() - start
-    report = {"method": args.method, "frames": inp.num_frames, "seconds": round(seconds, 4),
-              "compute_seconds": round(result.seconds, 4),
-              "frames_per_second": round(inp.num_frames / seconds, 2) if seconds > 0 else None,
-              "output": str(args.out)}
-    if inp.keypoints_3d_gt is not None:
-        from mvpose_ros.core.evaluation.metrics import mpjpe, mpjpe_per_joint
+    return LiftOptions(method=args.method, config=config, sigma=args.sigma, heatmap_size=args.heatmap_size)
 
-        report["mpjpe_mm"] = _finite_or_none(1000 * mpjpe(result.keypoints_3d, inp.keypoints_3d_gt))
-        per_joint = mpjpe_per_joint(result.keypoints_3d, inp.keypoints_3d_gt)
-        names = inp.skeleton.joint_names
-        report["mpjpe_mm_per_joint"] = {n: _finite_or_none(1000 * e) for n, e in zip(names, per_joint)}
+
+def run(args: argparse.Namespace) -> int:
+    """Check the options, lift the file, report."""
+    from mvpose_ros.io.lift_files import lift_file
+
+    report = lift_file(args.input, args.out, _options(args), args.calibration, args.limb_prior, args.subject)
     if args.json:
         print(json.dumps(report))
     else:
         extra = f", MPJPE {report['mpjpe_mm']} mm" if "mpjpe_mm" in report else ""
-        print(f"lifted {inp.num_frames} frames with {args.method} in {seconds:.2f} s "
+        print(f"lifted {report['frames']} frames with {args.method} in {report['seconds']:.2f} s "
               f"({report['frames_per_second']} frames/s){extra} -> {args.out}", file=sys.stderr)
     return 0

@@ -12,11 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
-
-from mvpose_ros.errors import MvposeError
-
-__all__ = ["register", "run", "collect_poses"]
+__all__ = ["register", "run"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -30,30 +26,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def collect_poses(motions: list[str], bags: list[str]) -> np.ndarray:
-    """(F, 17, 3) metres pooled from motion clips and bag ground truth."""
-    from mvpose_ros.io.bag_reader import BagReader
-    from mvpose_ros.io.synthetic import load_motion
-
-    poses = [load_motion(path).joints for path in motions]
-    for bag in bags:
-        with BagReader(bag) as reader:
-            truth = [f.joints_3d for f in reader.frames() if f.joints_3d is not None]
-        if not truth:
-            raise MvposeError(f"bag '{bag}' holds no /human_pose_3d/ground_truth")
-        poses.append(np.stack(truth))
-    if not poses:
-        raise MvposeError("give at least one --motion file or --bag")
-    return np.concatenate(poses)
-
-
 def run(args: argparse.Namespace) -> int:
     """Learn the priors and write them."""
-    from mvpose_ros.core.pose3d.limb_priors import LimbPriors
+    from mvpose_ros.io.priors_sources import learn_priors
 
-    poses = collect_poses(args.motion, args.bag)
-    sources = ", ".join([*args.motion, *args.bag])
-    priors = LimbPriors.from_poses(poses, source=sources).with_min_std(args.min_std)
-    priors.save(args.out)
-    print(f"wrote limb priors from {len(poses)} poses to {args.out}", file=sys.stderr)
+    count = learn_priors(args.motion, args.bag, args.out, args.min_std)
+    print(f"wrote limb priors from {count} poses to {args.out}", file=sys.stderr)
     return 0
