@@ -10,20 +10,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import re
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from mvpose_ros.core.calibration import LOAD_FORMATS, SAVE_FORMATS, detect_format, load_rig, save_rig, with_image_sizes
 from mvpose_ros.core.calibration.h36m import H36M_DISTORTIONS
+from mvpose_ros.core.calibration.summary import rig_summary
 from mvpose_ros.core.calibration.totalcapture import BOUNDS_ORDERS
-from mvpose_ros.core.geometry.camera import Camera, CameraRig
+from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["register", "run", "camera_summary"]
+__all__ = ["register", "run"]
 
 _SIZE = re.compile(r"^(?P<name>[^=]+)=(?P<width>\d+)x(?P<height>\d+)$")
 
@@ -90,32 +88,9 @@ def _load(args: argparse.Namespace) -> CameraRig:
     return with_image_sizes(rig, sizes) if sizes else rig
 
 
-def camera_summary(camera: Camera) -> dict[str, Any]:
-    """Plain-data facts about one camera: size, intrinsics, distortion, centre and viewing direction (world)."""
-    fx, fy = camera.K[0, 0], camera.K[1, 1]
-    axis = camera.R[2]  # optical axis (camera z) in world coordinates
-    return {
-        "name": camera.name,
-        "frame_id": camera.frame_id,
-        "width": camera.width,
-        "height": camera.height,
-        "fx": float(fx),
-        "fy": float(fy),
-        "cx": float(camera.K[0, 2]),
-        "cy": float(camera.K[1, 2]),
-        "fov_deg": [math.degrees(2 * math.atan(camera.width / (2 * fx))),
-                    math.degrees(2 * math.atan(camera.height / (2 * fy)))],
-        "distortion_model": camera.dist_model,
-        "D": camera.dist.tolist(),
-        "centre_world_m": camera.center.tolist(),
-        "optical_axis_world": axis.tolist(),
-        "distance_to_origin_m": float(np.linalg.norm(camera.center)),
-    }
-
-
-def _table(rig: CameraRig, source: str) -> str:
-    lines = [f"{source}: {len(rig)} camera(s), world frame '{rig.world_frame}'"]
-    for s in map(camera_summary, rig):
+def _table(summary: dict[str, Any]) -> str:
+    lines = [f"{summary['source']}: {len(summary['cameras'])} camera(s), world frame '{summary['world_frame']}'"]
+    for s in summary["cameras"]:
         centre = ", ".join(f"{v:+.3f}" for v in s["centre_world_m"])
         axis = ", ".join(f"{v:+.3f}" for v in s["optical_axis_world"])
         dist = " ".join(f"{v:.4g}" for v in s["D"]) or "-"
@@ -133,11 +108,8 @@ def run(args: argparse.Namespace) -> int:
     """Do the chosen ``calib`` action; returns the exit code."""
     rig = _load(args)
     if args.calib_action == "show":
-        if args.json:
-            print(json.dumps({"source": str(args.input), "world_frame": rig.world_frame,
-                              "cameras": [camera_summary(c) for c in rig]}, indent=2))
-        else:
-            print(_table(rig, str(args.input)))
+        summary = rig_summary(rig, str(args.input))
+        print(json.dumps(summary, indent=2) if args.json else _table(summary))
         return 0
     header = f"Converted by `mvpose calib convert` from {Path(args.input).name}"
     if args.subject:
