@@ -23,7 +23,7 @@ ROS_REQUIRES = [
 #: MediaPipe 0.10.14 (the last release that ships the BlazePose models) depends on opencv-contrib-python, a
 #: second cv2 beside opencv-python-headless. Install it with `pip install --no-deps mediapipe==0.10.14` and
 #: take the rest of what its pose solution needs from this extra (the Makefile does both).
-BLAZEPOSE_REQUIRES = ["absl-py", "attrs", "flatbuffers", "protobuf<5", "matplotlib"]
+BLAZEPOSE_REQUIRES = ["absl-py", "attrs", "flatbuffers", "protobuf<5", "matplotlib", "ai-edge-litert"]
 TEST_REQUIRES = ["pytest", "ruff", "colcon-core", "colcon-ros", "colcon-python-setup-py"]
 
 #: Console entry points: the CLI, then one per node as they land.

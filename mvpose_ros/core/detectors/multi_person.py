@@ -1,0 +1,239 @@
+"""Several people per camera from BlazePose's own models: detect, crop, track, and heatmaps for the 3D stage.
+
+``MultiPersonPose`` keeps one camera's people from frame to frame as BlazePose's graph does for one:
+each tracked person's crop is made from their previous frame's auxiliary landmarks (hip centre and
+scale point), so the landmark model runs on it without the detector. The detector runs when needed:
+on the first frame, when nobody is tracked, when a track is lost (pose score below ``min_pose_score``)
+in this frame, and every ``detect_every`` frames to find people who entered. A detection whose hip
+centre and scale point lie near a tracked person's is that person (no landmark run); a new person's
+landmarks that duplicate a tracked one's (two crops converged on one body) are dropped, keeping the
+older track. Track ids are per camera, stable while a person stays tracked; matching people across
+cameras and over gaps is the association's and the 3D tracker's job.
+
+``MultiPersonHeatmapSource`` is the graph's 2D stage for several people: per view, per person, the
+landmark model's own heatmaps resampled onto the view's heatmap grid (``pose_landmarks.grid_heatmaps``,
+the grid cameras of ``core.heatmaps.grid.heatmap_camera``) or Gaussians at the keypoints as the legacy
+source draws them, with the H36M17 keypoints for association.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mvpose_ros.core.detectors.blazepose import keypoints_to_heatmaps
+from mvpose_ros.core.detectors.pose_detector import PersonDetection, PersonDetector, check_rgb
+from mvpose_ros.core.detectors.pose_landmarks import (
+    AUX_HIP,
+    AUX_SCALE,
+    NUM_BODY,
+    LandmarkModel,
+    PersonLandmarks,
+    grid_heatmaps,
+)
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["HEATMAP_MODES", "MultiPersonHeatmapSource", "MultiPersonPose", "TrackedPerson", "ViewPeople"]
+
+#: ``MultiPersonHeatmapSource`` maps: the landmark model's heatmaps, or Gaussians at the keypoints.
+HEATMAP_MODES = ("model", "gaussian")
+#: A detection is a tracked person when both its keypoints lie within this fraction of the person's
+#: hip-to-scale-point distance from the person's auxiliary landmarks.
+_SAME_PERSON_KEYPOINTS = 0.3
+#: Two people's body landmarks closer than this fraction of the larger body (median over visible
+#: landmarks) are one person seen through two crops.
+_DUPLICATE_LANDMARKS = 0.1
+
+
+@dataclass
+class TrackedPerson:
+    """One person of one camera: a per-camera id, the latest landmarks, frames tracked, found by the detector now."""
+
+    track_id: int
+    landmarks: PersonLandmarks
+    frames: int = 1
+    detected: bool = False
+
+
+@dataclass
+class _Counters:
+    frames: int = 0
+    detector_runs: int = 0
+    landmark_runs: int = 0
+    tracks_lost: int = 0
+    duplicates_dropped: int = 0
+
+
+def _same_person(detection: PersonDetection, person: PersonLandmarks) -> bool:
+    """Whether a detection's hip centre and scale point lie on a tracked person's auxiliary landmarks."""
+    aux = person.landmarks[[AUX_HIP, AUX_SCALE]]
+    reach = np.hypot(*(aux[1] - aux[0])) * _SAME_PERSON_KEYPOINTS
+    return bool(np.all(np.linalg.norm(detection.keypoints[:2] - aux, axis=1) < reach))
+
+
+def _duplicates(a: PersonLandmarks, b: PersonLandmarks, min_visibility: float = 0.5) -> bool:
+    """Whether two landmark sets are one body (median distance of mutually visible landmarks is small)."""
+    visible = (a.visibility[:NUM_BODY] >= min_visibility) & (b.visibility[:NUM_BODY] >= min_visibility)
+    if visible.sum() < 3:
+        visible = np.ones(NUM_BODY, dtype=bool)
+    distance = np.median(np.linalg.norm(a.landmarks[:NUM_BODY][visible] - b.landmarks[:NUM_BODY][visible], axis=1))
+    size = max(np.ptp(a.body_box().reshape(2, 2), axis=0).max(), np.ptp(b.body_box().reshape(2, 2), axis=0).max())
+    return bool(distance < _DUPLICATE_LANDMARKS * max(size, 1.0))
+
+
+class MultiPersonPose:
+    """One camera's people, tracked between frames; see the module docstring. Call with one RGB image per frame.
+
+    detect_every : frames between detector runs while everyone is tracked (1: every frame); max_people :
+    people kept per image; min_detection_score : detector threshold; min_pose_score : landmark-model pose
+    score below which a crop holds nobody (track lost, or a detection rejected); num_threads : LiteRT's.
+    ``counters`` counts frames, detector and landmark runs, lost tracks and dropped duplicates.
+    """
+
+    def __init__(self, detect_every: int = 10, max_people: int = 6, min_detection_score: float = 0.5,
+                 min_pose_score: float = 0.5, num_threads: int = 1, detector: PersonDetector | None = None,
+                 landmark_model: LandmarkModel | None = None) -> None:
+        if int(detect_every) < 1 or int(max_people) < 1:
+            raise MvposeError(f"parameters 'detect_every' and 'max_people' must be >= 1, got {detect_every!r} and "
+                              f"{max_people!r}")
+        if not 0.0 <= float(min_pose_score) <= 1.0:
+            raise MvposeError(f"parameter 'min_pose_score' must be in [0, 1], got {min_pose_score!r}")
+        self.detect_every, self.max_people = int(detect_every), int(max_people)
+        self.min_pose_score = float(min_pose_score)
+        self.detector = detector or PersonDetector(min_detection_score, max_people=max(10, self.max_people),
+                                                   num_threads=num_threads)
+        self.landmark_model = landmark_model or LandmarkModel(num_threads=num_threads)
+        self.people: list[TrackedPerson] = []
+        self.counters = _Counters()
+        self._next_id = 0
+        self._since_detection = 0
+
+    def reset(self) -> None:
+        """Forget every track (e.g. after a jump in the stream); ids keep counting up."""
+        self.people = []
+        self._since_detection = 0
+
+    def _landmarks(self, image: np.ndarray, roi) -> PersonLandmarks | None:
+        self.counters.landmark_runs += 1
+        found = self.landmark_model.run(image, roi)
+        return found if found.pose_score >= self.min_pose_score else None
+
+    def _track(self, image: np.ndarray) -> tuple[list[TrackedPerson], list[TrackedPerson]]:
+        """Follow every track into this frame; returns the survivors and the lost ones."""
+        kept: list[TrackedPerson] = []
+        lost: list[TrackedPerson] = []
+        for person in self.people:
+            try:
+                found = self._landmarks(image, person.landmarks.next_roi())
+            except MvposeError:  # a degenerate crop (the scale point collapsed onto the hips)
+                found = None
+            if found is None:
+                lost.append(person)
+                self.counters.tracks_lost += 1
+                continue
+            if any(_duplicates(found, other.landmarks) for other in kept):
+                self.counters.duplicates_dropped += 1
+                continue
+            kept.append(TrackedPerson(person.track_id, found, person.frames + 1))
+        return kept, lost
+
+    def _add_detected(self, image: np.ndarray, people: list[TrackedPerson], lost: list[TrackedPerson]) -> None:
+        """Run the detector and start a track for each person it finds that nobody tracks yet.
+
+        A person found where a track was lost in this frame takes that track's id back.
+        """
+        self.counters.detector_runs += 1
+        self._since_detection = 0
+        for detection in self.detector.detect(image):
+            if len(people) >= self.max_people:
+                break
+            if any(_same_person(detection, p.landmarks) for p in people):
+                continue
+            try:
+                found = self._landmarks(image, detection.roi())
+            except MvposeError:
+                continue
+            if found is None or any(_duplicates(found, p.landmarks) for p in people):
+                continue
+            back = next((p for p in lost if _duplicates(found, p.landmarks)), None)
+            if back is not None:
+                lost.remove(back)
+                people.append(TrackedPerson(back.track_id, found, back.frames + 1, detected=True))
+            else:
+                people.append(TrackedPerson(self._next_id, found, 1, detected=True))
+                self._next_id += 1
+
+    def __call__(self, image: np.ndarray) -> list[TrackedPerson]:
+        """This frame's people of ``image`` (H, W, 3) uint8 RGB, oldest track first."""
+        check_rgb(image)
+        self.counters.frames += 1
+        people, lost = self._track(image)
+        self._since_detection += 1
+        if not people or lost or self._since_detection >= self.detect_every:
+            self._add_detected(image, people, lost)
+        self.people = people
+        return list(people)
+
+
+@dataclass
+class ViewPeople:
+    """One view's people: keypoints (P, 17, 2) image px, confidence (P, 17), maps (P, 17, h, w), per-camera ids."""
+
+    keypoints: np.ndarray
+    confidence: np.ndarray
+    heatmaps: np.ndarray
+    track_ids: list[int] = field(default_factory=list)
+
+
+class MultiPersonHeatmapSource:
+    """The graph's 2D stage for several people per view (one ``MultiPersonPose`` per camera name).
+
+    ``source(images, grids, sigma)``: images V (H, W, 3) uint8 RGB, grids the V heatmap-grid cameras
+    (``heatmap_camera`` of each image camera) -> V ``ViewPeople`` in H36M17 order; sigma (grid px) is
+    used by ``mode='gaussian'`` only. Maps are zero for joints below ``min_confidence``. A view with
+    nobody gives P = 0. Tracker parameters are passed on to ``MultiPersonPose``.
+    """
+
+    def __init__(self, mode: str = "model", min_confidence: float = 0.0, **tracker: object) -> None:
+        if mode not in HEATMAP_MODES:
+            raise MvposeError(f"parameter 'heatmaps' must be one of {HEATMAP_MODES}, got {mode!r}")
+        self.mode, self.min_confidence, self._tracker_args = mode, float(min_confidence), tracker
+        self.trackers: dict[str, MultiPersonPose] = {}
+        self._shared: tuple[PersonDetector, LandmarkModel] | None = None
+
+    def _tracker(self, name: str) -> MultiPersonPose:
+        tracker = self.trackers.get(name)
+        if tracker is None:
+            if self._shared is None:  # the interpreters are stateless between calls: one pair serves every camera
+                first = MultiPersonPose(**self._tracker_args)
+                self._shared = (first.detector, first.landmark_model)
+                tracker = first
+            else:
+                tracker = MultiPersonPose(**self._tracker_args, detector=self._shared[0],
+                                          landmark_model=self._shared[1])
+            self.trackers[name] = tracker
+        return tracker
+
+    def __call__(self, images, grids, sigma: float) -> list[ViewPeople]:
+        """Every view's people of one synchronized set; see the class docstring."""
+        if len(images) != len(grids):
+            raise MvposeError(f"multi-person source: {len(images)} images for {len(grids)} heatmap cameras")
+        return [self.view(image, grid, sigma) for image, grid in zip(images, grids)]
+
+    def view(self, image: np.ndarray, grid, sigma: float) -> ViewPeople:
+        """One camera's people (``grid``: its heatmap-grid camera, whose ``name`` keys the tracker)."""
+        people = self._tracker(grid.name)(image)
+        size, grid_size = (image.shape[1], image.shape[0]), (grid.width, grid.height)
+        if not people:
+            return ViewPeople(np.zeros((0, 17, 2)), np.zeros((0, 17)), np.zeros((0, 17, grid.height, grid.width),
+                                                                                 np.float32), [])
+        points = np.stack([p.landmarks.h36m17[0] for p in people])
+        conf = np.stack([p.landmarks.h36m17[1] for p in people])
+        if self.mode == "model":
+            maps = np.stack([grid_heatmaps(p.landmarks, size, grid_size, min_confidence=self.min_confidence)
+                             for p in people])
+        else:
+            amp = np.where(conf >= self.min_confidence, conf, 0.0)
+            maps = keypoints_to_heatmaps(points, amp, size, grid_size, sigma)
+        return ViewPeople(points, conf, maps, [p.track_id for p in people])
