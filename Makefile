@@ -4,8 +4,8 @@
 PYTHON ?= python3
 VENV ?= .venv
 PIP := $(VENV)/bin/pip
-# The cheap CPU wheel by default; a GPU user may pass e.g. TORCH_SPEC="torch==2.13.0" with a CUDA index
-# through PIP_EXTRA_INDEX_URL.
+# Whatever build pip's configuration offers: on a stock machine PyPI's CUDA wheel. For the CPU build, install
+# torch==2.13.0 from https://download.pytorch.org/whl/cpu into .venv/ first (README, Quick start); this keeps it.
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
