@@ -11,8 +11,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from mvpose_ros.errors import MvposeError
-
 __all__ = ["register", "run"]
 
 
@@ -88,20 +86,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run_synthetic(args: argparse.Namespace) -> int:
-    from mvpose_ros.io.synthetic import SyntheticScene, load_motion, place_occluders, resolve_rig, write_synthetic_bag
+    from mvpose_ros.io.synthetic import convert_synthetic
 
-    if not (0.0 < args.scale <= 4.0):
-        raise MvposeError(f"parameter '--scale' must be in (0, 4], got {args.scale}")
-    if args.occluders < 0:
-        raise MvposeError(f"parameter '--occluders' must be >= 0, got {args.occluders}")
-    rig = resolve_rig(args.rig)
-    if args.scale != 1.0:
-        rig = rig.scaled(args.scale)
-    motion = load_motion(args.motion)
-    scene = SyntheticScene(rig, motion, place_occluders(args.occluders, motion, rig, seed=args.seed),
-                           start_time=args.start_time)
-    count = write_synthetic_bag(args.out, scene, args.frames, args.stride, args.start, storage=args.storage,
-                                compression=args.compression, progress=not args.quiet)
+    count, rig = convert_synthetic(args.out, args.motion, args.rig, args.frames, args.stride, args.start, args.scale,
+                                   args.occluders, args.seed, args.start_time, storage=args.storage,
+                                   compression=args.compression, progress=not args.quiet)
     print(f"wrote {count} frames x {len(rig)} cameras to {args.out}", file=sys.stderr)
     return 0
 

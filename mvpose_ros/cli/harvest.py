@@ -36,15 +36,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Harvest and write the labels."""
-    from mvpose_ros.core.fusion.checkpoints import load_checkpoint
-    from mvpose_ros.core.fusion.inputs import CropSpec
-    from mvpose_ros.training.harvest import backbone_heatmaps, harvest_bag, save_labels
+    from mvpose_ros.training.harvest import harvest_with_checkpoint
 
-    model = load_checkpoint(args.checkpoint)
-    spec = CropSpec(args.input_size, args.input_size // model.backbone.config.stride)
-    result = harvest_bag(args.bag, backbone_heatmaps(model), spec, args.threshold_px, args.min_views, args.boxes,
-                         args.max_frames, args.min_peak)
-    save_labels(args.out, result)
+    result = harvest_with_checkpoint(args.bag, args.checkpoint, args.out, args.input_size, args.threshold_px,
+                                     args.min_views, args.boxes, args.max_frames, args.min_peak)
     print(f"labelled {len(result.stamps_ns)} frames; rejected {100 * result.rejected_share:.1f}% of joint-views "
           f"(threshold {args.threshold_px} px); wrote {args.out}", file=sys.stderr)
     return 0

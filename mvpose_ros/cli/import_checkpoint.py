@@ -5,9 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 
-from mvpose_ros.core.fusion.checkpoints import import_official, load_state_strict, save_checkpoint
+from mvpose_ros.core.fusion.checkpoints import convert_official_checkpoint
 from mvpose_ros.core.fusion.fusion_layer import DTYPES
-from mvpose_ros.core.fusion.model import build_model
 
 __all__ = ["register", "run"]
 
@@ -31,10 +30,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Import, load strictly, save, print the summary line."""
-    config, state, info = import_official(args.src, num_views=args.num_views, fusion_dtype=args.fusion_dtype)
-    model = build_model(config, source=f"official checkpoint '{args.src}'")
-    load_state_strict(model, state, f"official checkpoint '{args.src}'")
-    save_checkpoint(args.dst, model, meta={"imported_from": str(args.src), **{k: v for k, v in info.items()
-                                                                              if k != "source"}})
-    print(json.dumps({**info, "destination": str(args.dst)}))
+    print(json.dumps(convert_official_checkpoint(args.src, args.dst, args.num_views, args.fusion_dtype)))
     return 0

@@ -37,6 +37,7 @@ __all__ = [
     "resolve_rig",
     "place_occluders",
     "write_synthetic_bag",
+    "convert_synthetic",
 ]
 
 BUILTIN_MOTION = Path(__file__).resolve().parents[1] / "data" / "motion" / "h36m_S11_walking_1_500.npz"
@@ -200,3 +201,36 @@ def write_synthetic_bag(
             writer.write_frame(frame.stamp_ns, frame.images, frame.joints_3d, frame.keypoints_2d,
                                frame.visibility.astype(np.float64), metadata=info)
         return writer.frames_written
+
+
+def convert_synthetic(
+    out: str | Path,
+    motion: str | Path = "builtin",
+    rig: str | Path = "h36m:S9",
+    num_frames: int | None = None,
+    stride: int = 1,
+    start: int = 0,
+    scale: float = 1.0,
+    occluders: int = 0,
+    seed: int = 0,
+    start_time: float = 0.0,
+    storage: str = "sqlite3",
+    compression: str = "none",
+    progress: bool = False,
+) -> tuple[int, CameraRig]:
+    """``mvpose convert synthetic``: ``motion`` through ``rig`` (scaled images, ``occluders`` pillars) into a bag.
+
+    Returns (frames written, rig used); MvposeError names the parameter that is out of range.
+    """
+    if not (0.0 < scale <= 4.0):
+        raise MvposeError(f"parameter '--scale' must be in (0, 4], got {scale}")
+    if occluders < 0:
+        raise MvposeError(f"parameter '--occluders' must be >= 0, got {occluders}")
+    cameras = resolve_rig(rig)
+    if scale != 1.0:
+        cameras = cameras.scaled(scale)
+    clip = load_motion(motion)
+    scene = SyntheticScene(cameras, clip, place_occluders(occluders, clip, cameras, seed=seed), start_time=start_time)
+    count = write_synthetic_bag(out, scene, num_frames, stride, start, storage=storage, compression=compression,
+                                progress=progress)
+    return count, cameras

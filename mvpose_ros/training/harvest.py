@@ -36,8 +36,8 @@ from mvpose_ros.core.heatmaps.maps import apply_affine, argmax_subpixel, invert_
 from mvpose_ros.core.safe_load import load_npz
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["HeatmapFn", "HarvestResult", "backbone_heatmaps", "harvest_frames", "harvest_bag", "save_labels",
-           "load_labels", "LABEL_FIELDS"]
+__all__ = ["HeatmapFn", "HarvestResult", "backbone_heatmaps", "harvest_frames", "harvest_bag",
+           "harvest_with_checkpoint", "save_labels", "load_labels", "LABEL_FIELDS"]
 
 #: images (N, 3, S, S) normalized float -> heatmaps (N, J, h, w).
 HeatmapFn = Callable[[torch.Tensor], torch.Tensor]
@@ -145,6 +145,19 @@ def harvest_bag(path: str | Path, heatmap_fn: HeatmapFn, spec: CropSpec | None =
     with BagReader(path) as reader:
         return harvest_frames(islice(reader.frames(), max_frames), reader.rig, heatmap_fn, spec, threshold_px,
                               min_views, boxes, min_peak)
+
+
+def harvest_with_checkpoint(path: str | Path, checkpoint: str | Path, out: str | Path, input_size: int = 128,
+                            threshold_px: float = 20.0, min_views: int = 2, boxes: str = "keypoints",
+                            max_frames: int | None = None, min_peak: float = 0.0) -> HarvestResult:
+    """``mvpose harvest``: a project checkpoint's backbone on ``input_size`` px crops of the bag; labels saved."""
+    from mvpose_ros.core.fusion.checkpoints import load_checkpoint
+
+    model = load_checkpoint(checkpoint)
+    spec = CropSpec(input_size, input_size // model.backbone.config.stride)
+    result = harvest_bag(path, backbone_heatmaps(model), spec, threshold_px, min_views, boxes, max_frames, min_peak)
+    save_labels(out, result)
+    return result
 
 
 def save_labels(path: str | Path, result: HarvestResult) -> Path:

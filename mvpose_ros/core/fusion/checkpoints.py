@@ -39,6 +39,7 @@ __all__ = [
     "load_checkpoint",
     "load_state_strict",
     "import_official",
+    "convert_official_checkpoint",
 ]
 
 FORMAT_VERSION = 1
@@ -209,6 +210,19 @@ def import_official(src: str | Path | Mapping, num_views: int = 4,
             "depth": config["backbone"]["depth"], "heatmap_size": heatmap_size and list(heatmap_size),
             "filled": filled}
     return config, out, info
+
+
+def convert_official_checkpoint(src: str | Path, dst: str | Path, num_views: int = 4,
+                                fusion_dtype: str = "float32") -> dict:
+    """Import ``src`` (``import_official``), load it strictly into the model it describes, save it at ``dst``.
+
+    Returns import_official's info (``source`` included) with ``destination``; the saved meta holds it too.
+    """
+    config, state, info = import_official(src, num_views=num_views, fusion_dtype=fusion_dtype)
+    model = build_model(config, source=f"official checkpoint '{src}'")
+    load_state_strict(model, state, f"official checkpoint '{src}'")
+    save_checkpoint(dst, model, meta={"imported_from": str(src), **{k: v for k, v in info.items() if k != "source"}})
+    return {**info, "destination": str(dst)}
 
 
 def _stack_fusion(fusion: dict[int, torch.Tensor], num_views: int, dtype: str, source: str):
