@@ -17,7 +17,9 @@ works on pairs of detections, as Dong et al. (CVPR 2019) do:
 3. **Verification**: each group of at least ``min_views`` views is triangulated (all groups in one
    batch); while a view reprojects worse than ``threshold_px`` (median over its confident joints),
    the worst such view is dropped and the group triangulated again. A group left with fewer than
-   ``min_views`` views is not a person.
+   ``min_views`` views is not a person, nor is one that fewer than ``min_support`` of the views it
+   falls in have detected: two views can agree by chance (a point on each other's epipolar lines;
+   spurious detections of a person-like shape do), more rarely many.
 4. **Second chance**: a detection left over is offered to each person that lacks its view; it joins
    when it reprojects under ``threshold_px`` against the person's 3D joints.
 
@@ -28,7 +30,6 @@ O((V * max_per_view)^2 * J) for the affinities plus a loop over the candidate pa
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -89,53 +90,80 @@ def pair_distances_px(rays_o: np.ndarray, rays_d: np.ndarray, axis: np.ndarray, 
     where unusable); axis (N, 3) that view's optical axis in world; focal (N,) its focal length in
     pixels; usable (N, J) joints to compare. See the module docstring, step 1.
     """
-    w0 = rays_o[:, None, None, :] - rays_o[None, :, None, :]  # (N, N, 1, 3)
-    d1, d2 = rays_d[:, None], rays_d[None, :]  # (N, 1, J, 3), (1, N, J, 3)
-    b = np.sum(d1 * d2, axis=-1)
-    dd, ee = np.sum(d1 * w0, axis=-1), np.sum(d2 * w0, axis=-1)
+    d = np.nan_to_num(np.transpose(rays_d, (1, 0, 2)))  # (J, N, 3); unusable joints masked below
+    b = np.einsum("jnc,jmc->jnm", d, d)  # cosines between every two rays of a joint
+    proj_own = np.einsum("jnc,nc->jn", d, rays_o)  # d_n . o_n
+    proj_other = np.einsum("jnc,mc->jnm", d, rays_o)  # d_n . o_m
+    dd = proj_own[:, :, None] - proj_other  # d1 . (o1 - o2)
+    ee = np.transpose(proj_other, (0, 2, 1)) - proj_own[:, None, :]  # d2 . (o1 - o2)
+    w2 = np.sum((rays_o[:, None] - rays_o[None]) ** 2, axis=-1)[None]  # |o1 - o2|^2
+    depth_scale = np.einsum("jnc,nc->jn", d, axis)  # cosine of each ray with its optical axis
     with np.errstate(divide="ignore", invalid="ignore"):
         denom = 1.0 - b * b
         s = (b * ee - dd) / denom  # along ray 1 from its camera (metres)
         t = (ee - b * dd) / denom  # along ray 2
-        gap = np.linalg.norm(w0 + s[..., None] * d1 - t[..., None] * d2, axis=-1)
-        z1 = s * np.sum(d1 * axis[:, None, None, :], axis=-1)
-        z2 = t * np.sum(d2 * axis[None, :, None, :], axis=-1)
-        px = 0.25 * gap * (focal[:, None, None] / z1 + focal[None, :, None] / z2)
-    ok = usable[:, None] & usable[None, :] & (denom > 1e-9) & (z1 > 0) & (z2 > 0)
-    shared = ok.sum(axis=-1)
+        gap = np.sqrt(np.maximum(w2 + s * s + t * t + 2 * s * dd - 2 * t * ee - 2 * s * t * b, 0.0))
+        z1, z2 = s * depth_scale[:, :, None], t * depth_scale[:, None, :]
+        px = 0.25 * gap * (focal[None, :, None] / z1 + focal[None, None, :] / z2)
+    ok = (usable.T[:, :, None] & usable.T[:, None, :]) & (denom > 1e-9) & (z1 > 0) & (z2 > 0)  # (J, N, N)
+    shared = ok.sum(axis=0)
+    px = np.moveaxis(px, 0, -1)
+    ok = np.moveaxis(ok, 0, -1)
     dist = _quiet_nanmedian(np.where(ok, px, np.nan))
     return np.where(shared >= min(MIN_SHARED_JOINTS, usable.shape[1]), dist, np.inf)
 
 
 def _rays(dets: list[np.ndarray], rig: CameraRig, usable: list[np.ndarray]):
-    """Per detection of all views: camera centre, unit rays (J, 3), optical axis, focal; and its view."""
-    origins, dirs, axes, focals, views = [], [], [], [], []
+    """Per detection of all views: camera centre, unit rays (J, 3), optical axis, focal; and its view.
+
+    All views are undistorted in one call (detections padded to the most any view has).
+    """
+    V, J = len(rig), dets[0].shape[1]
+    counts = np.array([len(d) for d in dets])
+    padded = np.zeros((V, counts.max(), J, 2))
     for v, (d, u) in enumerate(zip(dets, usable)):
-        cam = rig[v]
-        centre, ray = cam.rays(np.where(u[..., None], d, 0.0))
-        dirs.append(np.where(u[..., None], ray, np.nan))
-        origins.append(np.broadcast_to(centre, (len(d), 3)))
-        axes.append(np.broadcast_to(cam.R[2], (len(d), 3)))
-        focals.append(np.full(len(d), 0.5 * (cam.K[0, 0] + cam.K[1, 1])))
-        views.append(np.full(len(d), v))
-    cat = np.concatenate
-    return cat(origins), cat(dirs), cat(axes), cat(focals), cat(views).astype(int)
+        padded[v, :len(d)] = np.where(u[..., None], d, 0.0)
+    pixels = rig.undistort_points(padded)  # (V, K, J, 2) ideal pinhole
+    K_inv = np.linalg.inv(np.stack([cam.K for cam in rig]))  # (V, 3, 3)
+    R = np.stack([cam.R for cam in rig])
+    homog = np.concatenate([pixels, np.ones(pixels.shape[:-1] + (1,))], axis=-1)
+    world = np.einsum("vab,vkjb->vkja", np.transpose(R, (0, 2, 1)) @ K_inv, homog)
+    world /= np.linalg.norm(world, axis=-1, keepdims=True)
+    views = np.repeat(np.arange(V), counts)
+    slot = np.concatenate([np.arange(c) for c in counts])
+    dirs = np.where(np.concatenate(usable)[..., None], world[views, slot], np.nan)
+    centres = np.stack([cam.center for cam in rig])
+    focal = np.array([0.5 * (cam.K[0, 0] + cam.K[1, 1]) for cam in rig])
+    return centres[views], dirs, R[views, 2], focal[views], views
 
 
 def _group(dist: np.ndarray, views: np.ndarray, threshold: float) -> np.ndarray:
-    """Cluster label per detection: greedy average-linkage merges, closest pair first, one detection a view."""
-    label = np.arange(len(views))
+    """Cluster label per detection: greedy average-linkage merges, closest pair first, one detection a view.
+
+    Cluster-level sums of cross distances, counts of failed pairs and view bitmasks are kept up to
+    date per merge (O(N) each), so each candidate pair is checked in O(1).
+    """
+    N = len(views)
+    label = np.arange(N)
+    finite = np.isfinite(dist)
+    total = np.where(finite, dist, 0.0)  # sum of member cross distances between clusters (by root)
+    failed = (~finite).astype(np.int64)  # count of member pairs without affinity
+    size = np.ones(N, dtype=np.int64)
+    mask = np.left_shift(np.int64(1), views.astype(np.int64))
     i_idx, j_idx = np.nonzero(np.triu(dist < threshold, k=1))
     for k in np.argsort(dist[i_idx, j_idx], kind="stable"):
         a, b = label[i_idx[k]], label[j_idx[k]]
-        if a == b:
+        if a == b or mask[a] & mask[b] or failed[a, b]:
             continue
-        in_a, in_b = label == a, label == b
-        if np.intersect1d(views[in_a], views[in_b]).size:
+        if total[a, b] / (size[a] * size[b]) >= threshold:
             continue
-        cross = dist[np.ix_(in_a, in_b)]
-        if np.all(np.isfinite(cross)) and cross.mean() < threshold:
-            label[in_b] = a
+        label[label == b] = a
+        total[a] += total[b]
+        total[:, a] += total[:, b]
+        failed[a] += failed[b]
+        failed[:, a] += failed[:, b]
+        size[a] += size[b]
+        mask[a] |= mask[b]
     return label
 
 
@@ -163,11 +191,12 @@ def _verify(pts, wts, rig, threshold_px, min_views):
 
 def associate(detections: Sequence[np.ndarray], confidences: Sequence[np.ndarray], rig: CameraRig,
               threshold_px: float = 25.0, min_views: int = 2, min_confidence: float = 0.3,
-              max_per_view: int = MAX_PER_VIEW) -> list[Person]:
+              max_per_view: int = MAX_PER_VIEW, min_support: float = 0.5) -> list[Person]:
     """Group one frame's per-view detections into persons (see the module docstring).
 
     detections[v] : (P_v, J, 2) observed pixels of view v (any order; P_v may be 0); confidences[v] :
-    (P_v, J). threshold_px : pair affinity gate and per-view reprojection bound. Returns persons, most
+    (P_v, J). threshold_px : pair affinity gate and per-view reprojection bound. min_support : fewest
+    of the views a person should appear in (step 3) that must have detected them. Returns persons, most
     views first, then lowest error; ``views`` index the caller's arrays. Raises MvposeError on bad shapes.
     """
     dets, confs, J = _stack_candidates(detections, confidences, rig)
@@ -195,6 +224,8 @@ def associate(detections: Sequence[np.ndarray], confidences: Sequence[np.ndarray
     joints, per_view, used = _verify(pts, wts, rig, threshold_px, min_views)
     index = np.where(used, index, -1)
     good = (used.sum(axis=1) >= min_views) & np.all(np.where(used, per_view, 0.0) < threshold_px, axis=1)
+    good &= _support(joints, used, rig) >= min_support
+    good &= ~_borrowed(joints, index, used, dets, rig, threshold_px)
     pts, wts, index, joints, per_view = pts[good], wts[good], index[good], joints[good], per_view[good]
     if len(index):
         joints, per_view, index = _second_chance(pts, wts, index, joints, per_view, dets, confs, usable, rig,
@@ -204,6 +235,33 @@ def associate(detections: Sequence[np.ndarray], confidences: Sequence[np.ndarray
     order = np.lexsort((mean_err, -nviews))
     return [Person(tuple(int(kept[v][i]) if i >= 0 else -1 for v, i in enumerate(index[g])), joints[g],
                    float(mean_err[g])) for g in order]
+
+
+def _borrowed(joints, index, used, dets, rig, threshold_px) -> np.ndarray:
+    """(G,) groups holding a detection that a group of more views lacking that view explains better.
+
+    Such a small group is usually a chance two-view match of a spurious detection with one of a real
+    person's; dissolved, its real detection goes back to its person in the second chance.
+    """
+    views = used.sum(axis=1)
+    proj = rig.project(joints)  # (V, G, J, 2)
+    out = np.zeros(len(index), dtype=bool)
+    for g in np.flatnonzero(views < views.max()):
+        for v in np.flatnonzero(used[g]):
+            hosts = np.flatnonzero((views > views[g]) & ~used[:, v])
+            if len(hosts):
+                err = _quiet_nanmedian(np.linalg.norm(proj[v, hosts] - dets[v][index[g, v]], axis=-1))
+                out[g] |= bool(np.nanmin(np.where(np.isnan(err), np.inf, err)) < threshold_px)
+    return out
+
+
+def _support(joints: np.ndarray, used: np.ndarray, rig: CameraRig) -> np.ndarray:
+    """(G,) share of the views a person's 3D joints fall in (half their joints in the image) that saw them."""
+    uv = rig.project(joints)  # (V, G, J, 2)
+    inside = np.stack([cam.in_image(uv[v]) for v, cam in enumerate(rig)], axis=1)  # (G, V, J)
+    finite = np.isfinite(joints).all(axis=-1).sum(axis=-1)  # (G,)
+    expected = (inside.sum(axis=-1) >= 0.5 * finite[:, None]) | used
+    return used.sum(axis=1) / np.maximum(expected.sum(axis=1), 1)
 
 
 def _second_chance(pts, wts, index, joints, per_view, dets, confs, usable, rig, threshold_px):
@@ -230,7 +288,11 @@ def _second_chance(pts, wts, index, joints, per_view, dets, confs, usable, rig, 
 
 
 def _quiet_nanmedian(values: np.ndarray) -> np.ndarray:
-    """Median over the last axis ignoring NaN; all-NaN rows give NaN without a warning."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.nanmedian(values, axis=-1)
+    """Median over the last axis ignoring NaN (NaN where a row has none): one sort, no warnings."""
+    if values.shape[-1] == 0:
+        return np.full(values.shape[:-1], np.nan)
+    ordered = np.sort(values, axis=-1)  # NaN sort last
+    count = np.isfinite(ordered).sum(axis=-1, keepdims=True)
+    lo = np.take_along_axis(ordered, np.maximum((count - 1) // 2, 0), axis=-1)[..., 0]
+    hi = np.take_along_axis(ordered, count // 2, axis=-1)[..., 0]
+    return np.where(count[..., 0] > 0, 0.5 * (lo + hi), np.nan)
