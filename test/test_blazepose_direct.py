@@ -170,7 +170,8 @@ def test_main_person_found_in_every_view_near_the_legacy_path(models, frames, le
             # the detector's hip centre is rough: within a tenth of the crop (about 100 px) of the landmarks' one
             assert np.linalg.norm(hip - reference.landmarks[[23, 24]].mean(axis=0)) < 0.1 * found[0].roi().size
             person = landmark_model.run(image, found[0].roi())
-            assert person.pose_score > 0.5 and person.landmarks.shape == (39, 2) and person.heatmaps.shape == (39, 64, 64)
+            assert person.pose_score > 0.5 and person.landmarks.shape == (39, 2)
+            assert person.heatmaps.shape == (39, 64, 64)
             visible = reference.visibility > 0.5
             error = np.linalg.norm(person.landmarks[:33] - reference.landmarks, axis=1)[visible]
             assert np.median(error) < 10.0  # px, on bodies about 1,500 px tall
