@@ -79,24 +79,14 @@ def _load_rig(bags: list[Path], rig_path: Path | None):
     raise MvposeError(f"no bag of {[str(b) for b in bags]} holds {RIG_TOPIC}; pass the calibration with --rig")
 
 
-def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, detections: str = "auto",
-                  cache: Path | None = None, keep_stamps: int = OVERLAY_FRAMES) -> dict:
-    """Poses, 2D evidence, rig and a few images from the bags (see the module docstring).
-
-    Returns {rig, stamps (F,), poses (F, J, 3), points (F, V, J, 2), confidence (F, V, J), source,
-    images {frame index: [V RGB images]}}. Frames are the stamps at which every camera has an image (or
-    2D topic); a pose of another stamp is ignored. Raises MvposeError naming the bag or topic.
+def _small_messages(bags: list[Path], V: int, ts) -> tuple[dict, dict, dict]:
+    """Pass 1, everything but images: (poses {stamp: (J, 3)}, 2D topics {(stamp, view): (J, 3)},
+    image topics {view: [(bag, connection), ...]}).
     """
-    from mvpose_ros.io.bag_schema import typestore
-
-    bags = [bag] + ([input_bag] if input_bag is not None else [])
-    rig = _load_rig(bags, rig_path)
-    V = len(rig)
-    ts = typestore()
     poses: dict[int, np.ndarray] = {}
     kp2d: dict[tuple[int, int], np.ndarray] = {}
     image_topics: dict[int, list[tuple[Path, object]]] = {}
-    for path in bags:  # pass 1: everything but images (small)
+    for path in bags:
         reader = _open(path)
         try:
             small = []
@@ -114,8 +104,11 @@ def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, dete
                     kp2d[(_stamp(msg), int(_KP2D.match(conn.topic).group(1)))] = _positions(msg)
         finally:
             reader.close()
-    if not poses:
-        raise MvposeError(f"bag '{bag}' has no messages on {POSE_TOPIC}")
+    return poses, kp2d, image_topics
+
+
+def _evidence_source(detections: str, kp2d: dict, image_topics: dict, V: int, bags: list[Path]) -> str:
+    """'bag' or 'blazepose' for ``detections`` ('auto' picks); MvposeError when the bags lack what it needs."""
     has_2d = {v for _, v in kp2d}
     if detections == "auto":
         detections = "bag" if len(has_2d) == V else "blazepose"
@@ -125,19 +118,16 @@ def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, dete
     missing = sorted(set(range(V)) - set(image_topics))
     if detections == "blazepose" and missing:
         raise MvposeError(f"no image topic /cam_<i>/image_raw or /cam_<i>/sync/image_raw for cameras {missing}")
-    J = next(iter(poses.values())).shape[0]
-    found: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
-    if detections == "bag":
-        for key, value in kp2d.items():
-            found[key] = (value[:, :2], value[:, 2])
-    cached = read_detection_cache(cache) if detections == "blazepose" else {}
-    pose_stamps = sorted(poses)
-    picks = np.linspace(0, len(pose_stamps) - 1, min(keep_stamps, len(pose_stamps))).astype(int)
-    keep = {pose_stamps[i] for i in picks}
+    return detections
+
+
+def _image_pass(image_topics: dict, ts, detect_all: bool, cached: dict, keep: set[int], found: dict) -> dict:
+    """Pass 2, one camera's image topic at a time (from the first bag that has it): detect what ``cached`` lacks
+    (``detect_all``), fill ``found`` {(stamp, view): (uv, confidence)}; the images of the ``keep`` stamps.
+    """
     kept: dict[int, dict[int, np.ndarray]] = {}
     with LazyDetector() as detect:
-        # pass 2: images, one camera's topic at a time (from the first bag that has it)
-        for v in sorted(image_topics) if (detections == "blazepose" or keep) else ():
+        for v in sorted(image_topics) if (detect_all or keep) else ():
             path, conn = image_topics[v][0]
             reader = _open(path)
             try:
@@ -145,7 +135,7 @@ def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, dete
                 for _, _, raw in reader.messages([conn]):
                     msg = ts.deserialize_cdr(raw, conn.msgtype)
                     stamp = _stamp(msg)
-                    need = detections == "blazepose" and (stamp, v) not in cached
+                    need = detect_all and (stamp, v) not in cached
                     if not need and stamp not in keep:
                         found.setdefault((stamp, v), cached.get((stamp, v), (None, None)))
                         continue
@@ -157,8 +147,11 @@ def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, dete
                     found[(stamp, v)] = cached.get((stamp, v), found.get((stamp, v), (None, None)))
             finally:
                 reader.close()
-    if detections == "blazepose" and cache is not None:
-        write_detection_cache(cache, cached)
+    return kept
+
+
+def _frame_arrays(found: dict, poses: dict, kept: dict, V: int, J: int) -> dict:
+    """The stamps every view has evidence for, with their poses, points, confidences and kept images."""
     stamps = sorted({s for s, _ in found if all((s, u) in found for u in range(V))})
     points = np.full((len(stamps), V, J, 2), np.nan)
     conf = np.zeros((len(stamps), V, J))
@@ -169,5 +162,35 @@ def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, dete
                 points[f, u], conf[f, u] = uv, np.nan_to_num(c)
     pose_array = np.stack([poses.get(s, np.full((J, 3), np.nan)) for s in stamps]) if stamps else np.zeros((0, J, 3))
     images = {stamps.index(s): [kept[s].get(u) for u in range(V)] for s in kept if s in stamps}
-    return {"rig": rig, "stamps": np.asarray(stamps, dtype=np.int64), "poses": pose_array, "points": points,
-            "confidence": conf, "source": detections, "images": images}
+    return {"stamps": np.asarray(stamps, dtype=np.int64), "poses": pose_array, "points": points,
+            "confidence": conf, "images": images}
+
+
+def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, detections: str = "auto",
+                  cache: Path | None = None, keep_stamps: int = OVERLAY_FRAMES) -> dict:
+    """Poses, 2D evidence, rig and a few images from the bags (see the module docstring).
+
+    Returns {rig, stamps (F,), poses (F, J, 3), points (F, V, J, 2), confidence (F, V, J), source,
+    images {frame index: [V RGB images]}}. Frames are the stamps at which every camera has an image (or
+    2D topic); a pose of another stamp is ignored. Raises MvposeError naming the bag or topic.
+    """
+    from mvpose_ros.io.bag_schema import typestore
+
+    bags = [bag] + ([input_bag] if input_bag is not None else [])
+    rig = _load_rig(bags, rig_path)
+    V = len(rig)
+    ts = typestore()
+    poses, kp2d, image_topics = _small_messages(bags, V, ts)
+    if not poses:
+        raise MvposeError(f"bag '{bag}' has no messages on {POSE_TOPIC}")
+    source = _evidence_source(detections, kp2d, image_topics, V, bags)
+    found = {key: (value[:, :2], value[:, 2]) for key, value in kp2d.items()} if source == "bag" else {}
+    cached = read_detection_cache(cache) if source == "blazepose" else {}
+    pose_stamps = sorted(poses)
+    picks = np.linspace(0, len(pose_stamps) - 1, min(keep_stamps, len(pose_stamps))).astype(int)
+    keep = {pose_stamps[i] for i in picks}
+    kept = _image_pass(image_topics, ts, source == "blazepose", cached, keep, found)
+    if source == "blazepose" and cache is not None:
+        write_detection_cache(cache, cached)
+    J = next(iter(poses.values())).shape[0]
+    return {"rig": rig, **_frame_arrays(found, poses, kept, V, J), "source": source}
