@@ -1,4 +1,4 @@
-"""Message-level helpers of the sync node: stamps, checks, topic names, set reports, parameters.
+"""Message-level helpers of the sync node: stamps, checks, topic names, set reports, parameters, outputs.
 
 The matching itself is the pure ``mvpose_ros.core.timing.sync_policy`` (re-exported here); this module only
 turns messages into what it needs and its results into what the graph publishes.
@@ -6,19 +6,23 @@ turns messages into what it needs and its results into what the graph publishes.
 
 from __future__ import annotations
 
+import json
 import re
 from functools import lru_cache
 
 import numpy as np
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import String
 
 from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.core.timing.sync_policy import CameraSynchronizer, SyncSet
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.image_cdr import restamp
 from mvpose_ros.ros.params import ParamSpec
 from mvpose_ros.ros.qos import QOS_CHOICES
 
 __all__ = ["CameraSynchronizer", "SyncSet", "SYNC_PARAMS", "stamp_ns", "ns_to_stamp", "camera_topics",
-           "check_camera_info", "set_report", "without_size_mismatches"]
+           "check_camera_info", "set_report", "without_size_mismatches", "sync_status", "SyncPublishers"]
 
 #: Parameters of sync_node (see config/graph.yaml).
 SYNC_PARAMS = (
@@ -102,3 +106,38 @@ def set_report(sync_set: SyncSet, cameras: tuple[str, ...]) -> dict:
         "capture_stamps_ns": {c: s for c, s in zip(cameras, sync_set.stamps_ns) if s is not None},
         "skew_s": sync_set.skew_ns * 1e-9,
     }
+
+
+def sync_status(stats: dict, cameras: tuple[str, ...], invalid: dict[str, int], size_drops: int) -> dict:
+    """sync/status JSON: the synchronizer's counters, the cameras, invalid messages per camera, size drops."""
+    status = stats | {"cameras": list(cameras), "invalid": dict(invalid)}
+    if size_drops:
+        status["sets_dropped"] = status["sets_dropped"] | {"size_mismatch": size_drops}
+    return status
+
+
+class SyncPublishers:
+    """sync_node's outputs: per camera the re-stamped Image bytes and CameraInfo, then the set report.
+
+    An Image is re-stamped and published only while somebody subscribes to it (as image_transport does).
+    """
+
+    def __init__(self, node, cameras: tuple[str, ...], qos) -> None:
+        self.cameras = cameras
+        self.per_camera = {cam: (node.create_publisher(Image, camera_topics(cam)["sync_image"], qos),
+                                 node.create_publisher(CameraInfo, camera_topics(cam)["sync_info"], qos))
+                           for cam in cameras}
+        self.sets = node.create_publisher(String, "sync/sets", qos)
+
+    def publish(self, sync_set: SyncSet) -> None:
+        """One set of (parsed Image, CameraInfo) pairs under its shared stamp, then its ``set_report``."""
+        stamp = ns_to_stamp(sync_set.stamp_ns)
+        for cam, pair in zip(self.cameras, sync_set.items):
+            if pair is not None:
+                image, info = pair
+                info.header.stamp = stamp
+                images, infos = self.per_camera[cam]
+                if images.get_subscription_count():
+                    images.publish(restamp(image.raw, sync_set.stamp_ns))
+                infos.publish(info)
+        self.sets.publish(String(data=json.dumps(set_report(sync_set, self.cameras))))

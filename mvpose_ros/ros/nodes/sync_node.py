@@ -25,19 +25,19 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
 from mvpose_ros.errors import MvposeError
-from mvpose_ros.ros.image_cdr import parse_image, restamp
+from mvpose_ros.ros.image_cdr import parse_image
 from mvpose_ros.ros.node_shell import spin_main
 from mvpose_ros.ros.params import declare_parameters, reject_invalid_updates
 from mvpose_ros.ros.qos import input_qos, output_qos, status_qos
 from mvpose_ros.ros.sync import (
     SYNC_PARAMS,
     CameraSynchronizer,
+    SyncPublishers,
     SyncSet,
     camera_topics,
     check_camera_info,
-    ns_to_stamp,
-    set_report,
     stamp_ns,
+    sync_status,
     without_size_mismatches,
 )
 
@@ -51,21 +51,19 @@ class SyncNode(Node):
         super().__init__("sync_node", **kwargs)
         p = declare_parameters(self, SYNC_PARAMS)
         self.cameras = tuple(p["cameras"])
-        topics = {cam: camera_topics(cam) for cam in self.cameras}
+        self.topics = {cam: {part: self.resolve_topic_name(name) for part, name in camera_topics(cam).items()}
+                       for cam in self.cameras}
         self.sync = CameraSynchronizer(self.cameras, p["slop"], p["queue_size"], p["min_cameras"] or None,
                                        p["camera_timeout"], p["jump_back"])
         reject_invalid_updates(self, SYNC_PARAMS, self._on_params)
         self.invalid = {cam: 0 for cam in self.cameras}
         self.size_drops = 0  # sets left with no camera whose image and camera_info sizes agree
-        self.outputs = {}
-        qos_in, qos_out = input_qos(p["input_qos"], p["queue_size"]), output_qos(p["queue_size"])
-        for cam, names in topics.items():
-            for kind, name in ((Image, names["image"]), (CameraInfo, names["info"])):
-                topic = self.resolve_topic_name(name)
-                self.create_subscription(kind, name, partial(self._on_msg, cam, topic), qos_in, raw=kind is Image)
-            self.outputs[cam] = (self.create_publisher(Image, names["sync_image"], qos_out),
-                                 self.create_publisher(CameraInfo, names["sync_info"], qos_out))
-        self.set_pub = self.create_publisher(String, "sync/sets", qos_out)
+        qos_in = input_qos(p["input_qos"], p["queue_size"])
+        for cam, names in self.topics.items():
+            for kind, part in ((Image, "image"), (CameraInfo, "info")):
+                self.create_subscription(kind, names[part], partial(self._on_msg, cam, names[part]), qos_in,
+                                         raw=kind is Image)
+        self.set_pubs = SyncPublishers(self, self.cameras, output_qos(p["queue_size"]))
         self.status_pub = self.create_publisher(String, "sync/status", status_qos())
         self.sync.register_callback(self._publish_set)
         self.create_timer(min(0.1, p["camera_timeout"] / 4), lambda: self.sync.poll(time.monotonic()))
@@ -84,41 +82,25 @@ class SyncNode(Node):
                 return
             check_camera_info(msg, topic)
         except MvposeError as exc:
-            self.invalid[cam] += 1  # throttled per camera, so one noisy camera does not hide another
-            self.get_logger().get_child(cam).warning(f"skipping message: {exc}", throttle_duration_sec=1.0)
-            return
+            return self._invalid(cam, f"skipping message: {exc}")
         self.sync.add_info(cam, stamp_ns(msg), msg, time.monotonic())
 
-    def _sized(self, sync_set: SyncSet) -> SyncSet | None:
-        """The set without cameras whose Image size disagrees with its CameraInfo (counted invalid); None if empty."""
-        sized, left_out = without_size_mismatches(sync_set, self.cameras)
-        for cam, why in left_out.items():
-            self.invalid[cam] += 1
-            self.get_logger().get_child(cam).warning(
-                f"skipping camera of set: {self.resolve_topic_name(camera_topics(cam)['image'])}: {why}",
-                throttle_duration_sec=1.0)
-        self.size_drops += sized is None
-        return sized
+    def _invalid(self, cam: str, text: str) -> None:
+        self.invalid[cam] += 1  # throttled per camera, so one noisy camera does not hide another
+        self.get_logger().get_child(cam).warning(text, throttle_duration_sec=1.0)
 
     def _publish_set(self, sync_set: SyncSet) -> None:
-        sync_set = self._sized(sync_set)
-        if sync_set is None:
-            return
-        stamp = ns_to_stamp(sync_set.stamp_ns)
-        for cam, pair in zip(self.cameras, sync_set.items):
-            if pair is not None:
-                image, info = pair
-                info.header.stamp = stamp
-                if self.outputs[cam][0].get_subscription_count():  # a re-stamped copy only for a taker
-                    self.outputs[cam][0].publish(restamp(image.raw, sync_set.stamp_ns))
-                self.outputs[cam][1].publish(info)
-        self.set_pub.publish(String(data=json.dumps(set_report(sync_set, self.cameras))))
+        """A set without the cameras whose Image size disagrees with its CameraInfo (counted invalid)."""
+        sized, left_out = without_size_mismatches(sync_set, self.cameras)
+        for cam, why in left_out.items():
+            self._invalid(cam, f"skipping camera of set: {self.topics[cam]['image']}: {why}")
+        self.size_drops += sized is None
+        if sized is not None:
+            self.set_pubs.publish(sized)
 
     def publish_status(self) -> None:
-        status = self.sync.stats() | {"cameras": list(self.cameras), "invalid": dict(self.invalid)}
-        if self.size_drops:
-            status["sets_dropped"] = status["sets_dropped"] | {"size_mismatch": self.size_drops}
-        self.status_pub.publish(String(data=json.dumps(status)))
+        self.status_pub.publish(String(data=json.dumps(sync_status(self.sync.stats(), self.cameras, self.invalid,
+                                                                   self.size_drops))))
 
 
 def main(args=None) -> int:
