@@ -10,7 +10,7 @@ import importlib
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -18,7 +18,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["message_class", "recorded_qos", "split_list", "parse_remaps", "parse_waits", "BagMessages",
-           "InFlightWindow"]
+           "InFlightWindow", "bag_publishers", "wait_for_subscribers", "paced"]
 
 
 def message_class(msgtype: str) -> type:
@@ -148,3 +148,45 @@ class InFlightWindow:
             while self.pending and self.pending[0][0] <= stamp_ns:
                 self.pending.popleft()
             self._cv.notify_all()
+
+
+def bag_publishers(node, topics: dict[str, tuple[str, list]], remaps: dict[str, str]) -> tuple[dict, dict[str, str]]:
+    """A publisher per bag topic (named as ``remaps`` says, with its recorded QoS), and the topics left out, why.
+
+    A topic whose message type rclpy lacks (e.g. tf2_msgs not installed) is left out so the rest still plays.
+    """
+    pubs, skipped = {}, {}
+    for topic, (msgtype, profiles) in topics.items():
+        try:
+            kind = message_class(msgtype)
+        except MvposeError as exc:
+            skipped[topic] = str(exc)
+            continue
+        pubs[topic] = node.create_publisher(kind, remaps.get(topic, topic), recorded_qos(profiles))
+    return pubs, skipped
+
+
+def wait_for_subscribers(pubs: dict, wanted: dict[str, int], stop: threading.Event, timeout: float = 30.0) -> None:
+    """Wait until each ``wanted`` topic among ``pubs`` has its number of subscribers, ``timeout`` s, or ``stop``.
+
+    A graph started with the player needs a moment to match; a topic not played is not waited for.
+    """
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not stop.is_set() and any(
+            topic in pubs and pubs[topic].get_subscription_count() < n for topic, n in wanted.items()):
+        stop.wait(0.01)
+
+
+def paced(messages: Iterable[tuple[str, int, bytes]], origin_ns: int, rate: float,
+          stop: threading.Event) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, bag time ns, bytes) each when due: ``rate`` times bag time after ``origin_ns`` (0: at once).
+
+    Time counts from the first message asked for; the messages end early once ``stop`` is set.
+    """
+    wall0 = time.monotonic()
+    for topic, stamp, raw in messages:
+        if stop.is_set():
+            return
+        if rate > 0:
+            stop.wait(max(0.0, wall0 + (stamp - origin_ns) * 1e-9 / rate - time.monotonic()))
+        yield topic, stamp, raw

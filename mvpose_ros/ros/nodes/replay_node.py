@@ -14,21 +14,20 @@ from __future__ import annotations
 import json
 import sys
 import threading
-import time
 
 from geometry_msgs.msg import PoseArray
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
-from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.bag_play import (
     BagMessages,
     InFlightWindow,
-    message_class,
+    bag_publishers,
+    paced,
     parse_remaps,
     parse_waits,
-    recorded_qos,
     split_list,
+    wait_for_subscribers,
 )
 from mvpose_ros.ros.graph_params import REPLAY_PARAMS
 from mvpose_ros.ros.node_shell import GraphNode, spin_main
@@ -46,15 +45,9 @@ class ReplayNode(GraphNode):
         p = self.p
         remaps = parse_remaps(split_list(p["remap"]))
         self.bag = BagMessages(p["bag"], split_list(p["topics"]))
-        self.pubs, self.skipped = {}, {}
-        for topic, (msgtype, profiles) in self.bag.topics.items():
-            try:
-                kind = message_class(msgtype)
-            except MvposeError as exc:  # e.g. tf2_msgs missing: play the rest, say so
-                self.skipped[topic] = str(exc)
-                self.get_logger().warning(f"not playing {topic}: {exc}")
-                continue
-            self.pubs[topic] = self.create_publisher(kind, remaps.get(topic, topic), recorded_qos(profiles))
+        self.pubs, self.skipped = bag_publishers(self, self.bag.topics, remaps)
+        for topic, why in self.skipped.items():
+            self.get_logger().warning(f"not playing {topic}: {why}")
         self.clock_pub = self.create_publisher(Clock, "/clock", output_qos(10)) if p["publish_clock"] else None
         self.status_pub = self.create_publisher(String, "replay/status", status_qos())
         self.create_subscription(PoseArray, "/human_pose_3d", self._on_pose, output_qos(50))
@@ -71,19 +64,12 @@ class ReplayNode(GraphNode):
     def _play(self) -> None:
         p = self.p
         wanted = {p["frame_topic"]: 1} | parse_waits(split_list(p["wait_subscribers"]))
-        deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline and not self._stop.is_set() and any(
-                topic in self.pubs and self.pubs[topic].get_subscription_count() < n for topic, n in wanted.items()):
-            self._stop.wait(0.01)  # a graph started with us: wait for its subscribers
+        wait_for_subscribers(self.pubs, wanted, self._stop)
         self._stop.wait(p["start_delay"])
         while not self._stop.is_set():
             offset = round(p["start_offset"] * 1e9)
-            origin, wall0 = self.bag.start_ns + offset, time.monotonic()
-            for topic, stamp, raw in self.bag.messages(offset):
-                if self._stop.is_set():
-                    return
-                if p["rate"] > 0:
-                    self._stop.wait(max(0.0, wall0 + (stamp - origin) * 1e-9 / p["rate"] - time.monotonic()))
+            origin = self.bag.start_ns + offset
+            for topic, stamp, raw in paced(self.bag.messages(offset), origin, p["rate"], self._stop):
                 if topic == p["frame_topic"]:
                     self.window.wait_for_room(self._stop)
                     self.window.record(stamp)
@@ -93,6 +79,8 @@ class ReplayNode(GraphNode):
                 if topic in self.pubs:
                     self.pubs[topic].publish(raw)
                     self.counts["messages"] += 1
+            if self._stop.is_set():
+                return
             if not p["loop"]:
                 break
             self.counts["loops"] += 1
