@@ -1,6 +1,7 @@
 """Evaluation of estimated against ground-truth poses (no rclpy): MPJPE per joint and per action, JSON + markdown.
 
-Errors are computed in metres (``core.metrics``) and reported in millimetres.
+Errors are computed in metres (``core.evaluation.metrics``) and reported in millimetres. ``PoseMatches``
+pairs eval_node's two pose streams by stamp, each ground truth labelled with the dataset's action.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ import numpy as np
 
 from mvpose_ros.core.evaluation.metrics import missing_joints, mpjpe, mpjpe_per_action, mpjpe_per_joint
 from mvpose_ros.core.skeleton import H36M17, Skeleton
+from mvpose_ros.ros.stamp_sets import StampPairs
 
-__all__ = ["evaluation_report", "report_markdown", "write_report"]
+__all__ = ["evaluation_report", "report_markdown", "write_report", "PoseMatches"]
 
 
 def _mm(value: float) -> float | None:
@@ -59,3 +61,42 @@ def write_report(report: dict, output_dir: str | Path) -> list[Path]:
     paths[0].write_text(json.dumps(report, indent=2) + "\n")
     paths[1].write_text(report_markdown(report))
     return paths
+
+
+class PoseMatches:
+    """Estimated poses matched to ground truths by exact stamp: ``matched`` (stamp, pose, gt, action) tuples.
+
+    A ground truth takes the ``action`` current when it arrives; before the first one is known (None), the
+    metadata comes on another topic and may be overtaken, so those frames take the first action set.
+    """
+
+    def __init__(self, max_waiting: int = 1000) -> None:
+        self.pairs = StampPairs(("pose", "gt"), max_waiting)
+        self.matched: list[tuple[int, np.ndarray, np.ndarray, str | None]] = []
+        self.action: str | None = None
+
+    def add(self, side: str, stamp_ns: int, joints: np.ndarray) -> None:
+        """One (J, 3) pose of ``side`` 'pose' or 'gt'; a match joins ``matched``."""
+        pair = self.pairs.add(side, stamp_ns, (joints, self.action) if side == "gt" else joints)
+        if pair is not None:
+            pose, (gt, action) = pair
+            self.matched.append((stamp_ns, pose, gt, action))
+
+    def set_action(self, action: str) -> None:
+        """The dataset's current action; the frames still without one (matched or waiting) take it."""
+        self.action = action
+        self.matched = [(s, p, g, action if a is None else a) for s, p, g, a in self.matched]
+        waiting = self.pairs.waiting
+        waiting["gt"] = {s: (g, action if a is None else a) for s, (g, a) in waiting["gt"].items()}
+
+    def report(self) -> dict:
+        """``evaluation_report`` of every match of (17, 3) poses so far ('unknown' for a frame without action)."""
+        shapes_ok = [m for m in self.matched if m[1].shape == m[2].shape == (17, 3)]
+        pred = np.array([m[1] for m in shapes_ok]).reshape(-1, 17, 3)
+        gt = np.array([m[2] for m in shapes_ok]).reshape(-1, 17, 3)
+        return evaluation_report(pred, gt, [m[3] or "unknown" for m in shapes_ok], self.pairs.unmatched)
+
+    def recent_mpjpe_mm(self, frames: int = 50) -> float | None:
+        """Mean MPJPE (mm) of the last ``frames`` matches of equal shapes; None when none is finite."""
+        last = [mpjpe(m[1], m[2]) * 1000 for m in self.matched[-frames:] if m[1].shape == m[2].shape]
+        return float(np.nanmean(last)) if last and np.isfinite(last).any() else None
