@@ -245,5 +245,8 @@ def test_tracked_crop_skips_the_detector(frames):
     every(frames[0][0])
     every(frames[1][0])
     assert every.counters.detector_runs == 2 and every.counters.landmark_runs == 2  # detection of a tracked person
+    static = MultiPersonPose(track=False)  # BlazePose's static image mode: every frame from a detection
+    static(frames[0][0])
+    assert static(frames[1][0])[0].detected and static.counters.detector_runs == 2
     lost = tracker(np.zeros_like(frames[1][0]))  # nobody: the track is lost and the detector looks again
     assert lost == [] and tracker.counters.tracks_lost == 1 and tracker.counters.detector_runs == 2

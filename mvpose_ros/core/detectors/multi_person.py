@@ -87,12 +87,15 @@ class MultiPersonPose:
 
     detect_every : frames between detector runs while everyone is tracked (1: every frame); max_people :
     people kept per image; min_detection_score : detector threshold; min_pose_score : landmark-model pose
-    score below which a crop holds nobody (track lost, or a detection rejected); num_threads : LiteRT's.
+    score below which a crop holds nobody (track lost, or a detection rejected); track : False makes every
+    frame independent (detector and crops from its detections every frame, new ids each frame: BlazePose's
+    static image mode); num_threads : LiteRT's.
     ``counters`` counts frames, detector and landmark runs, lost tracks and dropped duplicates.
     """
 
     def __init__(self, detect_every: int = 10, max_people: int = 6, min_detection_score: float = 0.5,
-                 min_pose_score: float = 0.5, num_threads: int = 1, detector: PersonDetector | None = None,
+                 min_pose_score: float = 0.5, track: bool = True, num_threads: int = 1,
+                 detector: PersonDetector | None = None,
                  landmark_model: LandmarkModel | None = None) -> None:
         if int(detect_every) < 1 or int(max_people) < 1:
             raise MvposeError(f"parameters 'detect_every' and 'max_people' must be >= 1, got {detect_every!r} and "
@@ -100,7 +103,7 @@ class MultiPersonPose:
         if not 0.0 <= float(min_pose_score) <= 1.0:
             raise MvposeError(f"parameter 'min_pose_score' must be in [0, 1], got {min_pose_score!r}")
         self.detect_every, self.max_people = int(detect_every), int(max_people)
-        self.min_pose_score = float(min_pose_score)
+        self.min_pose_score, self.track = float(min_pose_score), bool(track)
         self.detector = detector or PersonDetector(min_detection_score, max_people=max(10, self.max_people),
                                                    num_threads=num_threads)
         self.landmark_model = landmark_model or LandmarkModel(num_threads=num_threads)
@@ -168,6 +171,8 @@ class MultiPersonPose:
         """This frame's people of ``image`` (H, W, 3) uint8 RGB, oldest track first."""
         check_rgb(image)
         self.counters.frames += 1
+        if not self.track:
+            self.people = []
         people, lost = self._track(image)
         self._since_detection += 1
         if not people or lost or self._since_detection >= self.detect_every:
