@@ -44,7 +44,7 @@ class FilterConfig:
         density (m s^-2 Hz^-1/2); larger follows faster motion, smaller smooths more.
     measurement_std_m : Kalman measurement std where the set gives none (m).
     initial_speed_std_mps : Kalman velocity std when a joint (re)starts (m/s).
-    gate_sigma : Kalman outlier gate in standard deviations of the innovation (0: no gate).
+    gate_sigma : Kalman outlier gate: innovation length in its standard deviations (0: no gate).
     max_gap_s : longest time a joint is predicted without a measurement before it comes out NaN.
     bone_lengths : pull bones towards their running mean length (needs ``parents``).
     forget_s : ``PeopleFilter`` drops a person's filter after this long unseen.
@@ -54,10 +54,10 @@ class FilterConfig:
     min_cutoff_hz: float = 0.1
     beta_s_per_m: float = 40.0
     derivative_cutoff_hz: float = 1.0
-    acceleration_noise: float = 3.0
+    acceleration_noise: float = 2.0
     measurement_std_m: float = 0.02
     initial_speed_std_mps: float = 1.0
-    gate_sigma: float = 6.0
+    gate_sigma: float = 4.0
     max_gap_s: float = 0.25
     bone_lengths: bool = False
     forget_s: float = 2.0
@@ -109,7 +109,8 @@ class PoseFilter:
         self._P = np.zeros((J, 3))  # Kalman covariance terms P00, P01, P11 (isotropic)
         self._seen = np.full(J, -np.inf)  # stamp of each joint's last accepted measurement
         self._stamp = -np.inf
-        self.rejected = 0  # measurements the outlier gate refused, for reports
+        self._outlier_since = np.full(J, np.inf)  # Kalman: start of each joint's run of outliers
+        self.outliers = 0  # measurements the outlier gate down-weighted, for reports
 
     @property
     def last_stamp(self) -> float:
@@ -176,25 +177,29 @@ class PoseFilter:
             P01 += dt * P11 + q * dt * dt / 2
             P11 += q * dt
         R = std ** 2
-        self._x[fresh], self._v[fresh] = z[fresh], 0.0
-        P00[fresh], P01[fresh], P11[fresh] = R[fresh], 0.0, cfg.initial_speed_std_mps ** 2
-        step = measured & ~fresh
         S = P00 + R
         innovation = z - self._x
         with np.errstate(invalid="ignore"):
-            d2 = np.sum(innovation ** 2, axis=1) / S
-        if cfg.gate_sigma > 0:
-            outlier = step & (d2 > 3 * cfg.gate_sigma ** 2)  # 3 axes: gate on the summed squares
-            self.rejected += int(outlier.sum())
-            step &= ~outlier
-            measured = measured & ~outlier
+            norm2 = np.sum(innovation ** 2, axis=1) / S  # squared innovation length in its std
+        outlier = measured & ~fresh & (norm2 > cfg.gate_sigma ** 2) if cfg.gate_sigma > 0 else np.zeros_like(fresh)
+        self._outlier_since[measured & ~outlier] = np.inf
+        self._outlier_since[outlier] = np.minimum(self._outlier_since[outlier], self._stamp)
+        persistent = outlier & (self._stamp - self._outlier_since > cfg.max_gap_s)  # it really moved
+        fresh, outlier = fresh | persistent, outlier & ~persistent
+        self._outlier_since[persistent] = np.inf
+        self.outliers += int(outlier.sum())
+        self._x[fresh], self._v[fresh] = z[fresh], 0.0
+        P00[fresh], P01[fresh], P11[fresh] = R[fresh], 0.0, cfg.initial_speed_std_mps ** 2
+        step = measured & ~fresh
+        with np.errstate(invalid="ignore", divide="ignore"):  # an outlier counts as if its std put it on the gate
+            S = np.where(outlier, norm2 * S / max(cfg.gate_sigma, 1e-9) ** 2, P00 + R)
         K0, K1 = np.where(step, P00 / S, 0.0), np.where(step, P01 / S, 0.0)
         self._x += K0[:, None] * np.where(step[:, None], innovation, 0.0)
         self._v += K1[:, None] * np.where(step[:, None], innovation, 0.0)
         P11 -= K1 * P01
         P01 *= 1 - K0
         P00 *= 1 - K0
-        self._seen[step | fresh] = self._stamp
+        self._seen[measured] = self._stamp
         return self._x.copy(), np.sqrt(P00)
 
     def _constrain(self, out: np.ndarray, std: np.ndarray, measured: np.ndarray) -> np.ndarray:

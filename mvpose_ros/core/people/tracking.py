@@ -12,7 +12,10 @@ A track lives ``max_unseen_s`` without a measurement (default 2 s: more than the
 be hidden or out of the views), so the same person gets the same identity back. A new pose opens
 a tentative track; it gets its public id (0, 1, 2, ... in order of confirmation) after ``min_hits``
 measurements, and is dropped if unseen for ``tentative_unseen_s`` before that, so a one-set ghost
-from a bad association uses no id. Times are seconds (SI).
+from a bad association uses no id. A lost track (unseen longer than ``tentative_unseen_s``) is taken
+back only by two consistent measurements in consecutive sets (the first one comes out with id -1):
+a one-set ghost near where a hidden person was cannot move their track away from them.
+Times are seconds (SI).
 """
 
 from __future__ import annotations
@@ -74,6 +77,7 @@ class Track:
     pose: np.ndarray
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     hits: int = 1
+    pending: tuple[float, np.ndarray] | None = None  # a lost track's first measurement back, unconfirmed
 
     def predicted(self, stamp_s: float, horizon_s: float) -> np.ndarray:
         """The last pose moved at the body velocity for the unseen time (at most ``horizon_s``)."""
@@ -149,6 +153,7 @@ class Tracker:
         self._next_key = 0
         self._next_id = 0
         self._last_stamp = -np.inf
+        self._previous_stamp = -np.inf
 
     @property
     def tracks(self) -> list[Track]:
@@ -171,7 +176,7 @@ class Tracker:
             raise MvposeError(f"tracker: poses must be (P, J, 3) metres, got shape {poses.shape}")
         if not np.isfinite(stamp_s) or stamp_s < self._last_stamp:
             raise MvposeError(f"tracker: stamp {stamp_s} s is not after the previous {self._last_stamp} s")
-        self._last_stamp = stamp_s
+        self._previous_stamp, self._last_stamp = self._last_stamp, stamp_s
         cfg = self.config
         self._tracks = [t for t in self._tracks if stamp_s - t.last_s <= self._lifetime(t)]
         match = self._match(stamp_s, poses)
@@ -183,11 +188,31 @@ class Tracker:
                 track = self._tracks[-1]
             else:
                 track = self._tracks[match[p]]
-                self._measure(track, stamp_s, pose)
+                if not self._reacquire(track, stamp_s, pose):
+                    continue
             if track.id < 0 and track.hits >= cfg.min_hits:
                 track.id, self._next_id = self._next_id, self._next_id + 1
             ids[p] = track.id
         return ids
+
+    def _reacquire(self, track: Track, stamp_s: float, pose: np.ndarray) -> bool:
+        """Measure ``track``; a lost one (unseen over ``tentative_unseen_s``) only with two consistent sets in a row.
+
+        Returns whether the track took the measurement (False: held as its pending first set back).
+        """
+        cfg = self.config
+        if track.id < 0 or stamp_s - track.last_s <= cfg.tentative_unseen_s:
+            self._measure(track, stamp_s, pose)
+            return True
+        pending, track.pending = track.pending, (stamp_s, pose.copy())
+        if pending is None or pending[0] != self._previous_stamp:
+            return False
+        if pose_distances(pose[None], pending[1][None])[0, 0] > cfg.gate_m:
+            return False
+        self._measure(track, *pending)
+        self._measure(track, stamp_s, pose)
+        track.pending = None
+        return True
 
     def _lifetime(self, track: Track) -> float:
         return self.config.max_unseen_s if track.id >= 0 else self.config.tentative_unseen_s
