@@ -119,3 +119,146 @@ def test_tracker_many_people_and_a_missed_frame(two_people):
         tracks = {int(i): p.track for i, p in zip(order, track_persons(tracker, step * 0.04, people))}
         ids = tracks if ids is None else ids
         assert all(ids[i] == t for i, t in tracks.items())
+
+
+# --- several people through the real H36M cameras (pairwise affinities, bounded cost) -------------------------
+
+from mvpose_ros.core.geometry.camera import CameraRig  # noqa: E402
+from mvpose_ros.core.people.association import pair_distances_px  # noqa: E402
+from mvpose_ros.core.people.simulated_detections import (  # noqa: E402
+    on_path,
+    resample_motion,
+    turned_rig,
+    view_detections,
+)
+
+MOCAP = ("h36m_S11_walking_1", "cmu_131_01", "h36m_S1_posing_1", "bandai_dataset-2_wave-right-hand_normal_001",
+         "h36m_S11_sitting_1", "bandai_dataset-1_kick_normal_001")
+
+
+@pytest.fixture(scope="module")
+def six_motions(shared_dir):
+    """Six real clips of the shared mocap at 25 Hz, 2 s each."""
+    motions = [load_motion(shared_dir / "data" / "mocap" / f"{name}.npz") for name in MOCAP]
+    return [resample_motion(m.joints, m.fps, 25.0, 2.0) for m in motions]
+
+
+def _ring(motions, count, radius=1.6):
+    """(F, count, J, 3): the clips walking in place, standing apart on a ring around the capture area."""
+    angles = np.arange(count) / count * 2 * np.pi
+    spots = [(0.1 + radius * np.cos(a), 0.4 + radius * np.sin(a)) for a in angles]
+    return np.stack([on_path(m, s, s) for m, s in zip(motions, spots)], axis=1)
+
+
+def _check_frame(persons, dets, people_frame, max_median_m):
+    """No person mixes true people or takes a spurious detection; returns which true people were found."""
+    found = []
+    for person in persons:
+        who = {int(dets.truth[v][i]) for v, i in enumerate(person.views) if i >= 0}
+        assert len(who) == 1, f"a person mixes detections of {who}"
+        truth = who.pop()
+        if truth < 0:  # only spurious detections agreeing by chance: not anyone
+            continue
+        found.append(truth)
+        assert np.nanmedian(np.linalg.norm(person.joints - people_frame[truth], axis=-1)) < max_median_m
+    assert len(found) == len(set(found)), "a true person split into two"
+    return found
+
+
+@pytest.mark.parametrize("count", [2, 4, 6])
+def test_several_people_with_noise_misses_and_spurious(rig, six_motions, count):
+    people = _ring(six_motions, count)
+    rng = np.random.default_rng(count)
+    found = ghosts = 0
+    for f in range(0, len(people), 2):
+        dets = view_detections(rig, people[f], rng, noise_px=3.0, missed_joint=0.05, spurious=0.5)
+        persons = associate(dets.points, dets.confidences, rig)
+        hits = _check_frame(persons, dets, people[f], 0.03)
+        found += len(hits)
+        ghosts += len(persons) - len(hits)
+    frames = len(range(0, len(people), 2))
+    assert found >= 0.97 * frames * count
+    assert ghosts <= 0.35 * frames  # two views agreeing by chance; the tracker's confirmation keeps them out
+
+
+def test_six_people_eight_cameras(rig, six_motions):
+    rig8 = CameraRig(tuple(rig) + tuple(turned_rig(rig, np.pi / 4, (0.1, 0.4))))
+    people = _ring(six_motions, 6)
+    rng = np.random.default_rng(3)
+    found = ghosts = 0
+    for f in range(0, len(people), 5):
+        dets = view_detections(rig8, people[f], rng, noise_px=3.0, missed_joint=0.05, spurious=0.5)
+        persons = associate(dets.points, dets.confidences, rig8)
+        hits = _check_frame(persons, dets, people[f], 0.02)
+        found += len(hits)
+        ghosts += len(persons) - len(hits)
+        assert max(sum(i >= 0 for i in p.views) for p in persons) >= 6  # most people seen in most of 8 views
+    frames = len(range(0, len(people), 5))
+    assert found >= 0.97 * frames * 6 and ghosts <= 0.2 * frames
+
+
+def test_detection_near_a_person_that_fits_nobody_is_left_out(rig, two_people):
+    rng = np.random.default_rng(12)
+    frame = two_people[3]
+    dets, confs, orders = _views(rig, frame, rng)
+    near = dets[1][int(np.flatnonzero(orders[1] == 0)[0])] + np.array([45.0, -30.0])  # 54 px off person 0
+    dets[1] = np.concatenate([dets[1], near[None]])
+    confs[1] = np.concatenate([confs[1], np.ones((1, frame.shape[1]))])
+    persons = associate(dets, confs, rig)
+    assert len(persons) == 2
+    for person in persons:
+        assert person.views[1] != len(dets[1]) - 1
+        assert len({int(orders[v][i]) for v, i in enumerate(person.views) if i >= 0}) == 1
+
+
+def test_person_out_of_two_views_still_associated(rig, six_motions):
+    people = _ring(six_motions, 3)
+    rng = np.random.default_rng(4)
+    hidden = np.zeros((3, len(rig)), dtype=bool)
+    hidden[0, :2] = True  # person 0 only in views 2 and 3
+    for f in range(0, len(people), 10):
+        dets = view_detections(rig, people[f], rng, noise_px=3.0, missed_joint=0.0, hidden=hidden)
+        persons = associate(dets.points, dets.confidences, rig)
+        assert sorted(_check_frame(persons, dets, people[f], 0.03)) == [0, 1, 2]
+        person0 = next(p for p in persons if dets.truth[2][p.views[2]] == 0)
+        assert person0.views[0] == -1 and person0.views[1] == -1
+
+
+def test_ten_people_and_the_per_view_bound(rig, two_people):
+    base = two_people[0, 0] - two_people[0, 0, :1] * np.array([1.0, 1.0, 0.0])
+    spots = [(x, y) for x in (-1.2, 0.0, 1.2) for y in (-0.8, 0.4, 1.6)] + [(1.2, -2.0)]
+    people = np.stack([base + np.array([x, y, 0.0]) for x, y in spots])  # 10 people 1.2 m apart
+    rng = np.random.default_rng(5)
+    dets = view_detections(rig, people, rng, noise_px=2.0, missed_joint=0.0, min_joints_in_image=17)
+    persons = associate(dets.points, dets.confidences, rig)
+    found = _check_frame(persons, dets, people, 0.03)
+    in_all_views = [p for p in range(10) if all(p in t for t in dets.truth)]
+    assert set(in_all_views) <= set(found)
+    # 3 detections kept in each view (the most confident): people seen in only two views of a regular
+    # grid can agree with a neighbour by chance (epipolar ambiguity), so ask for three views here
+    limited = associate(dets.points, dets.confidences, rig, max_per_view=3, min_views=3)
+    assert len(limited) <= 4
+    assert all(sum(p.views[v] >= 0 for p in limited) <= 3 for v in range(len(rig)))
+    _check_frame(limited, dets, people, 0.03)
+
+
+def test_pair_distances_are_small_for_one_person_and_large_across(rig, two_people):
+    frame = two_people[0]
+    uv = rig.project(frame)  # (V, P, J, 2)
+    cams = [rig[0], rig[1]]
+    origins, dirs, axes, focals = [], [], [], []
+    for v, cam in enumerate(cams):
+        for p in range(2):
+            centre, ray = cam.rays(uv[v, p])
+            origins.append(centre)
+            dirs.append(ray)
+            axes.append(cam.R[2])
+            focals.append(cam.K[0, 0])
+    dist = pair_distances_px(np.array(origins), np.array(dirs), np.array(axes), np.array(focals),
+                             np.ones((4, frame.shape[1]), dtype=bool))
+    assert dist[0, 2] < 0.5 and dist[1, 3] < 0.5  # the same person in views 0 and 1: exact pixels
+    assert dist[0, 3] > 25 and dist[1, 2] > 25
+    unusable = np.zeros((4, frame.shape[1]), dtype=bool)
+    unusable[:, :2] = True  # two shared joints are too few for an affinity
+    assert np.isinf(pair_distances_px(np.array(origins), np.array(dirs), np.array(axes), np.array(focals),
+                                      unusable)).all()
