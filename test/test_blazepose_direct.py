@@ -16,6 +16,7 @@ from mvpose_ros.core.detectors.pose_detector import (
     box_iou,
     decode_anchors,
     letterbox_affine,
+    square_tiles,
     ssd_anchors,
     weighted_nms,
 )
@@ -47,6 +48,19 @@ def test_letterbox_fits_the_long_side_and_centres_the_short_one():
     assert (w, h) == (126, 224)
     corners = apply_affine(A, np.array([[[-0.5, -0.5], [1079.5, 1919.5]]]))[0]
     assert np.allclose(corners, [[49 - 0.5, -0.5], [49 + 126 - 0.5, 223.5]])
+
+
+def test_tiles_cover_the_image_with_overlap():
+    tiles = square_tiles((1080, 1920))
+    assert len(tiles) == 15 and {t[2] for t in tiles} == {540}
+    covered = np.zeros((1920, 1080), bool)
+    for x, y, side in tiles:
+        assert 0 <= x <= 1080 - side and 0 <= y <= 1920 - side
+        covered[y:y + side, x:x + side] = True
+    assert covered.all()
+    assert square_tiles((300, 200), 1.0) == [(0, 0, 200), (100, 0, 200)]
+    with pytest.raises(MvposeError, match="tile fraction"):
+        square_tiles((10, 10), 0.0)
 
 
 def test_decode_puts_boxes_and_keypoints_relative_to_their_anchor():
@@ -250,3 +264,30 @@ def test_tracked_crop_skips_the_detector(frames):
     assert static(frames[1][0])[0].detected and static.counters.detector_runs == 2
     lost = tracker(np.zeros_like(frames[1][0]))  # nobody: the track is lost and the detector looks again
     assert lost == [] and tracker.counters.tracks_lost == 1 and tracker.counters.detector_runs == 2
+
+
+@pytest.fixture(scope="module")
+def cam01_start():
+    """The first 6 frames of cam01 (a bystander, masked and about 400 px tall, stands at the left)."""
+    if not VIDEO.exists():
+        pytest.skip(f"real clip missing: {VIDEO} (the shared data folder is not next to the repository)")
+    from mvpose_ros.core.detectors.blazepose import iter_video_frames
+
+    return [images[0] for _, images in zip(range(6), iter_video_frames([VIDEO / "cam01.mp4"]))]
+
+
+@needs_models
+def test_tiles_find_the_small_bystander_the_whole_frame_misses(models, cam01_start):
+    from mvpose_ros.core.detectors.multi_person import MultiPersonPose
+
+    detector, _ = models
+    image = cam01_start[0]
+    assert len(detector.detect(image)) == 1  # the performer only
+    in_tile = detector.detect(image, (0, 345, 540))
+    assert any(d.keypoints[0, 0] < 200 and 345 < d.keypoints[0, 1] < 885 for d in in_tile)  # image px
+    tracker = MultiPersonPose(tile_every=1)
+    counts = [len(tracker(im)) for im in cam01_start]
+    assert counts[0] == 1 and counts[-1] == 2  # the sweep reaches the bystander's tile (the 4th) on frame 5
+    bystander = [p for p in tracker.people if p.track_id != 0]
+    assert len(bystander) == 1 and bystander[0].landmarks.h36m17[0][PELVIS, 0] < 200
+    assert tracker.counters.tile_runs == 5 and tracker.counters.detector_runs == 1

@@ -7,8 +7,11 @@ on the first frame, when nobody is tracked, when a track is lost (pose score bel
 in this frame, and every ``detect_every`` frames to find people who entered. A detection whose hip
 centre and scale point lie near a tracked person's is that person (no landmark run); a new person's
 landmarks that duplicate a tracked one's (two crops converged on one body) are dropped, keeping the
-older track. Track ids are per camera, stable while a person stays tracked; matching people across
-cameras and over gaps is the association's and the 3D tracker's job.
+older track. People too small for the detector on the whole frame (under about a quarter of its height)
+are searched for in square tiles of the frame (``tile_every``: one tile every that many frames, in turn,
+so a sweep costs one detector run per tile spread over frames). Track ids are per camera, stable while
+a person stays tracked; matching people across cameras and over gaps is the association's and the 3D
+tracker's job.
 
 ``MultiPersonHeatmapSource`` is the graph's 2D stage for several people: per view, per person, the
 landmark model's own heatmaps resampled onto the view's heatmap grid (``pose_landmarks.grid_heatmaps``,
@@ -23,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mvpose_ros.core.detectors.blazepose import keypoints_to_heatmaps
-from mvpose_ros.core.detectors.pose_detector import PersonDetection, PersonDetector, check_rgb
+from mvpose_ros.core.detectors.pose_detector import PersonDetection, PersonDetector, check_rgb, square_tiles
 from mvpose_ros.core.detectors.pose_landmarks import (
     AUX_HIP,
     AUX_SCALE,
@@ -44,6 +47,9 @@ _SAME_PERSON_KEYPOINTS = 0.3
 #: Two people's body landmarks closer than this fraction of the larger body (median over visible
 #: landmarks) are one person seen through two crops.
 _DUPLICATE_LANDMARKS = 0.1
+#: A new person whose body box lies this much (share of its area) inside a tracked person's box is a
+#: part of that person fitted as a whole body (seen on the shared clip with tiles: legs, a forearm).
+_CONTAINED = 0.7
 
 
 @dataclass
@@ -60,9 +66,11 @@ class TrackedPerson:
 class _Counters:
     frames: int = 0
     detector_runs: int = 0
+    tile_runs: int = 0
     landmark_runs: int = 0
     tracks_lost: int = 0
     duplicates_dropped: int = 0
+    too_small: int = 0
 
 
 def _same_person(detection: PersonDetection, person: PersonLandmarks) -> bool:
@@ -70,6 +78,13 @@ def _same_person(detection: PersonDetection, person: PersonLandmarks) -> bool:
     aux = person.landmarks[[AUX_HIP, AUX_SCALE]]
     reach = np.hypot(*(aux[1] - aux[0])) * _SAME_PERSON_KEYPOINTS
     return bool(np.all(np.linalg.norm(detection.keypoints[:2] - aux, axis=1) < reach))
+
+
+def _inside(inner: PersonLandmarks, outer: PersonLandmarks) -> bool:
+    """Whether most of ``inner``'s body box lies inside ``outer``'s."""
+    a, b = inner.body_box(), outer.body_box()
+    overlap = np.prod(np.clip(np.minimum(a[2:], b[2:]) - np.maximum(a[:2], b[:2]), 0.0, None))
+    return bool(overlap > _CONTAINED * max(np.prod(a[2:] - a[:2]), 1.0))
 
 
 def _duplicates(a: PersonLandmarks, b: PersonLandmarks, min_visibility: float = 0.5) -> bool:
@@ -89,14 +104,26 @@ class MultiPersonPose:
     people kept per image; min_detection_score : detector threshold; min_pose_score : landmark-model pose
     score below which a crop holds nobody (track lost, or a detection rejected); track : False makes every
     frame independent (detector and crops from its detections every frame, new ids each frame: BlazePose's
-    static image mode); num_threads : LiteRT's.
+    static image mode); tile_every : search one tile of the frame every this many frames (0: never);
+    tile_fraction : a tile's side over the frame's short side; min_height : a new person's visible body
+    must be at least this share of the image height (smaller finds on the shared clip were objects);
+    num_threads : LiteRT's.
     ``counters`` counts frames, detector and landmark runs, lost tracks and dropped duplicates.
     """
 
     def __init__(self, detect_every: int = 10, max_people: int = 6, min_detection_score: float = 0.5,
-                 min_pose_score: float = 0.5, track: bool = True, num_threads: int = 1,
+                 min_pose_score: float = 0.5, track: bool = True, tile_every: int = 0, tile_fraction: float = 0.5,
+                 min_height: float = 0.1, num_threads: int = 1,
                  detector: PersonDetector | None = None,
                  landmark_model: LandmarkModel | None = None) -> None:
+        if int(tile_every) < 0:
+            raise MvposeError(f"parameter 'tile_every' must be >= 0, got {tile_every!r}")
+        if not 0.0 < float(tile_fraction) <= 1.0:
+            raise MvposeError(f"parameter 'tile_fraction' must be in (0, 1], got {tile_fraction!r}")
+        if not 0.0 <= float(min_height) < 1.0:
+            raise MvposeError(f"parameter 'min_height' must be in [0, 1), got {min_height!r}")
+        self.tile_every, self.tile_fraction, self.min_height = int(tile_every), float(tile_fraction), float(min_height)
+        self._tile_index = 0
         if int(detect_every) < 1 or int(max_people) < 1:
             raise MvposeError(f"parameters 'detect_every' and 'max_people' must be >= 1, got {detect_every!r} and "
                               f"{max_people!r}")
@@ -141,14 +168,28 @@ class MultiPersonPose:
             kept.append(TrackedPerson(person.track_id, found, person.frames + 1))
         return kept, lost
 
-    def _add_detected(self, image: np.ndarray, people: list[TrackedPerson], lost: list[TrackedPerson]) -> None:
-        """Run the detector and start a track for each person it finds that nobody tracks yet.
+    def _new_person(self, found: PersonLandmarks, people: list[TrackedPerson], image_height: int) -> bool:
+        """Whether a detection's landmarks are a person nobody tracks and tall enough to keep."""
+        if np.ptp(found.body_box()[[1, 3]]) < self.min_height * image_height:
+            self.counters.too_small += 1
+            return False
+        if any(_duplicates(found, p.landmarks) or _inside(found, p.landmarks) for p in people):
+            self.counters.duplicates_dropped += 1
+            return False
+        return True
+
+    def _add_detected(self, image: np.ndarray, people: list[TrackedPerson], lost: list[TrackedPerson],
+                      tile: tuple[int, int, int] | None = None) -> None:
+        """Run the detector (on the frame, or one tile) and start a track for each new person it finds.
 
         A person found where a track was lost in this frame takes that track's id back.
         """
-        self.counters.detector_runs += 1
-        self._since_detection = 0
-        for detection in self.detector.detect(image):
+        if tile is None:
+            self.counters.detector_runs += 1
+            self._since_detection = 0
+        else:
+            self.counters.tile_runs += 1
+        for detection in self.detector.detect(image, tile):
             if len(people) >= self.max_people:
                 break
             if any(_same_person(detection, p.landmarks) for p in people):
@@ -157,7 +198,7 @@ class MultiPersonPose:
                 found = self._landmarks(image, detection.roi())
             except MvposeError:
                 continue
-            if found is None or any(_duplicates(found, p.landmarks) for p in people):
+            if found is None or not self._new_person(found, people, image.shape[0]):
                 continue
             back = next((p for p in lost if _duplicates(found, p.landmarks)), None)
             if back is not None:
@@ -177,6 +218,10 @@ class MultiPersonPose:
         self._since_detection += 1
         if not people or lost or self._since_detection >= self.detect_every:
             self._add_detected(image, people, lost)
+        elif self.tile_every and self.counters.frames % self.tile_every == 0 and len(people) < self.max_people:
+            tiles = square_tiles((image.shape[1], image.shape[0]), self.tile_fraction)
+            self._add_detected(image, people, lost, tiles[self._tile_index % len(tiles)])
+            self._tile_index += 1
         self.people = people
         return list(people)
 

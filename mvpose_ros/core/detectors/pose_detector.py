@@ -34,6 +34,7 @@ __all__ = [
     "box_iou",
     "decode_anchors",
     "letterbox_affine",
+    "square_tiles",
     "ssd_anchors",
     "weighted_nms",
 ]
@@ -130,6 +131,26 @@ def weighted_nms(boxes: np.ndarray, keypoints: np.ndarray, scores: np.ndarray, i
     return np.stack(out_boxes), np.stack(out_points), np.array(out_scores)
 
 
+def square_tiles(image_size: tuple[int, int], fraction: float = 0.5,
+                 overlap: float = 0.25) -> list[tuple[int, int, int]]:
+    """Overlapping square tiles (x0, y0, side) covering an image, side = ``fraction`` of its short side.
+
+    The detector sees a whole frame at 224 px, so people under about a quarter of a 1920 px frame's
+    height are missed (measured on the shared clip); a tile of half the short side shows them 3.5 times
+    larger. Tiles overlap by ``overlap`` of their side so a person cut by one is whole in a neighbour.
+    """
+    w, h = image_size
+    if not 0.0 < fraction <= 1.0 or not 0.0 <= overlap < 1.0:
+        raise MvposeError(f"tile fraction must be in (0, 1] and overlap in [0, 1), got {fraction!r} and {overlap!r}")
+    side = max(1, int(round(min(w, h) * fraction)))
+
+    def starts(length: int) -> np.ndarray:
+        count = max(1, int(np.ceil((length - side) / (side * (1.0 - overlap)) - 1e-9)) + 1)
+        return np.round(np.linspace(0, max(0, length - side), count)).astype(int)
+
+    return [(int(x), int(y), side) for y in starts(h) for x in starts(w)]
+
+
 @dataclass(frozen=True)
 class PersonRoi:
     """A rotated square crop around one person: centre (2,) and side in image pixels, rotation in radians.
@@ -210,9 +231,17 @@ class PersonDetector:
         tensor[0, y0:y0 + h, x0:x0 + w] = resized.astype(np.float32) * np.float32(2.0 / 255.0) - np.float32(1.0)
         return tensor, A
 
-    def detect(self, image: np.ndarray) -> list[PersonDetection]:
-        """People in ``image`` (H, W, 3) uint8 RGB, best score first."""
+    def detect(self, image: np.ndarray, tile: tuple[int, int, int] | None = None) -> list[PersonDetection]:
+        """People in ``image`` (H, W, 3) uint8 RGB, best score first, in image pixels.
+
+        tile : (x0, y0, side) to look only inside that square of the image (``square_tiles``).
+        """
         check_rgb(image)
+        if tile is not None:
+            x0, y0, side = (int(v) for v in tile)
+            found = self.detect(np.ascontiguousarray(image[y0:y0 + side, x0:x0 + side]))
+            shift = np.array([x0, y0], dtype=np.float64)
+            return [PersonDetection(d.box + np.tile(shift, 2), d.keypoints + shift, d.score) for d in found]
         tensor, A = self.input_tensor(image)
         regressors, logits = self.model(tensor)
         boxes, points, scores = decode_anchors(regressors[0], logits[0], self.anchors, self.min_score)
