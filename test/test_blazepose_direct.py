@@ -116,6 +116,15 @@ def test_refinement_moves_points_to_the_heatmap_centroid():
     assert np.allclose(off[[0, 2]], [[-10.0, 3.0], [3.0, 70.0]])
 
 
+@pytest.mark.parametrize("bad", [{"detect_every": 0}, {"max_people": 0}, {"tile_every": -1},
+                                 {"min_pose_score": 1.5}, {"tile_fraction": 0.0}, {"min_height": 1.0}])
+def test_tracker_parameters_are_checked_before_any_model_loads(bad):
+    from mvpose_ros.core.detectors.multi_person import MultiPersonPose
+
+    with pytest.raises(MvposeError, match=f"'{next(iter(bad))}' is out of range"):
+        MultiPersonPose(**bad)
+
+
 def test_missing_litert_names_the_extra(monkeypatch):
     from mvpose_ros.core.detectors.litert import TfliteModel
 

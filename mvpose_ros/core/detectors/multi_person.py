@@ -116,21 +116,17 @@ class MultiPersonPose:
                  min_height: float = 0.1, num_threads: int = 1,
                  detector: PersonDetector | None = None,
                  landmark_model: LandmarkModel | None = None) -> None:
-        if int(tile_every) < 0:
-            raise MvposeError(f"parameter 'tile_every' must be >= 0, got {tile_every!r}")
-        if not 0.0 < float(tile_fraction) <= 1.0:
-            raise MvposeError(f"parameter 'tile_fraction' must be in (0, 1], got {tile_fraction!r}")
-        if not 0.0 <= float(min_height) < 1.0:
-            raise MvposeError(f"parameter 'min_height' must be in [0, 1), got {min_height!r}")
-        self.tile_every, self.tile_fraction, self.min_height = int(tile_every), float(tile_fraction), float(min_height)
-        self._tile_index = 0
-        if int(detect_every) < 1 or int(max_people) < 1:
-            raise MvposeError(f"parameters 'detect_every' and 'max_people' must be >= 1, got {detect_every!r} and "
-                              f"{max_people!r}")
-        if not 0.0 <= float(min_pose_score) <= 1.0:
-            raise MvposeError(f"parameter 'min_pose_score' must be in [0, 1], got {min_pose_score!r}")
-        self.detect_every, self.max_people = int(detect_every), int(max_people)
+        for name, value, ok in (("detect_every", detect_every, int(detect_every) >= 1),
+                                ("max_people", max_people, int(max_people) >= 1),
+                                ("tile_every", tile_every, int(tile_every) >= 0),
+                                ("min_pose_score", min_pose_score, 0.0 <= float(min_pose_score) <= 1.0),
+                                ("tile_fraction", tile_fraction, 0.0 < float(tile_fraction) <= 1.0),
+                                ("min_height", min_height, 0.0 <= float(min_height) < 1.0)):
+            if not ok:
+                raise MvposeError(f"multi-person parameter '{name}' is out of range: {value!r}")
+        self.detect_every, self.max_people, self.tile_every = int(detect_every), int(max_people), int(tile_every)
         self.min_pose_score, self.track = float(min_pose_score), bool(track)
+        self.tile_fraction, self.min_height = float(tile_fraction), float(min_height)
         self.detector = detector or PersonDetector(min_detection_score, max_people=max(10, self.max_people),
                                                    num_threads=num_threads)
         self.landmark_model = landmark_model or LandmarkModel(num_threads=num_threads)
@@ -138,6 +134,7 @@ class MultiPersonPose:
         self.counters = _Counters()
         self._next_id = 0
         self._since_detection = 0
+        self._tile_index = 0
 
     def reset(self) -> None:
         """Forget every track (e.g. after a jump in the stream); ids keep counting up."""
