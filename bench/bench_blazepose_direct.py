@@ -6,7 +6,8 @@ Speed, all in one process and interleaved frame by frame so that the shared mach
 variant alike: the detector (ms per image), the landmark model (ms per person crop), the heatmaps on a
 108x192 grid (ms per person), a 4-view set with tracking (``tracked``: detector every 10 frames or when
 a track is lost) against the detector on every frame with crops from it (``static``, no tracking), and
-the legacy ``solutions.pose`` graph (static image mode, as the graph's source runs it). LiteRT runs on
+the legacy ``solutions.pose`` graph (static image mode, as the graph's source runs it); ``tracked_tiles``
+adds the small-people search (one tile every 2 frames) and counts people per view. LiteRT runs on
 1 thread, MediaPipe's graph on its own threads.
 A two-person image (cam01 and cam03 side by side) gives the frame cost with two people.
 
@@ -49,7 +50,9 @@ RESULT = ROOT / "bench" / "results" / "blazepose_direct.json"
 GRID = (108, 192)  # as bench_real_clip: 10 image px per cell
 SIGMA = 2.0
 MIN_CONFIDENCE = 0.5
+TILE_EVERY = 2  # tracked_tiles: one tile (of 15 per 1080x1920 view) every 2 frames
 CHUNK = 20  # frames per RPSM call (heatmaps of 20 frames x 4 views: 113 MB)
+VARIANTS = ("tracked", "static", "tracked_tiles", "legacy")
 FIGURES = ("reprojection_px_median", "reprojection_px_median_30_70", "reprojection_px_median_per_view",
            "bone_length_std_mm_median", "loo_px_median", "pose_rate", "detection_rate")
 
@@ -69,9 +72,12 @@ def run_clip(frames, V: int, two_person_frames: int) -> dict:
     """Every variant on every frame (an iterator of V images), interleaved; keypoints, people and times."""
     tracked = [MultiPersonPose(detect_every=10) for _ in range(V)]
     shared = (tracked[0].detector, tracked[0].landmark_model)
-    every = [MultiPersonPose(track=False, detector=shared[0], landmark_model=shared[1]) for _ in range(V)]
+    direct = {"tracked": tracked,
+              "static": [MultiPersonPose(track=False, detector=shared[0], landmark_model=shared[1]) for _ in range(V)],
+              "tracked_tiles": [MultiPersonPose(detect_every=10, tile_every=TILE_EVERY, detector=shared[0],
+                                                landmark_model=shared[1]) for _ in range(V)]}
     legacy = [BlazePoseDetector(static_image_mode=True) for _ in range(V)]
-    out = {name: {"points": [], "conf": [], "people": [], "set_ms": []} for name in ("tracked", "static", "legacy")}
+    out = {name: {"points": [], "conf": [], "people": [], "set_ms": [], "counts": []} for name in (*direct, "legacy")}
     per_call = {"detector_ms": [], "landmark_ms": [], "grid_heatmaps_ms": [], "legacy_ms": []}
     two = TwoPersonSpeed()
     try:
@@ -80,11 +86,12 @@ def run_clip(frames, V: int, two_person_frames: int) -> dict:
                 out["sizes"] = [(im.shape[1], im.shape[0]) for im in images]
             if k < two_person_frames:
                 two.step(images)
-            for name, trackers in (("tracked", tracked), ("static", every)):
+            for name, trackers in direct.items():
                 start = time.perf_counter()
-                people = [_main_person(t(im)) for t, im in zip(trackers, images)]
+                found = [t(im) for t, im in zip(trackers, images)]
                 out[name]["set_ms"].append(_ms(start))
-                out[name]["people"].append(people)
+                out[name]["people"].append([_main_person(people) for people in found])
+                out[name]["counts"].append([len(people) for people in found])
             start = time.perf_counter()
             found = []
             for d, im in zip(legacy, images):
@@ -108,13 +115,15 @@ def run_clip(frames, V: int, two_person_frames: int) -> dict:
     finally:
         for d in legacy:
             d.close()
-    for name in ("tracked", "static"):
+    for name in direct:
         nan = (np.full((17, 2), np.nan), np.zeros(17))
         pairs = [[p.landmarks.h36m17 if p is not None else nan for p in people] for people in out[name]["people"]]
         out[name]["points"] = [np.stack([kp for kp, _ in views]) for views in pairs]
         out[name]["conf"] = [np.stack([c for _, c in views]) for views in pairs]
-    out["counters"] = {name: [vars(t.counters) for t in trackers] for name, trackers in
-                       (("tracked", tracked), ("static", every))}
+    out["counters"] = {name: [vars(t.counters) for t in trackers] for name, trackers in direct.items()}
+    out["people_per_view"] = {name: {f"{n}_people_frames": np.bincount(np.asarray(out[name]["counts"]).ravel(),
+                                                                      minlength=3).tolist()[n]
+                                     for n in range(3)} for name in direct}
     out["per_call"] = per_call
     out["two_person"] = two.summary()
     return out
@@ -221,9 +230,10 @@ def main() -> int:
         "landmark_ms_per_person_median": _median(per_call["landmark_ms"]),
         "grid_heatmaps_ms_per_person_median": _median(per_call["grid_heatmaps_ms"]),
         "legacy_ms_per_image_median": _median(per_call["legacy_ms"]),
-        "set_ms_median": {name: _median(results[name]["set_ms"]) for name in ("tracked", "static", "legacy")},
-        "set_ms_mean": {name: float(np.mean(results[name]["set_ms"])) for name in ("tracked", "static", "legacy")},
+        "set_ms_median": {name: _median(results[name]["set_ms"]) for name in VARIANTS},
+        "set_ms_mean": {name: float(np.mean(results[name]["set_ms"])) for name in VARIANTS},
         "counters": results["counters"],
+        "people_per_view_frames": results["people_per_view"],
     }
     speed["tracked_over_static_set_ms_ratio"] = speed["set_ms_median"]["tracked"] / speed["set_ms_median"]["static"]
     speed["tracked_over_legacy_set_ms_ratio"] = speed["set_ms_median"]["tracked"] / speed["set_ms_median"]["legacy"]
@@ -240,7 +250,9 @@ def main() -> int:
         "litert_threads": 1, "torch_threads": 1, "os_cpu_count": os.cpu_count(),
         "variants": {"legacy": "mediapipe solutions.pose, static_image_mode=True (the graph's blazepose source)",
                      "tracked": "direct LiteRT path, detector every 10 frames or when a track is lost",
-                     "static": "direct LiteRT path, detector on every frame and crops from it (no tracking)"},
+                     "static": "direct LiteRT path, detector on every frame and crops from it (no tracking)",
+                     "tracked_tiles": f"as tracked, plus one tile of the frame every {TILE_EVERY} frames "
+                                      "(finds the small bystander of cam01/cam02)"},
         "heatmaps": {"grid": list(GRID), "sigma_px": SIGMA, "min_confidence": MIN_CONFIDENCE,
                      "model": "landmark model heatmaps resampled onto the grid (pose_landmarks.grid_heatmaps)"},
         "speed": speed, "two_person": two, "quality": figures,
