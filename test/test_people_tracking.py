@@ -136,5 +136,12 @@ def test_bad_input_is_refused_by_name(walk):
         TrackerConfig(gate_m=-1.0)
     with pytest.raises(MvposeError, match="min_hits"):
         TrackerConfig(min_hits=0)
+    assert TrackerConfig.from_mapping({"gate_m": 0.4, "max_unseen_s": 1.5}).max_unseen_s == 1.5
+    with pytest.raises(MvposeError, match="people_tracker: unknown key.*'max_age'"):
+        TrackerConfig.from_mapping({"max_age": 10})
+    with pytest.raises(MvposeError, match="'gate_m'"):
+        TrackerConfig.from_mapping({"gate_m": "far"})
+    with pytest.raises(MvposeError, match="mapping"):
+        TrackerConfig.from_mapping([1, 2])
     nan_pose = np.full((1, 17, 3), np.nan)
     assert tracker.update(3.0, nan_pose)[0] == -1  # no joints: a tentative track, nothing matched

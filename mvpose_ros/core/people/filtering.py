@@ -27,6 +27,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from mvpose_ros.core.people.sections import from_section
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["FilterConfig", "PoseFilter", "PeopleFilter", "FILTER_METHODS"]
@@ -75,13 +76,8 @@ class FilterConfig:
 
     @classmethod
     def from_mapping(cls, section: dict | None) -> FilterConfig:
-        """From a graph.yaml section (unknown keys are an error naming them)."""
-        section = dict(section or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(section) - known)
-        if unknown:
-            raise MvposeError(f"people_filter: unknown key(s) {unknown}; known: {sorted(known)}")
-        return cls(**section)
+        """From a graph.yaml ``people_filter:`` section (unknown keys are an error naming them)."""
+        return from_section(cls, section, "people_filter")
 
 
 def _alpha(cutoff_hz: np.ndarray, dt: float) -> np.ndarray:

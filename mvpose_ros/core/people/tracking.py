@@ -26,6 +26,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from mvpose_ros.core.people.association import Person
+from mvpose_ros.core.people.sections import from_section
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["TrackerConfig", "Track", "Tracker", "assign", "pose_distances", "track_persons"]
@@ -36,7 +37,7 @@ _FORBIDDEN = 1.0e6
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Tracker parameters (graph.yaml keys of the same names; metres, seconds).
+    """Tracker parameters; a graph.yaml ``people_tracker:`` section fills them by these key names (m, s).
 
     gate_m : farthest mean joint distance (m) from a track's prediction for a match, when just seen.
     gate_growth_mps : the gate widens by this many metres per second the track was unseen.
@@ -58,12 +59,17 @@ class TrackerConfig:
     def __post_init__(self) -> None:
         for name in ("gate_m", "gate_growth_mps", "max_unseen_s", "tentative_unseen_s", "max_prediction_s"):
             value = getattr(self, name)
-            if not np.isfinite(value) or value < 0:
+            if not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise MvposeError(f"tracker parameter '{name}' must be a finite number >= 0, got {value!r}")
-        if int(self.min_hits) != self.min_hits or self.min_hits < 1:
+        if not isinstance(self.min_hits, int) or self.min_hits < 1:
             raise MvposeError(f"tracker parameter 'min_hits' must be an integer >= 1, got {self.min_hits!r}")
-        if not 0.0 < self.velocity_blend <= 1.0:
+        if not isinstance(self.velocity_blend, (int, float)) or not 0.0 < self.velocity_blend <= 1.0:
             raise MvposeError(f"tracker parameter 'velocity_blend' must be in (0, 1], got {self.velocity_blend!r}")
+
+    @classmethod
+    def from_mapping(cls, section: dict | None) -> TrackerConfig:
+        """From a graph.yaml ``people_tracker:`` section (unknown keys are an error naming them)."""
+        return from_section(cls, section, "people_tracker")
 
 
 @dataclass
