@@ -36,6 +36,7 @@ from mvpose_ros.core.evaluation.metrics import mpjpe, mpjpe_per_joint  # noqa: E
 from mvpose_ros.core.geometry.triangulation import triangulate  # noqa: E402
 from mvpose_ros.core.heatmaps.maps import apply_affine, argmax_subpixel, invert_affine  # noqa: E402
 from mvpose_ros.core.heatmaps.views import HeatmapViews  # noqa: E402
+from mvpose_ros.core.pose3d.limb_online import LimbTracker  # noqa: E402
 from mvpose_ros.core.pose3d.limb_priors import LimbPriors  # noqa: E402
 from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm  # noqa: E402
 from mvpose_ros.core.skeleton import H36M17  # noqa: E402
@@ -54,12 +55,8 @@ def triangulate_heatmaps(maps: np.ndarray, to_heatmap: np.ndarray, rig) -> np.nd
     return triangulate(apply_affine(invert_affine(to_heatmap), uv), rig, peak)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--per-clip", type=int, default=60, help="frames per clip (default 60)")
-    parser.add_argument("--out", default=str(scene.RESULTS / "rpsm_accuracy.json"))
-    args = parser.parse_args()
-    scene.require_shared()
+def paper_suite(args: argparse.Namespace) -> None:
+    """The Table 2 suite of the module docstring (``--suite paper``)."""
     rig = scene.load_rig("S11")
     clips = scene.load_clips(rig, args.per_clip)
     poses = np.concatenate(list(clips.values()))
@@ -109,8 +106,155 @@ def main() -> None:
         "mpjpe_mm_per_clip": per_clip,
         "seconds": round(time.perf_counter() - started, 1),
     }
-    Path(args.out).write_text(json.dumps(report, indent=1) + "\n")
-    print(f"wrote {args.out}")
+    out = args.out or str(scene.RESULTS / "rpsm_accuracy.json")
+    Path(out).write_text(json.dumps(report, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+# ------------------------------------------------------------------ detector suite (issue 15, item 7)
+#: Noise conditions of the detector suite: keyword arguments of ``rpsm_scene.detections``.
+NOISE = {
+    "clean": {"noise_px": (0.0, 0.0), "outlier_rate": 0.0, "swap_rate": 0.0, "missing_rate": 0.0},
+    "gaussian": {"outlier_rate": 0.0, "swap_rate": 0.0, "missing_rate": 0.0},
+    "detector": {},
+}
+#: (condition, heatmap size, sigma in heatmap px). Same image footprint: 64/1 ~ 128/2, 128/1 ~ 256/2.
+ROWS = (("clean", 64, 2.0), ("clean", 256, 2.0), ("clean", 256, 1.0),
+        ("gaussian", 64, 2.0), ("gaussian", 128, 2.0), ("gaussian", 256, 1.0),
+        ("detector", 64, 1.0), ("detector", 64, 2.0), ("detector", 64, 3.0),
+        ("detector", 128, 1.0), ("detector", 128, 2.0), ("detector", 128, 3.0),
+        ("detector", 256, 1.0), ("detector", 256, 2.0), ("detector", 256, 3.0))
+CHUNK = 20  # frames rendered at once (256 px maps: 18 MB per frame)
+
+
+def _methods(rig, priors, legacy) -> dict:
+    """Method name -> f(maps (F, V, J, S, S), to_heatmap (F, V, 2, 3)[, tracker]) -> (F, J, 3) metres."""
+    from mvpose_ros.core.geometry.triangulation import triangulate_robust
+
+    def peaks(maps, to_heatmap):
+        uv, peak = argmax_subpixel(maps)
+        return apply_affine(invert_affine(to_heatmap), uv), peak
+
+    def robust(maps, to_heatmap):
+        uv, peak = peaks(maps, to_heatmap)
+        return triangulate_robust(uv, rig, peak)[0]
+
+    def new(passes):
+        def run(maps, to_heatmap, tracker):
+            config = RpsmConfig() if passes else RpsmConfig(passes=0)
+            return estimate_psm(maps, HeatmapViews.from_rig(rig, to_heatmap), priors, config, tracker=tracker).joints
+        run.tracked = True  # one LimbTracker per clip (one person), kept across its chunks
+        return run
+
+    def old(passes):
+        def run(maps, to_heatmap):
+            config = legacy.RpsmConfig() if passes else legacy.RpsmConfig(passes=0)
+            views = legacy_views.HeatmapViews.from_rig(rig, to_heatmap)
+            return legacy.estimate_psm(maps, views, priors.lengths, config).joints
+        return run
+
+    import legacy_rpsm
+
+    legacy_views = legacy_rpsm.views()
+    def plain(maps, to_heatmap):
+        uv, peak = peaks(maps, to_heatmap)
+        return triangulate(uv, rig, peak)
+
+    return {"triangulation": plain,
+            "robust_triangulation": robust, "psm_acb2ad8": old(False), "rpsm_acb2ad8": old(True),
+            "psm": new(False), "rpsm": new(True)}
+
+
+def detector_suite(args: argparse.Namespace) -> None:
+    """Real mocap, real H36M cameras, detector-like 2D noise, heatmaps of 64/128/256 px (issue 15, item 7)."""
+    import legacy_rpsm
+
+    rig = scene.load_rig("S11")
+    clips = scene.load_clips(rig, args.per_clip)
+    poses = np.concatenate(list(clips.values()))
+    views = scene.crops(rig, poses, seed=1)
+    priors = LimbPriors.from_bone_length_file(scene.BONES_JSON)
+    methods = _methods(rig, priors, legacy_rpsm.pictorial())
+    if args.methods:
+        methods = {k: v for k, v in methods.items() if k in args.methods.split(",")}
+    detections = {c: scene.detections(views.uv, seed=7, **kw) for c, kw in NOISE.items()}
+    bounds = np.cumsum([0] + [len(c) for c in clips.values()])
+    table, seconds = {}, {}
+    for condition, size, sigma in ROWS:
+        row = f"{condition}_{size}px_sigma{sigma:g}"
+        det, to_heatmap = detections[condition], views.at(size)
+        estimates = {name: np.full(poses.shape, np.nan) for name in methods}
+        spent = dict.fromkeys(methods, 0.0)
+        for first, end in zip(bounds[:-1], bounds[1:]):  # clip by clip: each is one person
+            trackers = {name: LimbTracker(priors) for name, run in methods.items() if getattr(run, "tracked", False)}
+            for start in range(first, end, CHUNK):
+                idx = np.arange(start, min(end, start + CHUNK))
+                maps = scene.render_detections(
+                    scene.Detections(*(a[idx] for a in (det.uv, det.confidence, det.outlier, det.swapped,
+                                                        det.missing))), to_heatmap[idx], size, sigma)
+                for name, run in methods.items():
+                    begin = time.perf_counter()
+                    args_ = (maps, to_heatmap[idx]) + ((trackers[name],) if name in trackers else ())
+                    estimates[name][idx] = run(*args_)
+                    spent[name] += time.perf_counter() - begin
+        footprint = float(np.mean(sigma * views.side / size))
+        table[row] = {name: round(1000 * mpjpe(est, poses), 2) for name, est in estimates.items()}
+        table[row]["missing_joints"] = {name: int(np.sum(~np.isfinite(est[..., 0]))) for name, est in estimates.items()}
+        table[row]["footprint_image_px"] = round(footprint, 1)
+        seconds[row] = {name: round(1000 * s / len(poses), 2) for name, s in spent.items()}
+        print(row, {k: v for k, v in table[row].items() if k != "missing_joints"}, flush=True)
+    d = detections["detector"]
+    report = {
+        **scene.machine(),
+        "benchmark": "rpsm_accuracy_detector",
+        "frames": int(len(poses)),
+        "clips": {name: len(c) for name, c in clips.items()},
+        "cameras": "H36M S11 calibration (4 views, H36M distortion model, ~1000 px images)",
+        "detections": {
+            "clean": "exact 2D", "gaussian": "Gaussian noise, std U(3, 5) image px per frame and view",
+            "detector": "gaussian + 5 % of joints moved 20-80 px + left/right limbs swapped in one view in 5 % "
+                        "of frames + one view missing (NaN maps) in 2 % of frames; confidences U(0.5, 1) "
+                        "independent of the error (heatmap amplitude)",
+            "detector_counts": {"outlier_joints": int(d.outlier.sum()), "swapped_views": int(d.swapped.sum()),
+                                "missing_views": int(d.missing.sum())},
+        },
+        "heatmaps": f"square crops around the person (side {scene.MARGIN} x bbox, +-5 % scale, 3 % shift), "
+                    "size x size, Gaussian of sigma heatmap px at the detection",
+        "limb_priors": priors.source,
+        "methods": {
+            "triangulation": "peak-weighted DLT of the heatmap argmax (Gaussian sub-pixel), full camera model",
+            "robust_triangulation": "triangulate_robust: RANSAC over view pairs, 20 px inlier threshold",
+            "psm_acb2ad8, rpsm_acb2ad8": "estimate_psm of commit acb2ad8 (default RpsmConfig; psm: 0 passes)",
+            "psm, rpsm": "estimate_psm of this commit (default RpsmConfig; psm: 0 passes), one LimbTracker per "
+                         "clip (online limb lengths of that person, fed frame chunk by chunk)",
+        },
+        "mpjpe_mm": table,
+        "ms_per_frame": seconds,
+        "seconds": round(time.perf_counter() - STARTED, 1),
+    }
+    out = args.out or str(scene.RESULTS / "rpsm_accuracy_detector.json")
+    Path(out).write_text(json.dumps(report, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+STARTED = time.perf_counter()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--suite", choices=["detector", "paper"], default="detector",
+                        help="detector: issue 15's table (default); paper: the Table 2 suite")
+    parser.add_argument("--per-clip", type=int, default=None, help="frames per clip (default 20 / paper 60)")
+    parser.add_argument("--methods", help="comma-separated subset of the detector suite's methods")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    scene.require_shared()
+    if args.suite == "paper":
+        args.per_clip = args.per_clip or 60
+        paper_suite(args)
+    else:
+        args.per_clip = args.per_clip or 20
+        detector_suite(args)
 
 
 if __name__ == "__main__":

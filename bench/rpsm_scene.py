@@ -69,10 +69,21 @@ def load_clips(rig, per_clip: int) -> dict[str, np.ndarray]:
 
 @dataclass(frozen=True)
 class Views:
-    """Per-frame 2D truth: image pixels (F, V, J, 2) and image -> heatmap crops (F, V, 2, 3)."""
+    """Per-frame 2D truth: image pixels (F, V, J, 2) and image -> heatmap crops (F, V, 2, 3) of 64 px.
+
+    centre (F, V, 2), side (F, V): the crop squares in image pixels, for crops of other sizes (``at``).
+    """
 
     uv: np.ndarray
     to_heatmap: np.ndarray
+    centre: np.ndarray | None = None
+    side: np.ndarray | None = None
+
+    def at(self, size: int) -> np.ndarray:
+        """(F, V, 2, 3) image -> heatmap affines of the same crops for ``size`` x ``size`` heatmaps."""
+        from mvpose_ros.core.heatmaps.maps import crop_affine
+
+        return crop_affine(self.centre, self.side, (size, size))
 
 
 def crops(rig, poses: np.ndarray, seed: int = 0) -> Views:
@@ -84,7 +95,64 @@ def crops(rig, poses: np.ndarray, seed: int = 0) -> Views:
     lo, hi = uv.min(axis=2), uv.max(axis=2)
     side = MARGIN * np.max(hi - lo, axis=-1) * rng.uniform(0.95, 1.05, size=lo.shape[:2])
     centre = (lo + hi) / 2 + rng.normal(scale=0.03, size=lo.shape) * side[..., None]
-    return Views(uv, crop_affine(centre, side, (SIZE, SIZE)))
+    return Views(uv, crop_affine(centre, side, (SIZE, SIZE)), centre, side)
+
+
+@dataclass(frozen=True)
+class Detections:
+    """What a strong 2D detector reports per frame and view (image pixels), and what was done to it.
+
+    uv (F, V, J, 2) NaN where the view is missing; confidence (F, V, J) in [0.5, 1], independent of the
+    error (the detector does not know its own outliers); outlier (F, V, J), swapped (F, V), missing (F, V).
+    """
+
+    uv: np.ndarray
+    confidence: np.ndarray
+    outlier: np.ndarray
+    swapped: np.ndarray
+    missing: np.ndarray
+
+
+def detections(truth: np.ndarray, seed: int, noise_px: tuple[float, float] = (3.0, 5.0), outlier_rate: float = 0.05,
+               outlier_px: tuple[float, float] = (20.0, 80.0), swap_rate: float = 0.05,
+               missing_rate: float = 0.02) -> Detections:
+    """Detector-like 2D noise on (F, V, J, 2) true image pixels (H36M images are 1000 px wide).
+
+    Gaussian noise with a per frame-and-view std drawn from ``noise_px``; a fraction ``outlier_rate`` of the
+    joints moved by ``outlier_px`` in a random direction; in a fraction ``swap_rate`` of the frames one view
+    has its left and right limbs swapped; in ``missing_rate`` of the frames one view is missing (NaN).
+    """
+    rng = np.random.default_rng(seed)
+    F, V, J = truth.shape[:3]
+    std = rng.uniform(*noise_px, size=(F, V, 1, 1))
+    uv = truth + rng.normal(size=truth.shape) * std
+    outlier = rng.random((F, V, J)) < outlier_rate
+    angle = rng.uniform(0, 2 * np.pi, size=(F, V, J))
+    radius = rng.uniform(*outlier_px, size=(F, V, J))
+    uv += (outlier * radius)[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    swapped = np.zeros((F, V), bool)
+    frames = np.flatnonzero(rng.random(F) < swap_rate)
+    swapped[frames, rng.integers(0, V, len(frames))] = True
+    for left, right in LEFT_RIGHT:
+        uv[swapped, left], uv[swapped, right] = uv[swapped, right].copy(), uv[swapped, left].copy()
+    missing = np.zeros((F, V), bool)
+    frames = np.flatnonzero(rng.random(F) < missing_rate)
+    missing[frames, rng.integers(0, V, len(frames))] = True
+    uv[missing] = np.nan
+    confidence = np.where(missing[..., None], 0.0, rng.uniform(0.5, 1.0, size=(F, V, J)))
+    return Detections(uv, confidence, outlier, swapped, missing)
+
+
+def render_detections(det: Detections, to_heatmap: np.ndarray, size: int, sigma: float) -> np.ndarray:
+    """(F, V, J, size, size) float32 Gaussian heatmaps of the detections (amplitude = confidence).
+
+    A missing view gets NaN maps.
+    """
+    from mvpose_ros.core.heatmaps.maps import apply_affine, render_gaussians
+
+    maps = render_gaussians(apply_affine(to_heatmap, det.uv), size, size, sigma, det.confidence)
+    maps[det.missing] = np.nan
+    return maps
 
 
 def render(views: Views, jitter_px: float = 0.0, corrupt: bool = False, seed: int = 0) -> np.ndarray:

@@ -108,6 +108,32 @@ def test_missing_views_per_frame(scene, tmp_path, capsys):
         assert np.all(errors < 0.05)
 
 
+def test_a_nan_projection_or_zero_confidence_leaves_that_view_out_for_that_frame(scene, tmp_path, capsys):
+    rig, poses, fields = scene
+    pinhole = CameraRig(tuple(Camera(K=c.K, R=c.R, t=c.t, width=c.width, height=c.height, name=c.name) for c in rig))
+    keypoints = np.moveaxis(pinhole.project(poses), 0, 1)
+    P = np.stack([c.K @ np.hstack([c.R, 1000 * c.t[:, None]]) for c in pinhole])
+    P = np.broadcast_to(P, (FRAMES,) + P.shape).copy()
+    P[0, 1] = np.nan  # frame 0: camera 1 has no calibration / detection
+    P[1, 2:] = np.nan  # frame 1: two views left
+    keypoints[1, 0, 13] = np.nan  # ... and one of them misses the left wrist: a joint seen by one view
+    confidences = np.ones(keypoints.shape[:3])
+    confidences[2, 3] = 0.0  # frame 2: view 3 out by its confidence
+    keypoints[2, 3] = 1e5
+    path = _write(tmp_path / "in.npz", keypoints_2d=keypoints, confidences=confidences, projections=P,
+                  world_unit=np.array("mm"), keypoints_3d_gt=poses * 1000.0)
+    for method in ("triangulate", "rpsm"):
+        report = _lift_json(capsys, path, tmp_path / "out.npz", "--method", method, "--iterations", "4")
+        out = np.load(tmp_path / "out.npz")
+        joints, std = out["keypoints_3d"] / 1000.0, out["keypoints_3d_std"]
+        assert std.shape == (FRAMES, 17) and report["mpjpe_mm_median"] <= report["mpjpe_mm"] + 1e-9
+        errors = np.linalg.norm(joints - poses, axis=-1)
+        assert np.all(errors[[0, 2]] < 0.01) and np.nanmax(np.delete(errors[1], 13)) < 0.01
+        if method == "rpsm":  # the wrist seen by one view: placed by its ray and its limb, with a larger std
+            assert np.all(np.isfinite(joints[1, 13])) and errors[1, 13] < 0.05
+            assert std[1, 13] > std[1, 12] and np.all(np.isfinite(std)) and np.all(std < 500)
+
+
 def test_limb_prior_file_and_subject(scene, tmp_path, capsys, shared_dir):
     rig, poses, fields = scene
     path = _write(tmp_path / "in.npz", **fields)

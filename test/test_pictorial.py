@@ -174,12 +174,14 @@ def _mpjpe(a, b):
 
 
 def test_noise_free_heatmaps_converge_to_millimetres(scene):
+    """The coarse-to-fine passes of the sampled mean-heatmap unary (acb2ad8's; the peak unary's own test is
+    below: it starts at the robust triangulation, so its first pass is already exact)."""
     rig, poses, affine, heat_uv, priors = scene
     maps = render_gaussians(heat_uv, 64, 64, sigma=2.0)
     views = HeatmapViews.from_rig(rig, affine)
     errors = {}
     for grid in (2, 3):
-        result = estimate_psm(maps, views, priors, RpsmConfig(refine_grid=grid))
+        result = estimate_psm(maps, views, priors, RpsmConfig(refine_grid=grid, unary="mean"))
         per_pass = [_mpjpe(h, poses) for h in result.history]
         errors[grid] = per_pass
         assert per_pass[0] < RpsmConfig().bin_size  # t = 0: within about a bin
@@ -188,6 +190,21 @@ def test_noise_free_heatmaps_converge_to_millimetres(scene):
         assert result.joints.shape == (len(poses), 17, 3) and np.all(result.scores > 0.9)
         np.testing.assert_allclose(result.root, poses[:, 0], atol=0.01)
     assert errors[3][-1] <= errors[2][-1]  # the odd grid is the default for a reason
+
+
+@pytest.mark.parametrize("size, sigma", [(64, 2.0), (64, 1.0), (256, 1.0)])
+def test_peak_unary_is_exact_on_noise_free_maps_of_any_sharpness(scene, size, sigma):
+    rig, poses, _, _, priors = scene
+    uv = np.moveaxis(rig.project(poses), 0, 1)
+    lo, hi = uv.min(axis=2), uv.max(axis=2)
+    affine = crop_affine((lo + hi) / 2, 1.25 * np.max(hi - lo, axis=-1), (size, size))
+    maps = render_gaussians(apply_affine(affine, uv), size, size, sigma=sigma)
+    result = estimate_psm(maps, HeatmapViews.from_rig(rig, affine), priors, RpsmConfig())
+    per_pass = [_mpjpe(h, poses) for h in result.history]
+    assert per_pass[0] < RpsmConfig().bin_size  # t = 0 on the grid: within about a bin, however sharp the maps
+    assert per_pass[-1] < 1e-4 and max(per_pass[1:]) < 1e-3  # the robust triangulation candidate, then kept
+    assert np.all(result.scores > 0.9) and np.all(result.support == 4)
+    assert np.all(result.std > 0) and np.all(result.std < 0.01)
 
 
 def test_dense_solver_gives_the_same_estimate(scene):

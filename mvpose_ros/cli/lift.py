@@ -9,7 +9,9 @@ INPUT fields (F frames, V >= 2 views, J joints; see ``mvpose_ros.core.pose3d.lif
 or ``K``, ``dist``, ``R``, ``t`` (x_cam = R x + t), or --calibration; optional ``image_sizes`` (V, 2),
 ``keypoints_3d_gt`` (F, J, 3), ``world_unit`` ('m' or 'mm'), ``joint_names`` (default H36M 17).
 OUT holds ``keypoints_3d`` (F, J, 3) in the input's world unit, ``scores`` (F, J) (psm/rpsm: mean heatmap
-value at the estimate; triangulate: mean confidence of the views used), ``joint_names``, ``world_unit``.
+value at the estimate; triangulate: mean confidence of the views used), ``keypoints_3d_std`` (F, J) each
+joint's per-axis standard deviation in the world unit (psm/rpsm; NaN for triangulate), ``joint_names``,
+``world_unit``. A view is out for a frame where its projection or keypoints are NaN or its confidence 0.
 Limb priors default to the shipped H36M training-subject priors; --limb-prior takes a priors YAML
 (`mvpose priors`) or a bone-length JSON (training subjects), --subject picks a subject's own lengths.
 """

@@ -45,7 +45,7 @@ def lift_file(input_path: str, out: str, options, calibration: str | None = None
     """Lift ``input_path`` with ``options`` (``LiftOptions``), write ``out``; the report ``mvpose lift --json`` prints.
 
     Report keys: method, frames, seconds (reading, lifting, writing), compute_seconds (lifting), frames_per_second,
-    output, and mpjpe_mm / mpjpe_mm_per_joint when the input has ground truth.
+    output, and mpjpe_mm / mpjpe_mm_median / mpjpe_mm_per_joint when the input has ground truth.
     """
     from mvpose_ros.core.pose3d.lift import UNITS, lift, lift_input
 
@@ -61,8 +61,8 @@ def lift_file(input_path: str, out: str, options, calibration: str | None = None
     scale = UNITS[inp.unit]
     try:
         np.savez(out, keypoints_3d=result.keypoints_3d / scale, scores=result.scores.astype(np.float32),
-                 joint_names=np.array(inp.skeleton.joint_names), world_unit=np.array(inp.unit),
-                 method=np.array(options.method))
+                 keypoints_3d_std=result.std / scale, joint_names=np.array(inp.skeleton.joint_names),
+                 world_unit=np.array(inp.unit), method=np.array(options.method))
     except OSError as exc:
         raise MvposeError(f"output {out}: cannot write ({exc})") from exc
     seconds = time.perf_counter() - start
@@ -74,6 +74,9 @@ def lift_file(input_path: str, out: str, options, calibration: str | None = None
         from mvpose_ros.core.evaluation.metrics import mpjpe, mpjpe_per_joint
 
         report["mpjpe_mm"] = _finite_or_none(1000 * mpjpe(result.keypoints_3d, inp.keypoints_3d_gt))
+        errors = np.linalg.norm(result.keypoints_3d - inp.keypoints_3d_gt, axis=-1)
+        errors = errors[np.isfinite(errors)]
+        report["mpjpe_mm_median"] = _finite_or_none(1000 * np.median(errors)) if errors.size else None
         per_joint = mpjpe_per_joint(result.keypoints_3d, inp.keypoints_3d_gt)
         names = inp.skeleton.joint_names
         report["mpjpe_mm_per_joint"] = {n: _finite_or_none(1000 * e) for n, e in zip(names, per_joint)}

@@ -12,7 +12,10 @@ Input fields (arrays by name, as in the npz of `mvpose lift`; F frames, V views,
   taken as (2 cx, 2 cy) from K. Rendering heatmaps from keypoints does not need them (see below);
 - ``keypoints_3d_gt`` (F, J, 3); ``world_unit`` 'm' or 'mm' (default 'm'); ``joint_names`` (default H36M17).
 
-A view missing in a frame is a NaN row (all its keypoints NaN, or NaN heatmaps). Methods:
+A view missing in a frame is a NaN row: its projection NaN (per-frame projections), its keypoints NaN,
+its confidences 0 or its heatmaps NaN; that view is then left out for that frame (a joint seen by fewer
+than two views is placed by the skeleton, or NaN). ``lift`` follows the person's own limb lengths
+online (``LimbTracker``, fed by each chunk's confident triangulations) and returns a per-joint std. Methods:
 ``triangulate`` (confidence-weighted DLT of the keypoints, or of the heatmap peaks), ``psm`` and ``rpsm``
 (``pictorial.estimate_psm`` with 0 or ``passes`` refinement passes). With keypoints only, psm/rpsm render
 per view and frame a square crop around that view's keypoints (side ``crop_margin`` x the larger side of
@@ -39,6 +42,7 @@ from mvpose_ros.core.heatmaps.maps import (
     resize_affine,
 )
 from mvpose_ros.core.heatmaps.views import HeatmapViews
+from mvpose_ros.core.pose3d.limb_online import LimbTracker
 from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm
 from mvpose_ros.core.skeleton import H36M17, SKELETONS, Skeleton
 from mvpose_ros.errors import MvposeError
@@ -49,6 +53,8 @@ METHODS = ("triangulate", "psm", "rpsm")
 #: Metres per world unit.
 UNITS = {"m": 1.0, "mm": 1e-3}
 _MIN_CROP_PX = 32.0
+#: Stands in for a missing view's projection (NaN in the input): finite, never used (the view has no data).
+_PLACEHOLDER_P = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 1.0]])
 
 
 @dataclass(frozen=True)
@@ -85,11 +91,14 @@ class LiftOptions:
 
 @dataclass(frozen=True)
 class LiftResult:
-    """keypoints_3d (F, J, 3) metres (NaN where not estimated), scores (F, J), seconds of compute."""
+    """keypoints_3d (F, J, 3) metres (NaN where not estimated), scores (F, J), seconds of compute;
+    std (F, J) metres, each joint's per-axis standard deviation (psm/rpsm; NaN for triangulate).
+    """
 
     keypoints_3d: np.ndarray
     scores: np.ndarray
     seconds: float
+    std: np.ndarray | None = None
 
 
 def _field(arrays: Mapping[str, np.ndarray], name: str, source: str, ndim: tuple[int, ...], last: tuple = (),
@@ -207,12 +216,21 @@ def lift_input(arrays: Mapping[str, np.ndarray], source: str = "input", rig: Cam
         if P is None:
             raise MvposeError(f"{source}: no cameras: give field 'projections', or 'K', 'R' and 't', or a calibration")
         P = P if P.ndim == 4 else P[None]
-        if P.shape[0] not in (1, F) or P.shape[1] != V or not np.all(np.isfinite(P)):
-            raise MvposeError(f"{source}: field 'projections' must be finite, (V={V}, 3, 4) or (F={F}, V, 3, 4), "
+        if P.shape[0] not in (1, F) or P.shape[1] != V:
+            raise MvposeError(f"{source}: field 'projections' must be (V={V}, 3, 4) or (F={F}, V, 3, 4), "
                               f"got {P.shape}")
+        absent = ~np.all(np.isfinite(P), axis=(-2, -1))  # (F or 1, V): that view is out for that frame
+        if np.all(absent):
+            raise MvposeError(f"{source}: field 'projections' holds no finite camera")
+        P = np.where(absent[..., None, None], _PLACEHOLDER_P, P)
         projections = P * np.array([1 / scale, 1 / scale, 1 / scale, 1.0])  # columns of world metres
+        keypoints, confidences, heatmaps = _drop_views(np.broadcast_to(absent, (F, V)), keypoints, confidences,
+                                                       heatmaps)
     elif len(rig) != V:
         raise MvposeError(f"{source}: the calibration has {len(rig)} cameras but the input has {V} views")
+    if heatmaps is not None and confidences is not None:  # a zero (or NaN) confidence: that map is out
+        out = ~(np.nan_to_num(confidences) > 0)
+        heatmaps = np.where(out[..., None, None], np.float32(np.nan), heatmaps) if np.any(out) else heatmaps
     if heatmaps is not None and to_image is None:
         extents = sizes if sizes is not None else (np.array([[c.width, c.height] for c in rig]) if rig else None)
         if extents is None:
@@ -222,6 +240,20 @@ def lift_input(arrays: Mapping[str, np.ndarray], source: str = "input", rig: Cam
             np.stack([invert_affine(resize_affine((int(w), int(h)), (W, H))) for w, h in extents]), (F, V, 2, 3))
     return LiftInput(skeleton, unit, rig, projections, keypoints, confidences, heatmaps, to_image,
                      None if gt is None else gt * scale)
+
+
+def _drop_views(absent: np.ndarray, keypoints: np.ndarray | None, confidences: np.ndarray | None,
+                heatmaps: np.ndarray | None) -> tuple[np.ndarray | None, ...]:
+    """Mark the (F, V) ``absent`` views missing: NaN keypoints, zero confidence, NaN heatmaps."""
+    if not np.any(absent):
+        return keypoints, confidences, heatmaps
+    if keypoints is not None:
+        keypoints = np.where(absent[..., None, None], np.nan, keypoints)
+    if confidences is not None:
+        confidences = np.where(absent[..., None], 0.0, confidences)
+    if heatmaps is not None:
+        heatmaps = np.where(absent[..., None, None, None], np.float32(np.nan), heatmaps)
+    return keypoints, confidences, heatmaps
 
 
 def render_crops(keypoints: np.ndarray, confidences: np.ndarray | None, size: int, sigma: float,
@@ -277,12 +309,13 @@ def lift(inp: LiftInput, options: LiftOptions, priors: object) -> LiftResult:
     if options.method not in METHODS:
         raise MvposeError(f"option 'method' must be one of {METHODS}, got {options.method!r}")
     start = time.perf_counter()
+    F, J = inp.num_frames, inp.skeleton.num_joints
     if options.method == "triangulate":
         joints, scores = _triangulate(inp)
-        return LiftResult(joints, scores, time.perf_counter() - start)
+        return LiftResult(joints, scores, time.perf_counter() - start, np.full((F, J), np.nan))
     config = options.config if options.method == "rpsm" else replace(options.config, passes=0)
-    F, J = inp.num_frames, inp.skeleton.num_joints
-    joints, scores = np.full((F, J, 3), np.nan), np.zeros((F, J))
+    joints, scores, std = np.full((F, J, 3), np.nan), np.zeros((F, J)), np.full((F, J), np.nan)
+    tracker = LimbTracker(priors, inp.skeleton) if config.soft_limbs else None  # one person, online
     for begin in range(0, F, options.chunk_frames):
         frames = np.arange(begin, min(F, begin + options.chunk_frames))
         if inp.heatmaps is not None:
@@ -291,6 +324,6 @@ def lift(inp: LiftInput, options: LiftOptions, priors: object) -> LiftResult:
             conf = None if inp.confidences is None else inp.confidences[frames]
             maps, to_heatmap = render_crops(inp.keypoints_2d[frames], conf, options.heatmap_size, options.sigma,
                                             options.crop_margin)
-        result = estimate_psm(maps, _views(inp, to_heatmap, frames), priors, config, inp.skeleton)
-        joints[frames], scores[frames] = result.joints, result.scores
-    return LiftResult(joints, scores, time.perf_counter() - start)
+        result = estimate_psm(maps, _views(inp, to_heatmap, frames), priors, config, inp.skeleton, tracker=tracker)
+        joints[frames], scores[frames], std[frames] = result.joints, result.scores, result.std
+    return LiftResult(joints, scores, time.perf_counter() - start, std)

@@ -193,7 +193,8 @@ class _RefineTree:
 
     parents, children : (E,) joints of the sorted edges; levels : (start, stop, children, parents,
     parents unique) per depth (edges of one depth are independent); lo2, hi2 : (E, 1, 1) squared
-    bounds of the limb lengths that fit.
+    bounds of the limb lengths that fit; order : sorted edge -> ``skeleton.edges`` index; length : (E,)
+    sorted lengths.
     """
 
     parents: np.ndarray
@@ -201,6 +202,8 @@ class _RefineTree:
     levels: tuple[tuple[int, int, np.ndarray, np.ndarray, bool], ...]
     lo2: np.ndarray
     hi2: np.ndarray
+    order: np.ndarray
+    length: np.ndarray
 
 
 @lru_cache(maxsize=64)
@@ -219,16 +222,19 @@ def _refine_tree(skeleton: Skeleton, lengths: tuple[float, ...], epsilon: float)
         start = stop
     lo = np.maximum(length - epsilon, 0.0)[:, None, None]
     hi = (length + epsilon)[:, None, None]
-    return _RefineTree(edges[:, 0], edges[:, 1], tuple(levels), lo * lo, hi * hi)
+    return _RefineTree(edges[:, 0], edges[:, 1], tuple(levels), lo * lo, hi * hi, order, length)
 
 
 def refine_pass(
-    candidates: np.ndarray, log_unary: np.ndarray, skeleton: Skeleton, lengths: np.ndarray, epsilon: float
+    candidates: np.ndarray, log_unary: np.ndarray, skeleton: Skeleton, lengths: np.ndarray, epsilon: float,
+    limb_std: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact max-product when every joint has its own C candidate positions (one RPSM pass).
 
     The edges of one tree depth are solved together as (B, E, C, C) tables, deepest first.
     candidates : (B, J, C, 3) metres; log_unary : (B, J, C); lengths : (E,) in edge order.
+    limb_std : (E,) metres or None; when given, a pair that fits also scores
+    -(|x_p - x_c| - L)^2 / (2 limb_std^2) (the soft limb term), else 0.
     Returns (choice (B, J) candidate indices, score (B,)); score -inf where no choice fits every limb.
     """
     B, J, C = log_unary.shape
@@ -241,8 +247,15 @@ def refine_pass(
     d2 = sq[:, pa, :, None] + sq[:, ch, None, :] - 2.0 * (
         candidates[:, pa] @ np.swapaxes(candidates[:, ch], -1, -2))  # (B, E, Cp, Cc)
     fits = (d2 >= tree.lo2) & (d2 <= tree.hi2)
+    if limb_std is not None:
+        sorted_std = np.asarray(limb_std, dtype=np.float64)[tree.order][:, None, None]
+        error = np.sqrt(np.maximum(d2, 0.0)) - tree.length[:, None, None]
+        pair = np.where(fits, -0.5 * (error / sorted_std) ** 2, -np.inf)
     for start, stop, children, parents, unique in tree.levels:
-        table = np.where(fits[:, start:stop], totals[:, children, None, :], -np.inf)
+        if limb_std is None:
+            table = np.where(fits[:, start:stop], totals[:, children, None, :], -np.inf)
+        else:
+            table = pair[:, start:stop] + totals[:, children, None, :]
         best[:, start:stop] = np.argmax(table, axis=-1)  # (B, E, Cp)
         if unique:
             totals[:, parents] += np.max(table, axis=-1)

@@ -1,9 +1,20 @@
 """3D pose from multi-view heatmaps: the pictorial structure model (PSM) and its recursive form (RPSM).
 
-``estimate_psm`` runs, per frame (batched): triangulate the root from its heatmap peaks; solve the
-PSM exactly on a ``bins``^3 grid around it (t = 0); then ``passes`` refinement passes on per-joint
-``refine_grid``^3 candidates (t >= 1). The model and the fast exact kernels are described in
-``pictorial_dp``; the unary and its outside policies in ``heatmap_views``.
+``estimate_psm`` runs, per frame (batched):
+
+1. each map as a few fitted Gaussian peaks (``heatmaps.peaks``), robust triangulation of every joint
+   from them (``robust_start``: RANSAC over view pairs) and the frame's 2D noise from its residuals;
+2. the PSM (t = 0) solved exactly on a ``bins``^3 grid around the triangulated root, with the unary
+   blurred to the grid's bin (``PeakUnary``'s spread);
+3. ``passes`` refinement passes (t >= 1) on per-joint ``refine_grid``^3 candidates around the current
+   estimate, each pass's unary blurred to its own cell, with a soft limb-length term (Gaussian in the
+   length error, tolerance from the priors' spread or a ``LimbTracker``) inside the hard ``epsilon``
+   gate; the first pass also offers every joint its robust triangulation as a candidate. The current
+   position is always a candidate, so no pass ends with a worse score than it started;
+4. a per-joint standard deviation from the curvature of the final objective (``uncertainty``).
+
+``unary="mean"`` keeps the acb2ad8 unary (the mean heatmap value, sampled) for comparison. The
+kernels are described in ``max_product``; the unaries in ``heatmaps.views``.
 """
 
 from __future__ import annotations
@@ -14,14 +25,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from mvpose_ros.core.geometry.camera import Camera, CameraRig
-from mvpose_ros.core.geometry.triangulation import triangulate_dlt
-from mvpose_ros.core.heatmaps.maps import INTERPOLATIONS, SUBPIXEL_METHODS, argmax_subpixel, flush_tiny, torch_threads
-from mvpose_ros.core.heatmaps.views import OUTSIDE_POLICIES, HeatmapViews, UnarySampler, usable_views
+from mvpose_ros.core.heatmaps.maps import INTERPOLATIONS, SUBPIXEL_METHODS, flush_tiny, torch_threads
+from mvpose_ros.core.heatmaps.peaks import find_peaks
+from mvpose_ros.core.heatmaps.views import OUTSIDE_POLICIES, HeatmapViews, PeakUnary, UnarySampler, usable_views
+from mvpose_ros.core.pose3d.limb_online import LimbTracker
 from mvpose_ros.core.pose3d.max_product import grid_offsets, max_product_grid, refine_candidates, refine_pass
+from mvpose_ros.core.pose3d.robust_start import pixels_per_metre, robust_peaks
+from mvpose_ros.core.pose3d.uncertainty import joint_std
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["RpsmConfig", "PsmResult", "estimate_psm", "limb_lengths", "GridSolver", "INTERPOLATIONS"]
+__all__ = ["RpsmConfig", "PsmResult", "estimate_psm", "limb_lengths", "GridSolver", "INTERPOLATIONS", "UNARIES"]
+
+#: Values of ``RpsmConfig.unary``.
+UNARIES = ("peaks", "mean")
 
 #: A t = 0 solver: (log_unary (B, J, N, N, N), skeleton, lengths (E,), epsilon, bin_size) -> (bins, score).
 GridSolver = Callable[[np.ndarray, Skeleton, np.ndarray, float, float], tuple[np.ndarray, np.ndarray]]
@@ -42,6 +59,11 @@ class RpsmConfig:
     heatmap pixel (9 mm on 64x64 H36M crops) of error however fine the passes get; the cubic modes
     follow a smooth peak to 0.04-0.08 px, so torch's fast bicubic is the default for the passes;
     torch_threads : torch threads while estimating (None: leave as is); 1 avoids OpenMP spin-waits.
+    unary : 'peaks' (default: fitted peaks, robust sum of log-likelihoods, blurred per pass) or 'mean'
+    (acb2ad8's mean heatmap value; then outside_policy, unary_floor and the interpolations apply);
+    peaks : peaks kept per map; floor : a view's log-likelihood floor (4.5: 3 sigma); width_share : the
+    share of a peak's fitted width in its variance; blur : the pass's spread as a share of its candidate
+    spacing, projected; soft_limbs : the Gaussian limb-length term (False: only the 0 / -inf gate).
     Raises MvposeError naming a bad parameter.
     """
 
@@ -57,6 +79,12 @@ class RpsmConfig:
     interpolation: str = "bilinear"
     refine_interpolation: str = "bicubic"
     torch_threads: int | None = 1
+    unary: str = "peaks"
+    peaks: int = 2
+    floor: float = 4.5
+    width_share: float = 0.0
+    blur: float = 0.5
+    soft_limbs: bool = True
 
     def __post_init__(self) -> None:
         checks = {
@@ -73,6 +101,11 @@ class RpsmConfig:
             "refine_interpolation": self.refine_interpolation in INTERPOLATIONS,
             "torch_threads": self.torch_threads is None or (isinstance(self.torch_threads, int)
                                                             and self.torch_threads >= 1),
+            "unary": self.unary in UNARIES,
+            "peaks": isinstance(self.peaks, int | np.integer) and 1 <= self.peaks <= 8,
+            "floor": np.isfinite(self.floor) and self.floor > 0,
+            "width_share": np.isfinite(self.width_share) and self.width_share >= 0,
+            "blur": np.isfinite(self.blur) and self.blur >= 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -88,10 +121,12 @@ class PsmResult:
     """Output of ``estimate_psm``; F is dropped when the input had no frame axis.
 
     joints : (F, J, 3) metres, NaN for a frame whose root could not be triangulated and for a joint
-    no view saw; scores : (F, J) mean heatmap value at the final estimate (the unary, linear scale);
-    log_score : (F,) total log score of the last solved pass (-inf: no configuration fitted the limbs,
-    the estimate then falls back to the unary argmax / the previous pass); root : (F, 3) the cube centre;
-    history : (passes + 1, F, J, 3) the estimate after t = 0, 1, ..., passes.
+    no view saw; scores : (F, J) in [0, 1], the views' mean evidence at the final estimate (the mean
+    heatmap value for ``unary='mean'``); log_score : (F,) total log score of the last solved pass
+    (-inf: no configuration fitted the limbs, the estimate then falls back to the unary argmax / the
+    previous pass); root : (F, 3) the cube centre; history : (passes + 1, F, J, 3) the estimate after
+    t = 0, 1, ..., passes; std : (F, J) metres, per-axis standard deviation of each joint (NaN where the
+    joint is NaN); support : (F, J) views agreeing on each joint (robust triangulation's inliers).
     """
 
     joints: np.ndarray
@@ -99,6 +134,8 @@ class PsmResult:
     log_score: np.ndarray
     root: np.ndarray
     history: np.ndarray
+    std: np.ndarray | None = None
+    support: np.ndarray | None = None
 
 
 def limb_lengths(priors: object, skeleton: Skeleton) -> np.ndarray:
@@ -135,55 +172,59 @@ class _Problem:
     views: HeatmapViews
     skeleton: Skeleton
     lengths: np.ndarray
+    limb_std: np.ndarray | None
     config: RpsmConfig
     solver: GridSolver
+    tracker: LimbTracker | None
 
 
-def _triangulate_peaks(p: _Problem, maps: np.ndarray, usable: np.ndarray, frames: np.ndarray,
-                       joints: list[int]) -> np.ndarray:
-    """(B, len(joints), 3) peak-weighted DLT of the heatmap argmax of ``joints`` in every view."""
-    uv, peak = argmax_subpixel(maps[:, :, joints], p.config.peak_method)  # (B, V, Jr, 2), (B, V, Jr)
-    ideal = p.views.ideal_image_points(uv, frames)
-    return triangulate_dlt(ideal, p.views.projection_matrices(frames), peak * usable[:, :, joints])
+class _MeanUnary:
+    """acb2ad8's unary behind ``PeakUnary``'s interface: log of the floored mean heatmap value."""
+
+    def __init__(self, sampler: UnarySampler, config: RpsmConfig) -> None:
+        self.sampler, self.config, self.mode = sampler, config, config.interpolation
+
+    def log_score(self, uv: np.ndarray, spread: object = 0.0) -> np.ndarray:
+        return _log(self.sampler.mean(uv, self.mode), self.config.unary_floor)
 
 
-def _root(p: _Problem, maps: np.ndarray, usable: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """(B, 3) cube centres: the triangulated root, else the centroid of all triangulated joints, else NaN."""
-    root = _triangulate_peaks(p, maps, usable, frames, [p.skeleton.root])[:, 0]
-    lost = ~np.all(np.isfinite(root), axis=-1)
-    if np.any(lost):
-        every = _triangulate_peaks(p, maps[lost], usable[lost], frames[lost], list(range(p.skeleton.num_joints)))
-        finite = np.all(np.isfinite(every), axis=-1, keepdims=True)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            root[lost] = np.sum(np.where(finite, every, 0.0), axis=1) / np.sum(finite, axis=1)
-    return root
-
-
-def _psm(p: _Problem, sampler: UnarySampler, frames: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _psm(p: _Problem, unary, frames: np.ndarray, centre: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, ...]:
     """The PSM (t = 0) on the grid around ``centre`` (B, 3). Returns (joints (B, J, 3), log score (B,))."""
     config, J, n = p.config, p.skeleton.num_joints, p.config.bins
     offsets = grid_offsets(n, config.cube_size)
     uv = p.views.project(centre[:, None, :] + offsets[None], frames)  # (B, V, M, 2)
-    unary = sampler.mean(uv[:, :, None], config.interpolation)  # (B, J, M)
-    log_unary = _log(unary, config.unary_floor).reshape(len(centre), J, n, n, n)
+    log_unary = unary.log_score(uv[:, :, None], config.blur * config.bin_size * scale)
+    log_unary = log_unary.astype(np.float32).reshape(len(centre), J, n, n, n)
     bins, score = p.solver(log_unary, p.skeleton, p.lengths, config.epsilon, config.bin_size)
     return centre[:, None, :] + offsets[bins], score
 
 
-def _refine(p: _Problem, sampler: UnarySampler, frames: np.ndarray, joints: np.ndarray,
-            score: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
-    """The RPSM passes from (B, J, 3) ``joints``. Returns (the estimate after each pass, final log score)."""
+def _refine(p: _Problem, unary, frames: np.ndarray, joints: np.ndarray, score: np.ndarray, scale: np.ndarray,
+            start: np.ndarray | None, limb_std: np.ndarray | None) -> tuple[list[np.ndarray], np.ndarray]:
+    """The RPSM passes from (B, J, 3) ``joints``. Returns (the estimate after each pass, final log score).
+
+    ``start`` (B, J, 3) adds one candidate per joint to the first pass (NaN: none); the current position
+    is always a candidate (the 3x3x3 lattice holds it; the 2x2x2 one gets it added).
+    """
     config, (B, J) = p.config, joints.shape[:2]
-    steps, cell = [], config.bin_size  # the t = 0 bin, then halving (see pictorial_dp)
-    for _ in range(config.passes):
-        offsets = refine_candidates(config.refine_grid, cell)  # (C, 3)
-        cand = joints[:, :, None, :] + offsets  # (B, J, C, 3)
+    steps, cell = [], config.bin_size  # the t = 0 bin, then halving (see max_product)
+    for t in range(config.passes):
+        lattice = refine_candidates(config.refine_grid, cell)  # (C, 3)
+        cand = joints[:, :, None, :] + lattice  # (B, J, C, 3)
+        extra = [joints[:, :, None, :]] if config.refine_grid == 2 else []
+        if t == 0 and start is not None:
+            extra.append(np.where(np.isfinite(start), start, joints)[:, :, None, :])
+        if extra:
+            cand = np.concatenate([cand, *extra], axis=2)
         C = cand.shape[2]
         uv = p.views.project(cand.reshape(B, J * C, 3), frames).reshape(B, -1, J, C, 2)
-        unary = sampler.mean(uv, config.refine_interpolation)
-        choice, pass_score = refine_pass(cand, _log(unary, config.unary_floor), p.skeleton, p.lengths, config.epsilon)
+        spacing = cell if config.refine_grid == 3 else cell / 2.0
+        if isinstance(unary, _MeanUnary):
+            unary.mode = config.refine_interpolation
+        log_unary = unary.log_score(uv, config.blur * 0.5 * spacing * scale)
+        choice, pass_score = refine_pass(cand, log_unary, p.skeleton, p.lengths, config.epsilon, limb_std)
         fits = np.isfinite(pass_score)  # no candidate set fits every limb: keep the previous estimate
-        chosen = joints + offsets[choice]  # the same sums as cand's, so the chosen candidates exactly
+        chosen = np.take_along_axis(cand, choice[:, :, None, None], axis=2)[:, :, 0]
         joints = np.where(fits[:, None, None], chosen, joints)
         score = np.where(fits, pass_score, score)
         steps.append(joints)
@@ -198,16 +239,20 @@ def estimate_psm(
     config: RpsmConfig = RpsmConfig(),
     skeleton: Skeleton = H36M17,
     solver: GridSolver | None = None,
+    tracker: LimbTracker | None = None,
 ) -> PsmResult:
     """Estimate 3D joints from per-view heatmaps with the PSM (``config.passes == 0``) or RPSM.
 
-    heatmaps : (V, J, H, W) or (F, V, J, H, W), J in ``skeleton`` order; a map holding NaN marks the
-    view as missing for that joint (a whole view missing in a frame: NaN maps for all its joints).
-    views : how world points reach the heatmap grids: ``HeatmapViews``, or cameras already for the
-    heatmap grid (``Camera.scaled`` / ``with_affine``); per-frame views need F == their frame count.
-    priors : ``LimbPriors`` or (E,) limb lengths in metres (``skeleton.edges`` order).
-    solver : the t = 0 solver, default the fast exact ``pictorial_dp.max_product_grid``; the dense
-    reference ``pictorial_dense.max_product_dense_grid`` plugs in here.
+    heatmaps : (V, J, H, W) or (F, V, J, H, W), J in ``skeleton`` order; a map holding NaN (or with no
+    positive value) marks the view as missing for that joint (a whole view missing in a frame: NaN maps
+    for all its joints). views : how world points reach the heatmap grids: ``HeatmapViews``, or cameras
+    already for the heatmap grid (``Camera.scaled`` / ``with_affine``); per-frame views need F == their
+    frame count. priors : ``LimbPriors`` (lengths and spread) or (E,) limb lengths in metres
+    (``skeleton.edges`` order). tracker : a ``LimbTracker`` of this person, kept across calls (e.g. by a
+    node): each batch's confident triangulations update it first, and its lengths and tolerances replace
+    the priors'; None: a fresh one over this call's frames (with ``soft_limbs``). solver : the t = 0
+    solver, default the fast exact ``max_product_grid``; the dense
+    reference ``dense_reference.max_product_dense_grid`` plugs in here.
     Returns a ``PsmResult`` (metres). Raises MvposeError on inconsistent shapes or parameters.
     """
     views = _as_views(views)
@@ -224,41 +269,74 @@ def estimate_psm(
     F = maps.shape[0]
     if views.num_frames not in (None, F):
         raise MvposeError(f"views are given for {views.num_frames} frames but 'heatmaps' has {F}")
-    problem = _Problem(views, skeleton, limb_lengths(priors, skeleton), config,
-                       max_product_grid if solver is None else solver)
+    lengths = limb_lengths(priors, skeleton)
+    if tracker is None and config.soft_limbs and config.unary == "peaks":
+        tracker = LimbTracker(priors, skeleton)  # this call's frames: one person's
+    limb_std = None
+    problem = _Problem(views, skeleton, lengths, limb_std, config, max_product_grid if solver is None else solver,
+                       tracker)
     J = skeleton.num_joints
     history = np.full((config.passes + 1, F, J, 3), np.nan)
-    out = PsmResult(history[-1], np.zeros((F, J), np.float32), np.full(F, -np.inf), np.full((F, 3), np.nan), history)
+    out = PsmResult(history[-1], np.zeros((F, J), np.float32), np.full(F, -np.inf), np.full((F, 3), np.nan), history,
+                    np.full((F, J), np.nan), np.zeros((F, J), np.int64))
     with torch_threads(config.torch_threads):
         for start in range(0, F, config.batch_size):
             _estimate_frames(problem, maps, np.arange(start, min(F, start + config.batch_size)), out)
-    out = PsmResult(history[-1], out.scores, out.log_score, out.root, history)
+    out = PsmResult(history[-1], out.scores, out.log_score, out.root, history, out.std, out.support)
     if single:
-        out = PsmResult(out.joints[0], out.scores[0], out.log_score[0], out.root[0], history[:, 0])
+        out = PsmResult(out.joints[0], out.scores[0], out.log_score[0], out.root[0], history[:, 0], out.std[0],
+                        out.support[0])
     return out
 
 
 def _estimate_frames(p: _Problem, maps: np.ndarray, frames: np.ndarray, out: PsmResult) -> None:
     """Solve the batch ``frames`` of (F, V, J, H, W) ``maps`` and write into the (F, ...) arrays of ``out``."""
-    chunk = maps[frames].astype(np.float32, copy=False)  # indexing copies: flushed and cleaned in place
+    config = p.config
+    chunk = maps[frames].astype(np.float32, copy=True)  # cleaned in place
     usable = usable_views(chunk)
     if not np.all(usable):
         chunk[~np.isfinite(chunk)] = 0.0
     flush_tiny(chunk)
-    root = _root(p, chunk, usable, frames)
+    peaks = find_peaks(chunk, config.peaks)
+    usable *= (peaks.height[..., 0] > 0).astype(np.float32)  # a map with nothing in it is no evidence
+    start = robust_peaks(p.views, frames, peaks, usable, max(chunk.shape[-2:]))
+    out.support[frames] = start.support
+    root = start.root(p.skeleton.root)
     out.root[frames] = root
     ok = np.all(np.isfinite(root), axis=-1)
+    if p.tracker is not None:
+        p.tracker.update(start.points, start.support)
     if not np.any(ok):
         return
+    lengths, limb_std = p.lengths, p.limb_std
+    if p.tracker is not None:
+        estimate = p.tracker.estimate()
+        lengths, limb_std = estimate.lengths, (estimate.std if config.soft_limbs else None)
+        p = _Problem(p.views, p.skeleton, lengths, limb_std, config, p.solver, p.tracker)
     solved = frames[ok]
-    if not np.all(ok):
-        chunk, usable = chunk[ok], usable[ok]
-    sampler = UnarySampler(chunk, usable, p.config.outside_policy)
-    joints, score = _psm(p, sampler, solved, root[ok])
-    steps, score = _refine(p, sampler, solved, joints, score)
+    sub = (lambda a: a[ok]) if not np.all(ok) else (lambda a: a)
+    chunk, usable = sub(chunk), sub(usable)
+    scale = pixels_per_metre(p.views, solved, root[ok])  # (b, V)
+    if config.unary == "peaks":
+        peaks_ok = type(peaks)(sub(peaks.uv), sub(peaks.height), sub(peaks.width))
+        unary = PeakUnary(peaks_ok, usable, np.broadcast_to(sub(start.noise)[:, None], scale.shape),
+                          config.floor, config.width_share)
+    else:
+        unary = _MeanUnary(UnarySampler(chunk, usable, config.outside_policy), config)
+    joints, score = _psm(p, unary, solved, root[ok], scale)
+    steps, score = _refine(p, unary, solved, joints, score, scale,
+                           sub(start.points) if config.unary == "peaks" else None, limb_std)
     seen = np.any(usable > 0, axis=1)[:, :, None]  # (b, J, 1): a joint no view saw stays NaN
     history = np.stack([np.where(seen, h, np.nan) for h in [joints, *steps]])
     out.history[:, solved], out.log_score[solved] = history, score
-    uv = p.views.project(np.nan_to_num(history[-1]), solved)[:, :, :, None, :]  # (b, V, J, 1, 2)
-    final = sampler.mean(uv, p.config.refine_interpolation)[..., 0]
-    out.scores[solved] = np.where(np.all(np.isfinite(history[-1]), axis=-1), final, 0.0)
+    final = np.nan_to_num(history[-1])
+    uv = p.views.project(final, solved)[:, :, :, None, :]  # (b, V, J, 1, 2)
+    finite = np.all(np.isfinite(history[-1]), axis=-1)
+    if config.unary == "peaks":
+        evidence, var = unary.view_log_likelihood(uv)
+        out.scores[solved] = np.where(finite, unary.evidence(uv), 0.0)
+        inlier = unary.weight * (evidence[..., 0] > -unary.floor + 1e-9) / var[..., 0]  # (b, V, J)
+        out.std[solved] = np.where(finite, joint_std(p.views, solved, final, inlier, p.skeleton, limb_std),
+                                   np.nan)
+    else:
+        out.scores[solved] = np.where(finite, unary.sampler.mean(uv, config.refine_interpolation)[..., 0], 0.0)

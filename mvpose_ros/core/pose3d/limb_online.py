@@ -1,0 +1,85 @@
+"""The person's own limb lengths, estimated online from confidently triangulated frames.
+
+``LimbTracker`` keeps, per limb, the last ``window`` lengths measured between two joints that were each
+triangulated from at least ``min_views`` agreeing views (robust triangulation, no ground truth). Its
+estimate combines the training priors (mean, and a spread of at least ``prior_floor``) with the median
+of those measurements (its standard error shrinking as 1 / sqrt(n)) as two Gaussians; the tolerance
+handed to the pairwise term is that posterior spread plus ``rigid_std`` (joint centres are not fixed
+points on a real body). With few or no confident frames the estimate is the priors.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from mvpose_ros.core.skeleton import H36M17, Skeleton
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["LimbTracker", "LimbEstimate"]
+
+_MAD_TO_STD = 1.4826
+_MEDIAN_EFFICIENCY = 1.2533  # standard error of a median over that of a mean, Gaussian samples
+
+
+class LimbEstimate:
+    """Limb lengths (E,) and the pairwise tolerance std (E,), metres, in ``skeleton.edges`` order."""
+
+    def __init__(self, lengths: np.ndarray, std: np.ndarray) -> None:
+        self.lengths = np.asarray(lengths, dtype=np.float64)
+        self.std = np.asarray(std, dtype=np.float64)
+
+
+class LimbTracker:
+    """Online limb lengths of one person (see the module docstring). Not thread-safe.
+
+    priors : ``LimbPriors`` (lengths and std) or (E,) lengths (std then ``prior_floor``).
+    """
+
+    def __init__(self, priors: object, skeleton: Skeleton = H36M17, min_views: int = 3, window: int = 1000,
+                 prior_floor: float = 0.02, rigid_std: float = 0.008) -> None:
+        lengths = np.asarray(getattr(priors, "lengths", priors), dtype=np.float64)
+        E = len(skeleton.edges)
+        if lengths.shape != (E,) or not np.all(np.isfinite(lengths)) or np.any(lengths <= 0):
+            raise MvposeError(f"limb tracker: priors must hold {E} positive lengths, got shape {lengths.shape}")
+        std = np.asarray(getattr(priors, "std", np.zeros(E)), dtype=np.float64)
+        if min_views < 2 or window < 1 or prior_floor <= 0 or rigid_std < 0:
+            raise MvposeError("limb tracker: min_views >= 2, window >= 1, prior_floor > 0 and rigid_std >= 0")
+        self.skeleton = skeleton
+        self.prior = lengths
+        self.prior_std = np.maximum(np.nan_to_num(std), prior_floor)
+        self.min_views, self.rigid_std = int(min_views), float(rigid_std)
+        self._samples = [deque(maxlen=window) for _ in range(E)]
+        edges = np.array(skeleton.edges, dtype=np.int64).reshape(-1, 2)
+        self._parent, self._child = edges[:, 0], edges[:, 1]
+
+    def update(self, joints: np.ndarray, support: np.ndarray) -> None:
+        """Add the limbs of (B, J, 3) metres ``joints`` whose two ends have ``support`` (B, J) >= min_views."""
+        joints = np.asarray(joints, dtype=np.float64).reshape(-1, self.skeleton.num_joints, 3)
+        support = np.asarray(support).reshape(-1, self.skeleton.num_joints)
+        length = np.linalg.norm(joints[:, self._child] - joints[:, self._parent], axis=-1)  # (B, E)
+        good = (support[:, self._child] >= self.min_views) & (support[:, self._parent] >= self.min_views)
+        good &= np.isfinite(length)
+        for e in range(len(self._samples)):
+            self._samples[e].extend(length[good[:, e], e].tolist())
+
+    @property
+    def counts(self) -> np.ndarray:
+        """(E,) measurements held per limb."""
+        return np.array([len(s) for s in self._samples])
+
+    def estimate(self) -> LimbEstimate:
+        """The current lengths and pairwise tolerances (priors where a limb has fewer than 3 measurements)."""
+        mean, var = self.prior.copy(), self.prior_std ** 2
+        for e, samples in enumerate(self._samples):
+            if len(samples) < 3:
+                continue
+            values = np.fromiter(samples, dtype=np.float64)
+            median = float(np.median(values))
+            spread = _MAD_TO_STD * float(np.median(np.abs(values - median)))
+            error2 = max((_MEDIAN_EFFICIENCY * spread) ** 2 / len(values), 1e-8)
+            post = 1.0 / (1.0 / var[e] + 1.0 / error2)
+            mean[e] = post * (mean[e] / var[e] + median / error2)
+            var[e] = post
+        return LimbEstimate(mean, np.sqrt(var + self.rigid_std ** 2))

@@ -1,0 +1,109 @@
+"""Where the evidence is: robust triangulation of the heatmaps' strongest peaks, and the frame's 2D noise.
+
+``robust_peaks`` triangulates every joint from the strongest peak of each usable view with an
+exhaustive RANSAC over view pairs (MSAC cost, inlier threshold ``threshold_share`` of the heatmap side,
+about 20 image px on H36M crops), then re-triangulates from the inliers (confidence-weighted DLT) and
+re-selects them once. The RPSM takes the result as its root and as one candidate per joint; it is a
+candidate, not an answer: the skeleton and the full unary decide. The inliers' reprojection residuals
+give the frame's 2D noise (heatmap px), which sets how sharp the unary is.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+
+from mvpose_ros.core.geometry.triangulation import triangulate_dlt
+from mvpose_ros.core.heatmaps.peaks import MapPeaks
+from mvpose_ros.core.heatmaps.views import HeatmapViews
+
+__all__ = ["RobustStart", "robust_peaks", "pixels_per_metre"]
+
+_DEFAULT_NOISE_PX = 0.5  # a frame without two agreeing views on any joint
+_MIN_NOISE_PX = 0.05  # exact detections: keeps the unary finite
+
+
+@dataclass(frozen=True)
+class RobustStart:
+    """Robustly triangulated joints of a batch.
+
+    points (B, J, 3) metres, NaN with fewer than 2 agreeing views; support (B, J) agreeing views;
+    inliers (B, V, J); noise (B,) heatmap px, the frame's 2D noise std.
+    """
+
+    points: np.ndarray
+    support: np.ndarray
+    inliers: np.ndarray
+    noise: np.ndarray
+
+    def root(self, joint: int) -> np.ndarray:
+        """(B, 3) the triangulated ``joint``, else the median of the frame's triangulated joints, else NaN."""
+        root = self.points[:, joint].copy()
+        lost = ~np.all(np.isfinite(root), axis=-1)
+        if np.any(lost):
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                root[lost] = np.nanmedian(self.points[lost], axis=1)
+        return root
+
+
+def _errors(views: HeatmapViews, frames: np.ndarray, points: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """(B, V, N) heatmap-px distance of (B, N, 3) points' projections to (B, V, N, 2) observations (inf: none)."""
+    proj = views.project(np.nan_to_num(points, nan=0.0), frames)
+    err = np.hypot(proj[..., 0] - uv[..., 0], proj[..., 1] - uv[..., 1])
+    bad = ~np.isfinite(err) | ~np.all(np.isfinite(points), axis=-1)[:, None, :]
+    return np.where(bad, np.inf, err)
+
+
+def robust_peaks(views: HeatmapViews, frames: np.ndarray, peaks: MapPeaks, usable: np.ndarray, size: int,
+                 threshold_share: float = 0.05) -> RobustStart:
+    """Robust triangulation of (B, V, J) maps' strongest peaks (see the module docstring).
+
+    usable : (B, V, J) 1/0; size : the heatmaps' larger side, px (sets the inlier threshold).
+    """
+    weight = np.asarray(usable, np.float64) * np.clip(peaks.height[..., 0], 0.0, 1.0)  # (B, V, J)
+    uv = np.where((weight > 0)[..., None], peaks.uv[..., 0, :], np.nan)
+    B, V, J = weight.shape
+    threshold = threshold_share * size
+    ideal = views.ideal_image_points(uv, frames)
+    P = views.projection_matrices(frames)
+    pairs = list(combinations(range(V), 2))
+    hypotheses = np.stack([triangulate_dlt(ideal[:, list(pair)], P[:, list(pair)], weight[:, list(pair)])
+                           for pair in pairs], axis=1)  # (B, H, J, 3)
+    err = _errors(views, frames, hypotheses.reshape(B, -1, 3), np.tile(uv, (1, 1, len(pairs), 1)))
+    err = err.reshape(B, V, len(pairs), J)
+    cost = np.sum(np.minimum(err, threshold) ** 2, axis=1)  # (B, H, J)
+    cost = np.where(np.all(np.isfinite(hypotheses), axis=-1), cost, np.inf)
+    best = np.argmin(cost, axis=1)  # (B, J)
+    inliers = np.take_along_axis(err, best[:, None, None, :], axis=2)[:, :, 0] < threshold  # (B, V, J)
+    points = triangulate_dlt(ideal, P, weight * inliers)
+    err = _errors(views, frames, points, uv)
+    again = (weight > 0) & (err < threshold)
+    grow = (np.count_nonzero(again, axis=1) >= np.count_nonzero(inliers, axis=1))[:, None, :]
+    inliers = np.where(grow, again, inliers)
+    points = triangulate_dlt(ideal, P, weight * inliers)
+    err = _errors(views, frames, points, uv)
+    inliers &= np.all(np.isfinite(points), axis=-1)[:, None, :] & np.isfinite(err)
+    support = np.count_nonzero(inliers, axis=1)
+    # Robust scale: a 2D residual is sigma^2 chi^2_2 (median 2 ln 2), shrunk by the 3 fitted coordinates.
+    counted = inliers & (support >= 2)[:, None, :]
+    n = np.maximum(support[:, None, :], 2)
+    shrink = np.where(counted, (2.0 * n - 3.0) / (2.0 * n), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        scaled = np.where(counted, err ** 2 / shrink, np.nan).reshape(B, -1)
+        noise = np.sqrt(np.nanmedian(scaled, axis=1) / (2.0 * np.log(2.0)))
+    noise = np.where(np.isfinite(noise), np.maximum(noise, _MIN_NOISE_PX), _DEFAULT_NOISE_PX)
+    return RobustStart(points, support, inliers, noise)
+
+
+def pixels_per_metre(views: HeatmapViews, frames: np.ndarray, centre: np.ndarray, step: float = 0.05) -> np.ndarray:
+    """(B, V) heatmap pixels per metre around (B, 3) ``centre``: the mean image of three axis steps."""
+    offsets = np.vstack([np.zeros(3), step * np.eye(3)])
+    uv = views.project(centre[:, None, :] + offsets, frames)  # (B, V, 4, 2)
+    moved = np.linalg.norm(uv[:, :, 1:] - uv[:, :, :1], axis=-1)  # (B, V, 3)
+    scale = np.mean(moved, axis=-1) / step
+    return np.where(np.isfinite(scale), scale, np.nanmedian(np.where(np.isfinite(scale), scale, np.nan)))
