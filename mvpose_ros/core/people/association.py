@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mvpose_ros.core.geometry.camera import CameraRig
-from mvpose_ros.core.geometry.triangulation import reprojection_errors, triangulate
+from mvpose_ros.core.geometry.triangulation import triangulate
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["Person", "associate", "pair_distances_px", "MAX_PER_VIEW", "MIN_SHARED_JOINTS"]
@@ -170,7 +170,7 @@ def _group(dist: np.ndarray, views: np.ndarray, threshold: float) -> np.ndarray:
 def _fit(pts: np.ndarray, wts: np.ndarray, rig: CameraRig) -> tuple[np.ndarray, np.ndarray]:
     """Triangulate groups (G, V, J, 2); per view median reprojection error (G, V), NaN where unused."""
     joints = triangulate(np.where(wts[..., None] > 0, pts, np.nan), rig, wts)
-    err = reprojection_errors(joints, pts, rig)
+    err = np.linalg.norm(np.moveaxis(rig.project(joints), 0, 1) - pts, axis=-1)  # all cameras in one call
     per_view = _quiet_nanmedian(np.where(wts > 0, err, np.nan))
     per_view = np.where(np.isnan(per_view) & (wts > 0).any(axis=-1), np.inf, per_view)  # joints that fail
     return joints, per_view
