@@ -9,21 +9,23 @@ setting then runs causally over it. Per setting, averaged over clips (first 0.2 
 ``mpjpe_mm``; jitter as ``accel_rms_mps2`` (RMS of the second difference times rate^2, the truth's
 own is given) and ``step_jitter_mm`` (RMS change of the error vector between frames); ``lag_ms``,
 the delay d minimising the MPJPE of output(t) against truth(t - d) (truth interpolated, 1 ms
-steps); and ``coverage`` (share of finite output joints). ``per_joint_std`` settings get a per-joint
-std from the geometry (sigma * mean depth / focal * sqrt(2 / views)); others use the fixed default.
+steps), also over the wrists alone (``lag_wrists_ms``, the fastest joints); and ``coverage`` (share
+of finite output joints). ``per_joint_std`` settings get a per-joint std from the geometry (sigma *
+mean depth / focal * sqrt(2 / views)); others use the fixed default.
 
 Tracking (``tracking`` part). Synthetic rooms at 25 Hz (4 H36M cameras; real mocap walking in place
-moved along straight paths): two people crossing 0.6 m apart, a third standing, a fourth entering
-at 4 s (the two walkers pass each other 0.6 m apart, pelvis to pelvis); person 0 hidden in every view for 1.0 s, person 1 missing from two views for 2 s, person 2
-gone for 1.5 s. Per set: detections with 3 px noise, 5 % missed joints, 0.3 spurious people per
-view (shuffled), ``associate``, ``Tracker``, ``PeopleFilter``. Confirmed tracks are matched to the
-true people per set by optimal assignment (mean joint distance <= 0.5 m): ``id_switches`` (a true
-person's matched id changes), ``missed_person_frames`` (a true person seen in >= 2 views without a
-track), ``false_person_frames`` (a track matching nobody), ``ids_created`` against the true count,
-``mixed_persons`` (a person holding detections of two true people), ``spurious_persons`` (one
-holding a spurious detection; the tracker's confirmation keeps most out of the tracks), and MPJPE
-of the matched tracks raw and filtered. Also the association cost per set (2 and 6 people, 4 and 8
-cameras) against the exhaustive combination search it replaced, timed in this process.
+moved along straight paths): two walkers passing each other 0.6 m apart (pelvis to pelvis), a third
+standing, a fourth entering at 4 s; person 0 hidden in every view for 1.0 s, person 1 missing from
+two views for 2 s, person 2 gone for 1.5 s. Per set: detections with 3 px noise, 5 % missed
+joints, 0.3 spurious people per view (shuffled), ``associate``, ``Tracker``, ``PeopleFilter``.
+Confirmed tracks are matched to the true people per set by optimal assignment (mean joint
+distance <= 0.5 m): ``id_switches`` (a true person's matched id changes), ``missed_person_frames``
+(a true person seen in >= 2 views without a track), ``false_person_frames`` (a track matching
+nobody), ``ids_created`` against the true count, ``mixed_persons`` (a person holding detections of
+two true people), ``spurious_persons`` (one holding a spurious detection; the tracker's
+confirmation keeps most out of the tracks), and MPJPE of the matched tracks raw and filtered.
+Also the association cost per set (2 and 6 people, 4 and 8 cameras) against the exhaustive
+combination search it replaced, timed in this process.
 
 Run: ``.venv/bin/python bench/bench_people_filter.py [filter|tracking]`` (a few minutes on 2 busy
 cores). Writes ``bench/results/people_filter.json``; a single part keeps the other part's entry.
@@ -54,6 +56,7 @@ SHARED = ROOT.parent / "shared" / "data" / "mocap"
 OUT = ROOT / "bench" / "results" / "people_filter.json"
 WARMUP_S = 0.2
 MAX_CLIP_S = 30.0
+WRISTS = [H36M17.joint_names.index("l_wrist"), H36M17.joint_names.index("r_wrist")]
 
 
 def mean_us(fn, calls: int) -> float:
@@ -116,6 +119,7 @@ def filter_metrics(out: np.ndarray, truth: np.ndarray, fps: float) -> dict:
         "accel_rms_mps2": float(np.sqrt(np.nanmean(np.sum(acc ** 2, axis=-1)[skip:]))),
         "step_jitter_mm": 1000 * float(np.sqrt(np.nanmean(np.sum(step ** 2, axis=-1)[skip:]))),
         "lag_ms": lag_ms(out, truth, fps, skip),
+        "lag_wrists_ms": lag_ms(out[:, WRISTS], truth[:, WRISTS], fps, skip),
         "coverage": float(np.isfinite(out[skip:]).all(axis=-1).mean()),
     }
 
@@ -333,7 +337,8 @@ def main(argv: list[str]) -> None:
         for sigma, block in payload["filter"]["sigma_px"].items():
             for name, row in block["settings"].items():
                 print(f"{sigma} px {name:34s} mpjpe {row['mpjpe_mm']:6.1f} mm  accel x{row['accel_ratio']:.2f}  "
-                      f"jitter {row['step_jitter_mm']:5.1f} mm  lag {row['lag_ms']:5.0f} ms  cov {row['coverage']:.3f}")
+                      f"jitter {row['step_jitter_mm']:5.1f} mm  lag {row['lag_ms']:3.0f} ms  "
+                      f"wrists {row['lag_wrists_ms']:3.0f} ms  cov {row['coverage']:.3f}")
     if payload["tracking"]:
         print(json.dumps(payload["tracking"]["total"], indent=1))
         print(json.dumps(payload["tracking"]["association_cost"], indent=1))
