@@ -165,36 +165,33 @@ def _check_frame(persons, dets, people_frame, max_median_m):
     return found
 
 
-@pytest.mark.parametrize("count", [2, 4, 6])
-def test_several_people_with_noise_misses_and_spurious(rig, six_motions, count):
-    people = _ring(six_motions, count)
-    rng = np.random.default_rng(count)
-    found = ghosts = 0
-    for f in range(0, len(people), 2):
+def _associate_frames(rig, people, seed, step, max_median_m):
+    """(true people found, spurious-only persons, frames, most views of a person) over every ``step``-th frame."""
+    rng = np.random.default_rng(seed)
+    found = ghosts = most_views = 0
+    frames = range(0, len(people), step)
+    for f in frames:
         dets = view_detections(rig, people[f], rng, noise_px=3.0, missed_joint=0.05, spurious=0.5)
         persons = associate(dets.points, dets.confidences, rig)
-        hits = _check_frame(persons, dets, people[f], 0.03)
+        hits = _check_frame(persons, dets, people[f], max_median_m)
         found += len(hits)
         ghosts += len(persons) - len(hits)
-    frames = len(range(0, len(people), 2))
+        most_views = max([most_views] + [sum(i >= 0 for i in p.views) for p in persons])
+    return found, ghosts, len(frames), most_views
+
+
+@pytest.mark.parametrize("count", [2, 4, 6])
+def test_several_people_with_noise_misses_and_spurious(rig, six_motions, count):
+    found, ghosts, frames, _ = _associate_frames(rig, _ring(six_motions, count), count, 2, 0.03)
     assert found >= 0.97 * frames * count
     assert ghosts <= 0.35 * frames  # two views agreeing by chance; the tracker's confirmation keeps them out
 
 
 def test_six_people_eight_cameras(rig, six_motions):
     rig8 = CameraRig(tuple(rig) + tuple(turned_rig(rig, np.pi / 4, (0.1, 0.4))))
-    people = _ring(six_motions, 6)
-    rng = np.random.default_rng(3)
-    found = ghosts = 0
-    for f in range(0, len(people), 5):
-        dets = view_detections(rig8, people[f], rng, noise_px=3.0, missed_joint=0.05, spurious=0.5)
-        persons = associate(dets.points, dets.confidences, rig8)
-        hits = _check_frame(persons, dets, people[f], 0.02)
-        found += len(hits)
-        ghosts += len(persons) - len(hits)
-        assert max(sum(i >= 0 for i in p.views) for p in persons) >= 6  # most people seen in most of 8 views
-    frames = len(range(0, len(people), 5))
+    found, ghosts, frames, most_views = _associate_frames(rig8, _ring(six_motions, 6), 3, 5, 0.02)
     assert found >= 0.97 * frames * 6 and ghosts <= 0.2 * frames
+    assert most_views >= 6  # people are seen in most of the 8 views
 
 
 def test_detection_near_a_person_that_fits_nobody_is_left_out(rig, two_people):
