@@ -19,6 +19,7 @@ ROS_REQUIRES = [
     "ros-visualization-msgs",
     "ros-std-msgs",
     "ros-rosgraph-msgs",
+    "ros-diagnostic-msgs",
 ]
 #: MediaPipe 0.10.14 (the last release that ships the BlazePose models) depends on opencv-contrib-python, a
 #: second cv2 beside opencv-python-headless. Install it with `pip install --no-deps mediapipe==0.10.14` and

@@ -20,6 +20,7 @@ ROSDEP_TO_PIP = {
     "visualization_msgs": "ros-visualization-msgs",
     "std_msgs": "ros-std-msgs",
     "rosgraph_msgs": "ros-rosgraph-msgs",
+    "diagnostic_msgs": "ros-diagnostic-msgs",
     "python3-numpy": "numpy",
     "python3-opencv": "opencv-python-headless",
     "python3-yaml": "pyyaml",
