@@ -27,7 +27,7 @@ import numpy as np
 
 from mvpose_ros.core.detectors.litert import LANDMARK_MODEL, TfliteModel, shipped_model_path
 from mvpose_ros.core.detectors.pose_detector import PersonRoi, check_rgb
-from mvpose_ros.core.heatmaps.maps import apply_affine, compose_affine, invert_affine
+from mvpose_ros.core.heatmaps.maps import apply_affine, compose_affine, invert_affine, resize_affine
 from mvpose_ros.core.joint_maps import BLAZEPOSE33_TO_H36M17, JointMap
 from mvpose_ros.errors import MvposeError
 
@@ -150,12 +150,6 @@ class LandmarkModel:
                                roi=roi, heatmaps=heatmaps, image_to_heatmap=invert_affine(heatmap_to_image))
 
 
-def _grid_to_image(image_size: tuple[int, int], grid_size: tuple[int, int]) -> np.ndarray:
-    """(2, 3) affine from the pixels of a grid covering the whole image to image pixels (centres kept)."""
-    sx, sy = image_size[0] / grid_size[0], image_size[1] / grid_size[1]
-    return np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5]])
-
-
 def grid_heatmaps(person: PersonLandmarks, image_size: tuple[int, int], grid_size: tuple[int, int],
                   joint_map: JointMap = BLAZEPOSE33_TO_H36M17, min_confidence: float = 0.0) -> np.ndarray:
     """The person's heatmaps on a heatmap grid covering the whole image, one map per target joint.
@@ -170,7 +164,7 @@ def grid_heatmaps(person: PersonLandmarks, image_size: tuple[int, int], grid_siz
         raise MvposeError(f"image and heatmap grid sizes must be positive, got {image_size} and {grid_size}")
     points, confidence = joint_map(person.landmarks[:NUM_BODY], person.visibility[:NUM_BODY])
     amplitude = np.where((confidence >= min_confidence) & np.isfinite(points).all(axis=-1), confidence, 0.0)
-    grid_to_heatmap = compose_affine(person.image_to_heatmap, _grid_to_image(image_size, grid_size))
+    grid_to_heatmap = compose_affine(person.image_to_heatmap, resize_affine(grid_size, image_size))
     maps = np.zeros((joint_map.target.num_joints, grid_size[1], grid_size[0]), dtype=np.float32)
     for t, entry in enumerate(joint_map.sources):  # one warp per (joint, source landmark): ~25, none per pixel
         if amplitude[t] <= 0.0:
