@@ -31,7 +31,7 @@ def bags(tmp_path_factory):
     made = {}
     for storage, compression in [("sqlite3", "none"), ("mcap", "none"), ("mcap", "storage"), ("sqlite3", "file")]:
         path = tmp_path_factory.mktemp("bags") / f"{storage}_{compression}"
-        with BagWriter(path, rig, storage=storage, compression=compression) as writer:
+        with BagWriter(path, rig, storage=storage, compression=compression, image_format="raw") as writer:
             for k in range(6):
                 images = [rng.integers(0, 256, (24, 32, 3), dtype=np.uint8) for _ in rig]
                 writer.write_frame(10**9 + k * 10**7, images, rng.normal(size=(17, 3)), metadata={"k": k // 3})

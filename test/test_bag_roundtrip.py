@@ -37,6 +37,7 @@ def _content(rig, seed=0):
 
 def _write(path, rig, content, **kwargs):
     images, joints, uv, visible, stamps, metas = content
+    kwargs.setdefault("image_format", "raw")  # bit-exact images (JPEG, the default: test_compressed_images)
     with BagWriter(path, rig, with_2d=True, **kwargs) as writer:
         for k in range(N_FRAMES):
             writer.write_frame(stamps[k], images[k], joints[k], uv[k], visible[k], metadata=metas[k])

@@ -92,7 +92,7 @@ def test_pose2sim_clip(tmp_path):
     videos = [str(POSE2SIM / f"cam0{i}.mp4") for i in range(1, 5)]
     out = tmp_path / "bag"
     code = main(["convert", "video", "--calibration", str(calibration), "--videos", *videos, "--out", str(out),
-                 "--max-frames", "2", "--offsets", "0,0,3,0", "--quiet"])
+                 "--max-frames", "2", "--offsets", "0,0,3,0", "--quiet", "--raw-images"])  # pixel-exact
     assert code == 0
     calibrated = load_rig(calibration)
     with BagReader(out) as reader:

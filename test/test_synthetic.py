@@ -128,7 +128,7 @@ def test_placed_occluders_hide_some_joints_in_some_views(rig, motion):
 def test_synthetic_bag_holds_ground_truth(tmp_path, rig, motion):
     rig_small = rig.scaled(0.5)
     scene = SyntheticScene(rig_small, motion, place_occluders(2, motion, rig_small))
-    count = write_synthetic_bag(tmp_path / "bag", scene, num_frames=3, stride=7, storage="mcap")
+    count = write_synthetic_bag(tmp_path / "bag", scene, num_frames=3, stride=7, storage="mcap", image_format="raw")
     assert count == 3
     joints, uv, visible = scene.ground_truth(np.array([0, 7, 14]))
     with BagReader(tmp_path / "bag") as reader:

@@ -4,6 +4,10 @@ mvpose convert synthetic --motion builtin|FILE.npz --rig h36m:S9|FILE --frames N
 [--occluders N] --out BAG [--storage sqlite3|mcap] [--compression ...]
 mvpose convert video --calibration FILE --videos A.mp4 B.mp4 ... --out BAG [--offsets 0,0,3,0]
 [--max-frames N]
+
+Images are written as JPEG ``sensor_msgs/CompressedImage`` on ``/cam_<i>/image_raw/compressed``
+(image_transport's ``compressed`` transport; ``--jpeg-quality``, default 90), or as raw rgb8 ``Image`` on
+``/cam_<i>/image_raw`` with ``--raw-images`` (about 25 times larger).
 """
 
 from __future__ import annotations
@@ -28,13 +32,30 @@ def _offsets(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"expected comma-separated frame counts, got '{text}'") from exc
 
 
+def _quality(text: str) -> int:
+    value = int(text)
+    if not 1 <= value <= 100:
+        raise argparse.ArgumentTypeError(f"must be in [1, 100], got {value}")
+    return value
+
+
+def _images(args: argparse.Namespace) -> dict:
+    """The writer's image options from ``--raw-images`` / ``--jpeg-quality``."""
+    return {"image_format": "raw" if args.raw_images else "jpeg", "jpeg_quality": args.jpeg_quality}
+
+
 def _add_bag_options(parser: argparse.ArgumentParser) -> None:
     from mvpose_ros.io.bag_writer import COMPRESSIONS, STORAGES
+    from mvpose_ros.io.image_codec import DEFAULT_JPEG_QUALITY
 
     parser.add_argument("--out", required=True, help="output bag folder (must not exist)")
     parser.add_argument("--storage", choices=list(STORAGES), default="sqlite3", help="bag storage (default sqlite3)")
     parser.add_argument("--compression", choices=list(COMPRESSIONS), default="none",
                         help="zstd compression: per message, whole file, or mcap chunks ('storage'); default none")
+    parser.add_argument("--raw-images", action="store_true",
+                        help="raw rgb8 sensor_msgs/Image on /cam_<i>/image_raw instead of JPEG CompressedImage")
+    parser.add_argument("--jpeg-quality", type=_quality, default=DEFAULT_JPEG_QUALITY,
+                        help=f"JPEG quality 1-100 of the compressed images (default {DEFAULT_JPEG_QUALITY})")
     parser.add_argument("--start-time", type=float, default=0.0, help="stamp of the first frame, seconds")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -90,7 +111,7 @@ def _run_synthetic(args: argparse.Namespace) -> int:
 
     count, rig = convert_synthetic(args.out, args.motion, args.rig, args.frames, args.stride, args.start, args.scale,
                                    args.occluders, args.seed, args.start_time, storage=args.storage,
-                                   compression=args.compression, progress=not args.quiet)
+                                   compression=args.compression, progress=not args.quiet, **_images(args))
     print(f"wrote {count} frames x {len(rig)} cameras to {args.out}", file=sys.stderr)
     return 0
 
@@ -100,7 +121,8 @@ def _run_video(args: argparse.Namespace) -> int:
 
     count, rig = convert_videos(args.calibration, args.videos, args.out, offsets=args.offsets,
                                 max_frames=args.max_frames, fps=args.fps, start_time=args.start_time,
-                                storage=args.storage, compression=args.compression, progress=not args.quiet)
+                                storage=args.storage, compression=args.compression, progress=not args.quiet,
+                                **_images(args))
     print(f"wrote {count} frames x {len(rig)} cameras to {args.out}", file=sys.stderr)
     return 0
 
@@ -113,7 +135,7 @@ def _run_h36m(args: argparse.Namespace) -> int:
     annotation = args.annotation or Path(args.root) / "annot" / "h36m_validation.pkl"
     count = convert_h36m(args.root, annotation, args.out, subject=args.subject, actions=args.actions,
                          max_frames=args.max_frames, storage=args.storage, compression=args.compression,
-                         progress=not args.quiet)
+                         progress=not args.quiet, **_images(args))
     print(f"wrote {count} frames to {args.out}", file=sys.stderr)
     return 0
 
@@ -124,7 +146,7 @@ def _run_totalcapture(args: argparse.Namespace) -> int:
     count = convert_totalcapture(args.calibration, args.videos, args.gt, args.out, cameras=args.cameras,
                                  z_up=not args.y_up, gt_offset=args.gt_offset, offsets=args.offsets,
                                  max_frames=args.max_frames, storage=args.storage, compression=args.compression,
-                                 progress=not args.quiet)
+                                 progress=not args.quiet, **_images(args))
     print(f"wrote {count} frames to {args.out}", file=sys.stderr)
     return 0
 

@@ -3,7 +3,9 @@
 Streams: one frame's messages are held at a time, so memory is flat in the
 sequence length. Frames are the capture stamps at which every camera has an
 image; a stamp some camera misses is skipped and counted in
-``BagReader.incomplete_frames``.
+``BagReader.incomplete_frames``. Images come from each camera's ``/cam_<i>/image_raw`` (raw Image) or,
+when a bag has none, ``/cam_<i>/image_raw/compressed`` (JPEG or PNG, decoded here to RGB);
+``frames(images=False)`` skips decoding for readers that need only the small topics.
 
 Anything wrong with the bag (missing or truncated files, corrupt storage,
 undecodable messages, images that disagree with the rig) raises MvposeError
@@ -32,6 +34,7 @@ from mvpose_ros.core.calibration.rig_yaml import rig_from_dict
 from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io import bag_schema as schema
+from mvpose_ros.io.image_codec import decode_compressed
 
 if sys.version_info >= (3, 14):
     from compression.zstd import ZstdError
@@ -52,7 +55,8 @@ _DAMAGE = (
 class BagFrame:
     """One synchronized capture.
 
-    stamp_ns: capture time, ns. images: V arrays (H, W, 3) uint8 RGB in rig order.
+    stamp_ns: capture time, ns. images: V arrays (H, W, 3) uint8 RGB in rig order (empty when the
+    reader was asked for no images).
     camera_infos: V dicts of CameraInfo fields (width, height, distortion_model, d, k, r, p, frame_id).
     joints_3d: (J, 3) world metres or None. keypoints_2d: (V, J, 2) pixels or None;
     visibility: (V, J) or None. metadata: the latest ``/dataset/metadata`` (dict, may be empty).
@@ -96,6 +100,7 @@ class BagReader:
         self._reader: Reader | None = None
         self.rig: CameraRig | None = None
         self.incomplete_frames = 0
+        self.image_topics: list[str] = []
 
     def __enter__(self) -> BagReader:
         self.open()
@@ -115,10 +120,12 @@ class BagReader:
         try:
             self._check_topics()
             self.rig = self._read_rig()
-            missing = [schema.image_topic(i) for i in range(len(self.rig)) if schema.image_topic(i) not in self._topics]
+            found = [[t for t in schema.image_topics(i).values() if t in self._topics] for i in range(len(self.rig))]
+            missing = [schema.image_topic(i) for i, topics in enumerate(found) if not topics]
             if missing:
                 raise MvposeError(f"bag '{self.path}': rig has {len(self.rig)} cameras but topic(s) "
-                                  f"{', '.join(missing)} are missing")
+                                  f"{', '.join(missing)} (or their /compressed) are missing")
+            self.image_topics = [topics[0] for topics in found]
         except BaseException:
             self.close()
             raise
@@ -149,7 +156,7 @@ class BagReader:
 
     @property
     def num_frames(self) -> int:
-        return int(self._topics[schema.image_topic(0)].msgcount)
+        return int(self._topics[self.image_topics[0]].msgcount)
 
     def _read_rig(self) -> CameraRig:
         conn = self._topics[schema.RIG_TOPIC]
@@ -160,14 +167,14 @@ class BagReader:
                 return rig_from_dict(yaml.safe_load(text), source)
         raise MvposeError(f"{source} holds no message")
 
-    def frames(self) -> Iterator[BagFrame]:
-        """Synchronized frames in time order (see module docstring)."""
+    def frames(self, images: bool = True) -> Iterator[BagFrame]:
+        """Synchronized frames in time order (see module docstring); ``images=False``: none decoded."""
         if self._reader is None:
             raise MvposeError(f"bag '{self.path}' is not open")
         n_views = len(self.rig)
         roles: dict[str, tuple[str, int]] = {schema.METADATA_TOPIC: ("meta", 0), schema.GT_3D_TOPIC: ("gt3d", 0)}
         for i in range(n_views):
-            roles[schema.image_topic(i)] = ("image", i)
+            roles[self.image_topics[i]] = ("image", i)
             roles[schema.camera_info_topic(i)] = ("info", i)
             roles[schema.keypoints_2d_topic(i)] = ("kp2d", i)
         connections = [c for c in self._reader.connections if c.topic in roles]
@@ -178,11 +185,15 @@ class BagReader:
             for conn, timestamp, raw in self._reader.messages(connections):
                 if timestamp != stamp:
                     if pending:
-                        frame = self._assemble(stamp, pending, metadata)
+                        frame = self._assemble(stamp, pending, metadata, images)
                         if frame is not None:
                             yield frame
                     pending, stamp = {}, timestamp
                 role = roles[conn.topic]
+                if role[0] == "image" and not images:
+                    pending[role] = None
+                    seen += role == ("image", 0)
+                    continue
                 msg = schema.typestore().deserialize_cdr(raw, conn.msgtype)
                 if role[0] == "meta":
                     metadata = self._parse_metadata(msg.data)
@@ -190,11 +201,11 @@ class BagReader:
                     pending[role] = msg
                 seen += role == ("image", 0)
             if pending:
-                frame = self._assemble(stamp, pending, metadata)
+                frame = self._assemble(stamp, pending, metadata, images)
                 if frame is not None:
                     yield frame
         if seen != self.num_frames:
-            raise MvposeError(f"bag '{self.path}' is truncated: {schema.image_topic(0)} holds {seen} messages but "
+            raise MvposeError(f"bag '{self.path}' is truncated: {self.image_topics[0]} holds {seen} messages but "
                               f"metadata.yaml lists {self.num_frames}")
 
     def _parse_metadata(self, text: str) -> dict:
@@ -206,12 +217,12 @@ class BagReader:
             raise MvposeError(f"bag '{self.path}' topic {schema.METADATA_TOPIC}: JSON must be an object")
         return data
 
-    def _assemble(self, stamp: int, pending: dict, metadata: dict) -> BagFrame | None:
+    def _assemble(self, stamp: int, pending: dict, metadata: dict, decode: bool = True) -> BagFrame | None:
         n_views = len(self.rig)
         if any(("image", i) not in pending for i in range(n_views)):
             self.incomplete_frames += 1
             return None
-        images = tuple(self._image(pending[("image", i)], i) for i in range(n_views))
+        images = tuple(self._image(pending[("image", i)], i) for i in range(n_views)) if decode else ()
         infos = tuple(self._info(pending.get(("info", i)), i) for i in range(n_views))
         gt = pending.get(("gt3d", 0))
         joints_3d = _positions(gt) if gt is not None else None
@@ -223,7 +234,14 @@ class BagReader:
 
     def _image(self, msg: object, index: int) -> np.ndarray:
         camera = self.rig[index]
-        topic = schema.image_topic(index)
+        topic = self.image_topics[index]
+        if hasattr(msg, "format"):  # CompressedImage
+            where = f"bag '{self.path}' topic {topic}"
+            image = decode_compressed(np.asarray(msg.data, dtype=np.uint8), msg.format, where)
+            if image.shape[:2] != (camera.height, camera.width):
+                raise MvposeError(f"bag '{self.path}' topic {topic}: image is {image.shape[1]}x{image.shape[0]} but "
+                                  f"the rig's camera '{camera.name}' is {camera.width}x{camera.height}")
+            return image
         h, w, step = int(msg.height), int(msg.width), int(msg.step)
         if msg.encoding not in ("rgb8", "bgr8"):
             raise MvposeError(f"bag '{self.path}' topic {topic}: encoding '{msg.encoding}' is not rgb8 or bgr8")

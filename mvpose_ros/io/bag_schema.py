@@ -5,7 +5,11 @@ Every converter (synthetic scenes, videos, datasets) writes this layout and
 
 Topics (``<i>`` = camera index in rig order, 0-based)::
 
-    /cam_<i>/image_raw        sensor_msgs/msg/Image        rgb8, header.frame_id = camera optical frame
+    /cam_<i>/image_raw/compressed sensor_msgs/msg/CompressedImage  the default: JPEG, format
+                                                           "rgb8; jpeg compressed bgr8" (image_transport's
+                                                           ``compressed`` plugin), header.frame_id = camera
+                                                           optical frame
+    /cam_<i>/image_raw        sensor_msgs/msg/Image        instead, on request (``image_format="raw"``): rgb8
     /cam_<i>/camera_info      sensor_msgs/msg/CameraInfo   intrinsics, same stamps as the image
     /cam_<i>/keypoints_2d_gt  geometry_msgs/msg/PoseArray  optional 2D ground truth, camera optical frame:
                                                            position = (u px, v px, visibility), one pose
@@ -19,6 +23,8 @@ Topics (``<i>`` = camera index in rig order, 0-based)::
     /rig/calibration          std_msgs/msg/String          the native rig YAML, once, at the start
     /dataset/metadata         std_msgs/msg/String          JSON {subject, action, subaction, fps, source, ...}
                                                            at the start and whenever it changes
+
+A bag holds one of the two image topics per camera; readers take either (raw when a bag has both).
 
 Timestamps (bag time and header stamps) are capture times. Every message of
 one synchronized frame carries the same stamp; ``/tf_static``,
@@ -41,6 +47,8 @@ from rosbags.typesys.store import Typestore
 
 __all__ = [
     "IMAGE_TYPE",
+    "COMPRESSED_IMAGE_TYPE",
+    "IMAGE_FORMATS",
     "CAMERA_INFO_TYPE",
     "POSE_ARRAY_TYPE",
     "TF_TYPE",
@@ -51,6 +59,8 @@ __all__ = [
     "METADATA_TOPIC",
     "IMAGE_ENCODING",
     "image_topic",
+    "compressed_image_topic",
+    "image_topics",
     "camera_info_topic",
     "keypoints_2d_topic",
     "topic_qos",
@@ -58,6 +68,9 @@ __all__ = [
 ]
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
+#: How a bag stores its images: JPEG CompressedImage (the default) or raw rgb8 Image.
+IMAGE_FORMATS = ("jpeg", "raw")
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 POSE_ARRAY_TYPE = "geometry_msgs/msg/PoseArray"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
@@ -79,6 +92,16 @@ _DEFAULT = QosTime(sec=0, nsec=0)
 def image_topic(index: int) -> str:
     """Image topic of camera ``index`` (0-based, rig order)."""
     return f"/cam_{index}/image_raw"
+
+
+def compressed_image_topic(index: int) -> str:
+    """CompressedImage topic of camera ``index`` (image_transport's name for the ``compressed`` transport)."""
+    return f"{image_topic(index)}/compressed"
+
+
+def image_topics(index: int) -> dict[str, str]:
+    """{message type: topic} of camera ``index``'s images, raw first (the one readers prefer)."""
+    return {IMAGE_TYPE: image_topic(index), COMPRESSED_IMAGE_TYPE: compressed_image_topic(index)}
 
 
 def camera_info_topic(index: int) -> str:

@@ -8,6 +8,11 @@ Storages: ``sqlite3`` and ``mcap``. Compression (zstd only, as rosbags offers):
 ``none``; ``message`` (each message compressed, both storages); ``file`` (the
 whole storage file compressed at close, both storages); ``storage`` (mcap's own
 chunk compression, mcap only, readable by any mcap tool).
+
+Images: JPEG ``CompressedImage`` on ``/cam_<i>/image_raw/compressed`` by default (``image_format``
+"jpeg", ``jpeg_quality`` 90: a 100-frame 4-camera 1080x1920 clip is about 85 MB instead of 2.4 GB,
+bench/results/compressed_images.json), or raw rgb8 ``Image`` on ``/cam_<i>/image_raw`` ("raw").
+zstd on top of JPEG gains next to nothing.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from mvpose_ros.core.calibration.rig_yaml import rig_yaml_text
 from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io import bag_schema as schema
+from mvpose_ros.io.image_codec import DEFAULT_JPEG_QUALITY, JPEG_FORMAT, encode_jpeg
 
 __all__ = ["BagWriter", "STORAGES", "COMPRESSIONS", "Progress", "pose_array_message"]
 
@@ -93,8 +99,10 @@ class BagWriter:
     written with the first frame. ``with_2d`` / ``with_3d`` declare the
     ground-truth topics up front (rosbag2 lists topics at open).
 
-    Raises MvposeError when the bag exists, the storage or compression is
-    unknown, or a frame does not match the rig (naming the camera).
+    ``image_format``: "jpeg" (CompressedImage at ``jpeg_quality``) or "raw" (rgb8 Image).
+
+    Raises MvposeError when the bag exists, the storage, compression or image
+    format is unknown, or a frame does not match the rig (naming the camera).
     """
 
     def __init__(
@@ -107,8 +115,16 @@ class BagWriter:
         with_2d: bool = False,
         progress: bool = False,
         total_frames: int | None = None,
+        image_format: str = "jpeg",
+        jpeg_quality: int = DEFAULT_JPEG_QUALITY,
     ) -> None:
         self.path = Path(path)
+        if image_format not in schema.IMAGE_FORMATS:
+            raise MvposeError(f"image format '{image_format}' is not supported (choose from "
+                              f"{', '.join(schema.IMAGE_FORMATS)})")
+        if not 1 <= int(jpeg_quality) <= 100:
+            raise MvposeError(f"JPEG quality must be in [1, 100], got {jpeg_quality}")
+        self.image_format, self.jpeg_quality = image_format, int(jpeg_quality)
         if storage not in STORAGES:
             raise MvposeError(f"bag storage '{storage}' is not supported (choose from {', '.join(STORAGES)})")
         if compression not in COMPRESSIONS:
@@ -155,7 +171,7 @@ class BagWriter:
         topics = [(schema.TF_STATIC_TOPIC, schema.TF_TYPE), (schema.RIG_TOPIC, schema.STRING_TYPE),
                   (schema.METADATA_TOPIC, schema.STRING_TYPE)]
         for i in range(len(self.rig)):
-            topics.append((schema.image_topic(i), schema.IMAGE_TYPE))
+            topics.append(self._image_topic(i))
             topics.append((schema.camera_info_topic(i), schema.CAMERA_INFO_TYPE))
             if self.with_2d:
                 topics.append((schema.keypoints_2d_topic(i), schema.POSE_ARRAY_TYPE))
@@ -181,6 +197,22 @@ class BagWriter:
             writer.abort()
 
     # ----------------------------------------------------------------- writing
+    def _image_topic(self, index: int) -> tuple[str, str]:
+        """(topic, msgtype) of camera ``index``'s images in this bag's image format."""
+        if self.image_format == "raw":
+            return schema.image_topic(index), schema.IMAGE_TYPE
+        return schema.compressed_image_topic(index), schema.COMPRESSED_IMAGE_TYPE
+
+    def _image_message(self, header, camera, image: np.ndarray):
+        types = schema.typestore().types
+        if self.image_format == "raw":
+            return types[schema.IMAGE_TYPE](
+                header=header, height=camera.height, width=camera.width, encoding=schema.IMAGE_ENCODING,
+                is_bigendian=0, step=camera.width * 3, data=image.reshape(-1),
+            )
+        data = np.frombuffer(encode_jpeg(image, self.jpeg_quality), dtype=np.uint8)
+        return types[schema.COMPRESSED_IMAGE_TYPE](header=header, format=JPEG_FORMAT, data=data)
+
     def _write(self, topic: str, stamp_ns: int, msg: object, msgtype: str) -> None:
         data = schema.typestore().serialize_cdr(msg, msgtype)
         self._writer.write(self._connections[topic], stamp_ns, data)
@@ -239,7 +271,6 @@ class BagWriter:
         if len(images) != len(self.rig):
             raise MvposeError(f"bag '{self.path}': got {len(images)} images for a rig of {len(self.rig)} cameras")
         ts = schema.typestore()
-        types = ts.types
         if self._last_stamp is None:
             self._write_rig(stamp_ns)
         self._last_stamp = stamp_ns
@@ -253,11 +284,8 @@ class BagWriter:
                     f"expected uint8 ({camera.height}, {camera.width}, 3) as in the rig"
                 )
             header = _header(ts, stamp_ns, camera.frame_id)
-            msg = types[schema.IMAGE_TYPE](
-                header=header, height=camera.height, width=camera.width, encoding=schema.IMAGE_ENCODING,
-                is_bigendian=0, step=camera.width * 3, data=image.reshape(-1),
-            )
-            self._write(schema.image_topic(i), stamp_ns, msg, schema.IMAGE_TYPE)
+            topic, msgtype = self._image_topic(i)
+            self._write(topic, stamp_ns, self._image_message(header, camera, image), msgtype)
             self._write(schema.camera_info_topic(i), stamp_ns, self._camera_info(i, header), schema.CAMERA_INFO_TYPE)
         if joints_3d is not None:
             joints_3d = np.asarray(joints_3d, dtype=np.float64)

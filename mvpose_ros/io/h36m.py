@@ -39,6 +39,7 @@ from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.core.safe_load import relative_path, restricted_unpickle
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_writer import BagWriter
+from mvpose_ros.io.image_codec import DEFAULT_JPEG_QUALITY
 
 __all__ = ["H36M_ACTIONS", "load_annotations", "h36m_rig", "group_frames", "convert_h36m"]
 
@@ -177,6 +178,8 @@ def convert_h36m(
     max_frames: int | None = None,
     storage: str = "sqlite3",
     compression: str = "none",
+    image_format: str = "jpeg",
+    jpeg_quality: int = DEFAULT_JPEG_QUALITY,
     progress: bool = False,
 ) -> int:
     """Write one subject's synchronized frames into a bag at ``out``; returns the frame count.
@@ -209,7 +212,8 @@ def convert_h36m(
     rig = h36m_rig(records, sizes, source)
     total = sum(len(f) for f in sequences.values())
     with BagWriter(out, rig, storage=storage, compression=compression, with_3d=True, with_2d=True,
-                   progress=progress, total_frames=min(total, max_frames or total)) as writer:
+                   image_format=image_format, jpeg_quality=jpeg_quality, progress=progress,
+                   total_frames=min(total, max_frames or total)) as writer:
         for stamp, images, joints, uv, vis, meta in _frames(root, sequences, len(rig), rig, int(subject), source):
             if max_frames is not None and writer.frames_written >= max_frames:
                 break

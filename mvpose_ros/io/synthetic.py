@@ -26,6 +26,7 @@ from mvpose_ros.core.safe_load import load_npz
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_writer import BagWriter
+from mvpose_ros.io.image_codec import DEFAULT_JPEG_QUALITY
 from mvpose_ros.io.render import BodyStyle, Occluder, joint_visibility, render_view
 
 __all__ = [
@@ -183,6 +184,8 @@ def write_synthetic_bag(
     start: int = 0,
     storage: str = "sqlite3",
     compression: str = "none",
+    image_format: str = "jpeg",
+    jpeg_quality: int = DEFAULT_JPEG_QUALITY,
     progress: bool = False,
     metadata: Mapping[str, object] | None = None,
 ) -> int:
@@ -196,6 +199,7 @@ def write_synthetic_bag(
             "source": f"synthetic render of {scene.motion.source}", "occluders": len(scene.occluders)}
     info.update(metadata or {})
     with BagWriter(out, scene.rig, storage=storage, compression=compression, with_3d=True, with_2d=True,
+                   image_format=image_format, jpeg_quality=jpeg_quality,
                    progress=progress, total_frames=total) as writer:
         for frame in scene.frames(num_frames, stride, start):
             writer.write_frame(frame.stamp_ns, frame.images, frame.joints_3d, frame.keypoints_2d,
@@ -216,6 +220,8 @@ def convert_synthetic(
     start_time: float = 0.0,
     storage: str = "sqlite3",
     compression: str = "none",
+    image_format: str = "jpeg",
+    jpeg_quality: int = DEFAULT_JPEG_QUALITY,
     progress: bool = False,
 ) -> tuple[int, CameraRig]:
     """``mvpose convert synthetic``: ``motion`` through ``rig`` (scaled images, ``occluders`` pillars) into a bag.
@@ -232,5 +238,6 @@ def convert_synthetic(
     clip = load_motion(motion)
     scene = SyntheticScene(cameras, clip, place_occluders(occluders, clip, cameras, seed=seed), start_time=start_time)
     count = write_synthetic_bag(out, scene, num_frames, stride, start, storage=storage, compression=compression,
+                                image_format=image_format, jpeg_quality=jpeg_quality,
                                 progress=progress)
     return count, cameras

@@ -25,6 +25,7 @@ from mvpose_ros.core.calibration.totalcapture import TOTALCAPTURE_Z_UP_FROM_Y_UP
 from mvpose_ros.core.joint_maps import TOTALCAPTURE21_TO_H36M17
 from mvpose_ros.core.skeleton import TOTALCAPTURE21
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.io.image_codec import DEFAULT_JPEG_QUALITY
 from mvpose_ros.io.video import convert_videos
 
 __all__ = ["INCH", "load_gt_positions", "gt_to_h36m", "convert_totalcapture"]
@@ -76,6 +77,8 @@ def convert_totalcapture(
     max_frames: int | None = None,
     storage: str = "sqlite3",
     compression: str = "none",
+    image_format: str = "jpeg",
+    jpeg_quality: int = DEFAULT_JPEG_QUALITY,
     progress: bool = False,
     metadata: dict | None = None,
 ) -> int:
@@ -95,5 +98,6 @@ def convert_totalcapture(
     info = {"source": f"Total Capture ({Path(calibration).parent.name})", "gt_offset": gt_offset}
     info.update(metadata or {})
     count, _ = convert_videos(rig, videos, out, offsets=offsets, max_frames=max_frames, storage=storage,
-                              compression=compression, progress=progress, metadata=info, joints_3d=joints)
+                              compression=compression, image_format=image_format, jpeg_quality=jpeg_quality,
+                              progress=progress, metadata=info, joints_3d=joints)
     return count

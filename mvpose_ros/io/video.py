@@ -24,6 +24,7 @@ from mvpose_ros.core.calibration import load_rig, with_image_sizes
 from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_writer import BagWriter
+from mvpose_ros.io.image_codec import DEFAULT_JPEG_QUALITY
 
 __all__ = ["open_videos", "fit_rig_to_videos", "convert_videos", "MAX_CROP_FRACTION"]
 
@@ -80,6 +81,8 @@ def convert_videos(
     start_time: float = 0.0,
     storage: str = "sqlite3",
     compression: str = "none",
+    image_format: str = "jpeg",
+    jpeg_quality: int = DEFAULT_JPEG_QUALITY,
     progress: bool = False,
     metadata: dict | None = None,
     joints_3d: np.ndarray | None = None,
@@ -120,6 +123,7 @@ def convert_videos(
             if joints_3d.ndim != 3 or joints_3d.shape[2] != 3:
                 raise MvposeError(f"parameter 'joints_3d' must be (F, J, 3), got {joints_3d.shape}")
         with BagWriter(out, rig, storage=storage, compression=compression, with_3d=joints_3d is not None,
+                       image_format=image_format, jpeg_quality=jpeg_quality,
                        progress=progress, total_frames=total) as writer:
             frames, k = first, 0
             while frames is not None and (max_frames is None or k < max_frames):
