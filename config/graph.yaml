@@ -71,7 +71,7 @@ replay_node:
     topics: ""             # comma-separated; empty = all
     publish_clock: true
     max_in_flight: 0       # 0 = paced by rate only
-    frame_topic: /cam_0/image_raw
+    frame_topic: ""        # empty: the bag's /cam_0/image_raw, else /cam_0/image_raw/compressed
     wait_subscribers: ""   # "TOPIC=N,..." subscribers to wait for before playing (up to 30 s)
     in_flight_timeout: 2.0
     start_delay: 0.5

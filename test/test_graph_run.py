@@ -38,7 +38,7 @@ def test_mvpose_run_plays_the_bag_through_the_graph_and_records(tmp_path, monkey
     write_bag(bag, 12)
     free_domain(monkeypatch, "graph_run")
     assert main(["run", "--config", str(REPO / "config" / "graph.yaml"), "--bag", str(bag), "--record", str(record),
-                 "--json"]) == 0
+                 "--record-images", "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["frames_in"] == 12 and summary["poses_out"] == 12 and summary["sets_dropped"] == 0
     assert 0 < summary["latency_ms_median"] <= summary["latency_ms_p95"]
@@ -46,7 +46,7 @@ def test_mvpose_run_plays_the_bag_through_the_graph_and_records(tmp_path, monkey
     with Reader(record) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         assert counts["/human_pose_3d"] == 12 and counts["/cam_3/heatmaps"] == 12
-        assert counts["/human_pose_3d/markers"] == 12 and counts["/cam_0/sync/image_raw"] == 12
+        assert counts["/human_pose_3d/markers"] == 12 and counts["/cam_0/sync/image_raw/compressed"] == 12  # JPEG bag
         conn = next(c for c in reader.connections if c.topic == "/human_pose_3d")
         poses = [typestore().deserialize_cdr(raw, conn.msgtype) for _, _, raw in reader.messages([conn])]
     assert all(len(p.poses) == 17 and p.header.frame_id == "world" for p in poses)

@@ -1,6 +1,11 @@
 """`mvpose run`: the whole graph (replay -> sync -> fusion -> rpsm -> eval) in one process on a bag.
 
-mvpose run --config config/graph.yaml --bag BAG [--record OUT_BAG] [--json] [--max-in-flight N]
+mvpose run --config config/graph.yaml --bag BAG [--record OUT_BAG [--record-images]] [--json] [--max-in-flight N]
+
+``--record`` keeps every output topic but the images, plus the played bag's latched /rig/calibration
+(and /tf_static) and its small 2D/3D ground-truth and metadata topics: ``mvpose quality OUT_BAG`` works on
+it alone. ``--record-images`` adds the synchronized images (``/cam_<i>/sync/image_raw[/compressed]``, as
+the bag stores them), for BlazePose evidence on real video.
 
 The bag plays as fast as the graph keeps up (at most N frames without a pose back, none dropped for
 speed). ``--json`` prints one JSON object: frames_in, poses_out, sets_dropped, latency_ms_median,
@@ -25,7 +30,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--config", default=None, help="ROS 2 parameter file (default: built-in defaults)")
     parser.add_argument("--bag", required=True, help="input bag in the mvpose layout")
-    parser.add_argument("--record", default=None, help="record every output topic into this new bag")
+    parser.add_argument("--record", default=None,
+                        help="record the outputs, the rig and the small input topics into this new bag")
+    parser.add_argument("--record-images", action="store_true",
+                        help="with --record: also record the synchronized camera images (large)")
     parser.add_argument("--max-in-flight", type=int, default=2, help="frames out without a pose back (default 2)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.set_defaults(func=run)
@@ -39,7 +47,9 @@ def run(args: argparse.Namespace) -> int:
         raise MvposeError(f"--max-in-flight must be >= 1, got {args.max_in_flight}")
     from mvpose_ros.ros.graph import run_graph
 
-    summary = run_graph(args.config, args.bag, args.record, args.max_in_flight)
+    if args.record_images and args.record is None:
+        raise MvposeError("--record-images needs --record OUT_BAG")
+    summary = run_graph(args.config, args.bag, args.record, args.max_in_flight, record_images=args.record_images)
     if args.json:
         print(json.dumps(summary))
         return 0

@@ -2,8 +2,10 @@
 
 The recorded bag holds ``/human_pose_3d`` (PoseArray, world metres, header stamp = capture stamp). Images,
 2D topics and the rig come from the recorded bag or from the dataset bag that was played: images are
-``/cam_<i>/image_raw`` or, in a graph recording, ``/cam_<i>/sync/image_raw``, matched to poses by header
-stamp. The 2D evidence (``detections``):
+``/cam_<i>/image_raw`` or, in a graph recording made with ``--record-images``, ``/cam_<i>/sync/image_raw``,
+each raw or ``/compressed`` (JPEG/PNG), matched to poses by header stamp. A recording keeps the latched
+``/rig/calibration`` and the played 2D topics, so it is enough alone for synthetic bags.
+The 2D evidence (``detections``):
 
 ``auto``       ``/cam_<i>/keypoints_2d_gt`` when every camera has it (synthetic bags), else BlazePose;
 ``bag``        those 2D topics (visibility = confidence);
@@ -21,13 +23,14 @@ import yaml
 from mvpose_ros.core.detectors.cache import read_detection_cache, write_detection_cache
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.detections import LazyDetector
+from mvpose_ros.io.image_codec import decode_compressed
 
 __all__ = ["POSE_TOPIC", "OVERLAY_FRAMES", "read_evidence"]
 
 POSE_TOPIC = "/human_pose_3d"
 #: Frames whose images ``read_evidence`` keeps by default (for overlays).
 OVERLAY_FRAMES = 3
-_IMAGE = re.compile(r"^/cam_(\d+)/(sync/)?image_raw$")
+_IMAGE = re.compile(r"^/cam_(\d+)/(sync/)?image_raw(/compressed)?$")
 _KP2D = re.compile(r"^/cam_(\d+)/keypoints_2d_gt$")
 
 
@@ -53,6 +56,8 @@ def _positions(msg: object) -> np.ndarray:
 
 
 def _image(msg: object, topic: str) -> np.ndarray:
+    if hasattr(msg, "format"):  # CompressedImage
+        return decode_compressed(np.asarray(msg.data, dtype=np.uint8), msg.format, f"topic {topic}")
     if msg.encoding not in ("rgb8", "bgr8"):
         raise MvposeError(f"topic {topic}: image encoding '{msg.encoding}' is not rgb8 or bgr8")
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
@@ -117,7 +122,9 @@ def _evidence_source(detections: str, kp2d: dict, image_topics: dict, V: int, ba
                           f"{sorted(set(range(V)) - has_2d)} in {[str(b) for b in bags]}")
     missing = sorted(set(range(V)) - set(image_topics))
     if detections == "blazepose" and missing:
-        raise MvposeError(f"no image topic /cam_<i>/image_raw or /cam_<i>/sync/image_raw for cameras {missing}")
+        raise MvposeError(f"no image topic /cam_<i>/image_raw or /cam_<i>/sync/image_raw (raw or /compressed) for "
+                          f"cameras {missing} in {[str(b) for b in bags]}: record with --record-images or pass "
+                          f"the played bag with --input")
     return detections
 
 

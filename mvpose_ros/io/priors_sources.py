@@ -19,7 +19,7 @@ def collect_poses(motions: Sequence[str], bags: Sequence[str]) -> np.ndarray:
     poses = [load_motion(path).joints for path in motions]
     for bag in bags:
         with BagReader(bag) as reader:
-            truth = [f.joints_3d for f in reader.frames() if f.joints_3d is not None]
+            truth = [f.joints_3d for f in reader.frames(images=False) if f.joints_3d is not None]
         if not truth:
             raise MvposeError(f"bag '{bag}' holds no /human_pose_3d/ground_truth")
         poses.append(np.stack(truth))

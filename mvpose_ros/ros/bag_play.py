@@ -18,7 +18,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["message_class", "recorded_qos", "split_list", "parse_remaps", "parse_waits", "BagMessages",
-           "InFlightWindow", "bag_publishers", "wait_for_subscribers", "paced"]
+           "InFlightWindow", "bag_publishers", "wait_for_subscribers", "paced", "camera_image_topic"]
 
 
 def message_class(msgtype: str) -> type:
@@ -38,6 +38,14 @@ def recorded_qos(profiles: Sequence) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1 if latched else depth,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
                       reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE)
+
+
+def camera_image_topic(topics, camera: str = "cam_0") -> str:
+    """The image topic of ``camera`` among a bag's ``topics``: ``/<cam>/image_raw`` where there is one, else its
+    ``/compressed`` (image_transport's JPEG/PNG transport); the raw name when the bag has neither.
+    """
+    raw = f"/{camera}/image_raw"
+    return raw if raw in topics or f"{raw}/compressed" not in topics else f"{raw}/compressed"
 
 
 def split_list(text: str) -> list[str]:

@@ -2,10 +2,13 @@
 
 ``run_graph`` plays a bag as fast as the graph keeps up without dropping sets: replay_node keeps at
 most ``max_in_flight`` frames out without a pose back. Every node reads its section of the parameter
-file (``config/graph.yaml``); the cameras come from the bag (``/cam_<i>/image_raw``), the rig from its
-latched ``/rig/calibration``. Latency of a frame = receipt of its ``/human_pose_3d`` minus replay's
-publication of its first image (both monotonic, same process). With ``record`` every topic the graph
-nodes publish goes into a new bag (``recorder``).
+file (``config/graph.yaml``); the cameras come from the bag (``/cam_<i>/image_raw`` or its
+``/compressed``), the rig from its latched ``/rig/calibration``. Latency of a frame = receipt of its
+``/human_pose_3d`` minus replay's publication of its first image (both monotonic, same process). With
+``record`` every topic the graph nodes publish goes into a new bag (``recorder``) except the images
+(``record_images`` adds the synchronized ones), with the played bag's latched ``/rig/calibration`` and
+``/tf_static`` and its small topics (2D / 3D ground truth, metadata), so ``mvpose quality`` needs
+nothing else.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from geometry_msgs.msg import PoseArray
 from rclpy.parameter import Parameter
 
 from mvpose_ros.errors import MvposeError
-from mvpose_ros.ros.bag_play import BagMessages
+from mvpose_ros.ros.bag_play import BagMessages, camera_image_topic, recorded_qos
 from mvpose_ros.ros.graph_params import EVAL_PARAMS, FUSION_PARAMS, REPLAY_PARAMS, RPSM_PARAMS
 from mvpose_ros.ros.heap import keep_freed_memory
 from mvpose_ros.ros.node_shell import make_executor
@@ -28,16 +31,19 @@ from mvpose_ros.ros.params import load_params_file, validate_all
 from mvpose_ros.ros.qos import output_qos, status_qos
 from mvpose_ros.ros.sync import SYNC_PARAMS, stamp_ns
 
-__all__ = ["bag_cameras", "node_overrides", "output_topics", "run_graph"]
+__all__ = ["bag_cameras", "node_overrides", "output_topics", "recorded_inputs", "run_graph"]
 
-_CAMERA_TOPIC = re.compile(r"^/(cam_\d+)/image_raw$")
+_CAMERA_TOPIC = re.compile(r"^/(cam_\d+)/image_raw(/compressed)?$")
+#: Topics of the played bag a recording keeps (besides the graph's outputs): the rig and the small ones.
+_KEPT_INPUT = re.compile(r"^(/rig/calibration|/tf_static|/dataset/metadata|/human_pose_3d/ground_truth|"
+                         r"/cam_\d+/keypoints_2d_gt)$")
 _SPECS = {"replay_node": REPLAY_PARAMS, "sync_node": SYNC_PARAMS, "fusion_node": FUSION_PARAMS,
           "rpsm_node": RPSM_PARAMS, "eval_node": EVAL_PARAMS}
 
 
 def bag_cameras(topics) -> list[str]:
-    """Camera namespaces of a bag in index order, from its ``/cam_<i>/image_raw`` topics."""
-    cams = [m.group(1) for m in map(_CAMERA_TOPIC.match, topics) if m]
+    """Camera namespaces of a bag in index order, from its ``/cam_<i>/image_raw`` (or ``/compressed``) topics."""
+    cams = {m.group(1) for m in map(_CAMERA_TOPIC.match, topics) if m}
     return sorted(cams, key=lambda c: int(c.split("_")[1]))
 
 
@@ -49,8 +55,10 @@ def node_overrides(config: str | Path | None, node: str, extra: dict) -> list[Pa
     return [Parameter(k, value=v) for k, v in checked.items() if k in values and v != []]
 
 
-def output_topics(cameras) -> list[tuple[str, str, object]]:
-    """(topic, msgtype, qos) of everything the graph nodes publish."""
+def output_topics(cameras, images: bool = True) -> list[tuple[str, str, object]]:
+    """(topic, msgtype, qos) of everything the graph nodes publish; ``images=False`` leaves out the
+    synchronized camera images (raw and compressed), the bulk of a recording.
+    """
     out = [("/sync/sets", "std_msgs/msg/String", output_qos(50)), ("/sync/status", "std_msgs/msg/String", status_qos()),
            ("/heatmaps/sets", "std_msgs/msg/String", output_qos(50)),
            ("/heatmaps/status", "std_msgs/msg/String", status_qos()),
@@ -60,12 +68,22 @@ def output_topics(cameras) -> list[tuple[str, str, object]]:
            ("/human_pose_3d/status", "std_msgs/msg/String", status_qos()),
            ("/eval/status", "std_msgs/msg/String", status_qos())]
     for cam in cameras:
-        out += [(f"/{cam}/sync/image_raw", "sensor_msgs/msg/Image", output_qos(50)),
-                (f"/{cam}/sync/camera_info", "sensor_msgs/msg/CameraInfo", output_qos(50)),
+        if images:
+            out += [(f"/{cam}/sync/image_raw", "sensor_msgs/msg/Image", output_qos(50)),
+                    (f"/{cam}/sync/image_raw/compressed", "sensor_msgs/msg/CompressedImage", output_qos(50))]
+        out += [(f"/{cam}/sync/camera_info", "sensor_msgs/msg/CameraInfo", output_qos(50)),
                 (f"/{cam}/heatmaps", "sensor_msgs/msg/Image", output_qos(50)),
                 (f"/{cam}/heatmaps/camera_info", "sensor_msgs/msg/CameraInfo", output_qos(50)),
                 (f"/{cam}/heatmaps/preview", "sensor_msgs/msg/Image", output_qos(50))]
     return out
+
+
+def recorded_inputs(topics: dict[str, tuple[str, list]]) -> list[tuple[str, str, object]]:
+    """(topic, msgtype, qos) of the played bag's topics a recording keeps: ``/rig/calibration`` and
+    ``/tf_static`` (latched, as recorded) and the small ground-truth and metadata topics.
+    """
+    return [(topic, msgtype, recorded_qos(profiles)) for topic, (msgtype, profiles) in sorted(topics.items())
+            if _KEPT_INPUT.match(topic)]
 
 
 def _percentile(values: list[float], q: float) -> float | None:
@@ -73,7 +91,7 @@ def _percentile(values: list[float], q: float) -> float | None:
 
 
 def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | None = None,
-              max_in_flight: int = 2, domain_id: int | None = None) -> dict:
+              max_in_flight: int = 2, domain_id: int | None = None, record_images: bool = False) -> dict:
     """Play ``bag`` through the graph in this process; return the run's summary (see ``mvpose run``).
 
     Raises MvposeError for a bad bag, parameter file or output path.
@@ -90,7 +108,7 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
     probe.close()
     cameras = bag_cameras(topics)
     if not cameras:
-        raise MvposeError(f"bag '{bag}' has no /cam_<i>/image_raw topics")
+        raise MvposeError(f"bag '{bag}' has no /cam_<i>/image_raw or /cam_<i>/image_raw/compressed topics")
     has_gt = "/human_pose_3d/ground_truth" in topics
     cams = {"cameras": cameras}
     keep_freed_memory()
@@ -104,7 +122,8 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
 
         recorder = None
         if record is not None:
-            recorder = BagRecorder(record, output_topics(cameras), context=context)
+            recorder = BagRecorder(record, output_topics(cameras, record_images) + recorded_inputs(topics),
+                                   context=context)
             nodes.append(recorder)
         sync = make(SyncNode, "sync_node", cams | {"input_qos": "reliable"})
         fusion = make(FusionNode, "fusion_node", cams | {"rig_file": ""})
@@ -114,11 +133,12 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
         nodes.append(listener)
         listener.create_subscription(PoseArray, "/human_pose_3d",
                                      lambda m: received.setdefault(stamp_ns(m), time.monotonic()), output_qos(50))
-        waits = [f"/{c}/{t}" for c in cameras for t in ("image_raw", "camera_info")] + ["/rig/calibration=2"]
+        waits = [t for c in cameras for t in (camera_image_topic(topics, c), f"/{c}/camera_info")]
+        waits += ["/rig/calibration=2"]
         waits += ["/human_pose_3d/ground_truth=2"] if has_gt else []
         replay = make(ReplayNode, "replay_node", {"bag": str(bag), "rate": 0.0, "loop": False,
                                                   "max_in_flight": max_in_flight, "start_delay": 0.3,
-                                                  "frame_topic": f"/{cameras[0]}/image_raw",
+                                                  "frame_topic": camera_image_topic(topics, cameras[0]),
                                                   "wait_subscribers": ",".join(waits)})
         executor = make_executor(context)
         for node in nodes:
@@ -149,7 +169,8 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
             summary |= {"mpjpe_mm": report["mpjpe_mm"], "eval": report}
         if recorder is not None:
             recorder.close()
-            summary["recorded"] = {"bag": str(record), "messages": dict(recorder.counts)}
+            summary["recorded"] = {"bag": str(record), "messages": dict(recorder.counts),
+                                   "skipped_topics": sorted(recorder.skipped)}
         return summary
     finally:
         for node in reversed(nodes):

@@ -84,7 +84,8 @@ REPLAY_PARAMS = (
     ParamSpec("topics", "str", "", "comma-separated bag topics to play (empty: all)"),
     ParamSpec("publish_clock", "bool", True, "publish /clock (bag time) as playback goes"),
     ParamSpec("max_in_flight", "int", 0, "frames published without a /human_pose_3d back (0: no limit)", 0, 1000),
-    ParamSpec("frame_topic", "str", "/cam_0/image_raw", "bag topic whose messages count as frames"),
+    ParamSpec("frame_topic", "str", "", "bag topic whose messages count as frames (empty: the bag's "
+              "/cam_0/image_raw, else /cam_0/image_raw/compressed)"),
     ParamSpec("in_flight_timeout", "float", 2.0, "a frame with no pose after this long is lost (s)", 0.01, 600.0),
     ParamSpec("wait_subscribers", "str", "", "comma-separated 'TOPIC=N' (N default 1): wait (up to 30 s) until "
               "these bag topics have N subscribers before playing"),

@@ -1,6 +1,7 @@
 """fusion_node's 2D stage: the heatmap source its parameters name, optional epipolar fusion, and time spent.
 
-The stage takes a set's messages as they come (Image messages, decoded to RGB here) and the heatmap
+The stage takes a set's messages as they come (Image or CompressedImage messages, decoded to RGB here,
+once per image, where the 2D work runs) and the heatmap
 grid cameras of its views; ``seconds`` sums, over the sets it answered, the time in the source
 (decoding included) and in the epipolar fusion, for the node's status.
 """
@@ -14,6 +15,7 @@ import numpy as np
 
 from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.io.image_codec import decode_compressed
 from mvpose_ros.ros.convert import camera_to_camera_info, image_to_array
 from mvpose_ros.stages.heatmap_sources import EpipolarFuser, SetHeatmapSource, image_rgb8
 
@@ -46,16 +48,26 @@ class HeatmapStage:
         grid = self.source.grid_camera(camera)
         return grid, camera_to_camera_info(grid)
 
+    @staticmethod
+    def decode(msg, topic: str) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of an Image or CompressedImage on ``topic`` (the raw topic; a compressed one is
+        named ``<topic>/compressed`` as image_transport names it). Raises MvposeError naming the topic.
+        """
+        if hasattr(msg, "format"):
+            return decode_compressed(np.frombuffer(msg.data, dtype=np.uint8), msg.format, f"{topic}/compressed")
+        return image_rgb8(image_to_array(msg, topic), msg.encoding, topic)
+
     def __call__(self, grids: Sequence[Camera], images: Sequence[tuple[object, str]] | None,
                  ground_truth: np.ndarray | None, stamp_ns: int) -> np.ndarray:
-        """(V, J, h, w) heatmaps of one set on ``grids``, from its (Image, topic) pairs or its ground truth.
+        """(V, J, h, w) heatmaps of one set on ``grids``, from its (Image or CompressedImage, topic) pairs or its
+        ground truth.
 
         Raises MvposeError naming the topic of an image that cannot be decoded or the source's error.
         """
         tic = time.perf_counter()
         pixels = None
         if images is not None:
-            pixels = [image_rgb8(image_to_array(msg, topic), msg.encoding, topic) for msg, topic in images]
+            pixels = [self.decode(msg, topic) for msg, topic in images]
         maps = self.source(grids, pixels, ground_truth, stamp_ns)
         toc = time.perf_counter()
         maps = self.fuse(maps, grids) if self.fuse is not None else maps

@@ -1,4 +1,5 @@
-"""sensor_msgs/Image as serialized CDR bytes: read the header fields, re-stamp, never touch the pixels.
+"""sensor_msgs/Image and CompressedImage as serialized CDR bytes: read the header fields, re-stamp, never
+touch the pixels.
 
 The sync node forwards camera images unchanged except for their stamp. Deserializing a 1000x1002
 rgb8 Image in rclpy and serializing it again costs 6 times what reading the few header fields from
@@ -9,6 +10,12 @@ encodings align alike): 4 bytes encapsulation, then Header (stamp: int32 sec, ui
 frame_id: string), uint32 height, uint32 width, string encoding, uint8 is_bigendian, uint32 step,
 sequence<uint8> data. A string is a uint32 length counting its NUL, then the bytes; 4-byte fields
 align to 4 from the end of the encapsulation header.
+
+CompressedImage (image_transport's ``compressed`` transport) is Header, string format,
+sequence<uint8> data; its width and height come from the JPEG frame header or PNG IHDR inside the
+data (``io.image_codec.compressed_size``), so the sync node checks it against its CameraInfo as it
+checks a raw Image, and a payload that is not JPEG/PNG is refused by topic before it travels on.
+Both start with the Header, so ``restamp`` serves both.
 """
 
 from __future__ import annotations
@@ -17,9 +24,10 @@ import struct
 from dataclasses import dataclass
 
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.io.image_codec import check_format, compressed_size
 from mvpose_ros.ros.convert import check_image_layout
 
-__all__ = ["RawImage", "parse_image", "restamp"]
+__all__ = ["RawImage", "RawCompressed", "parse_image", "parse_compressed", "restamp"]
 
 #: Encapsulation ids of plain (not parameter-list) CDR: big/little endian, XCDR1 and XCDR2.
 _PLAIN_CDR = {0x0000: ">", 0x0001: "<", 0x0006: ">", 0x0007: "<"}
@@ -36,22 +44,37 @@ class RawImage:
     width: int
     encoding: str
     step: int
+    compressed = False
+
+
+@dataclass(frozen=True)
+class RawCompressed:
+    """A serialized CompressedImage with its header fields and image size read; ``raw`` as received."""
+
+    raw: bytes
+    stamp_ns: int
+    frame_id: str
+    format: str
+    width: int
+    height: int
+    compressed = True
 
 
 class _Reader:
     """Sequential CDR reads over ``raw`` with errors naming ``topic``."""
 
-    def __init__(self, raw: bytes, topic: str) -> None:
+    def __init__(self, raw: bytes, topic: str, kind_name: str = "Image") -> None:
+        self.name = kind_name
         if len(raw) < 4:
-            raise MvposeError(f"{topic}: serialized Image of {len(raw)} bytes has no CDR header")
+            raise MvposeError(f"{topic}: serialized {kind_name} of {len(raw)} bytes has no CDR header")
         kind = int.from_bytes(raw[:2], "big")
         if kind not in _PLAIN_CDR:
-            raise MvposeError(f"{topic}: serialized Image has unsupported CDR encapsulation 0x{kind:04x}")
+            raise MvposeError(f"{topic}: serialized {kind_name} has unsupported CDR encapsulation 0x{kind:04x}")
         self.raw, self.topic, self.order, self.pos = raw, topic, _PLAIN_CDR[kind], 4
 
     def _take(self, size: int, what: str) -> bytes:
         if self.pos + size > len(self.raw):
-            raise MvposeError(f"{self.topic}: serialized Image is truncated in field '{what}' "
+            raise MvposeError(f"{self.topic}: serialized {self.name} is truncated in field '{what}' "
                               f"({len(self.raw)} bytes)")
         chunk = self.raw[self.pos:self.pos + size]
         self.pos += size
@@ -68,11 +91,11 @@ class _Reader:
         size = self.u32(what)
         text = self._take(size, what)
         if size == 0 or text[-1] != 0:
-            raise MvposeError(f"{self.topic}: serialized Image field '{what}' is not a NUL-terminated string")
+            raise MvposeError(f"{self.topic}: serialized {self.name} field '{what}' is not a NUL-terminated string")
         try:
             return text[:-1].decode()
         except UnicodeDecodeError as exc:
-            raise MvposeError(f"{self.topic}: serialized Image field '{what}' is not UTF-8") from exc
+            raise MvposeError(f"{self.topic}: serialized {self.name} field '{what}' is not UTF-8") from exc
 
 
 def parse_image(raw: bytes, topic: str) -> RawImage:
@@ -93,6 +116,27 @@ def parse_image(raw: bytes, topic: str) -> RawImage:
         raise MvposeError(f"{topic}: serialized Image announces {size} data bytes but holds {available}")
     check_image_layout(encoding, width, height, step, is_bigendian, size, topic)
     return RawImage(raw, sec * 1_000_000_000 + nanosec, frame_id, height, width, encoding, step)
+
+
+def parse_compressed(raw: bytes, topic: str) -> RawCompressed:
+    """Header fields and image size of a serialized CompressedImage, from the header bytes only.
+
+    Raises MvposeError naming ``topic`` on truncated bytes, a format other than JPEG/PNG, or data
+    that is not a JPEG/PNG with a readable size.
+    """
+    reader = _Reader(raw, topic, "CompressedImage")
+    sec, nanosec = reader.u32("header.stamp.sec", signed=True), reader.u32("header.stamp.nanosec")
+    frame_id = reader.string("header.frame_id")
+    fmt = reader.string("format")
+    size = reader.u32("data")
+    available = len(raw) - reader.pos
+    if size > available:
+        raise MvposeError(f"{topic}: serialized CompressedImage announces {size} data bytes but holds {available}")
+    check_format(fmt, topic)
+    width, height = compressed_size(memoryview(raw)[reader.pos:reader.pos + size], topic)
+    if width == 0 or height == 0:
+        raise MvposeError(f"{topic}: compressed image has zero size ({width}x{height})")
+    return RawCompressed(raw, sec * 1_000_000_000 + nanosec, frame_id, fmt, width, height)
 
 
 def restamp(raw: bytes, stamp_ns: int) -> bytes:

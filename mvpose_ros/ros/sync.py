@@ -11,7 +11,7 @@ import re
 from functools import lru_cache
 
 import numpy as np
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import String
 
 from mvpose_ros.core.geometry.camera import Camera
@@ -56,14 +56,16 @@ def ns_to_stamp(ns: int):
 
 
 def camera_topics(camera: str) -> dict[str, str]:
-    """Relative topic names of one camera: inputs ``image``/``info``, outputs ``sync_image``/``sync_info``.
+    """Relative topic names of one camera: inputs ``image``/``compressed``/``info``, outputs ``sync_image``/
+    ``sync_compressed``/``sync_info`` (``compressed``: image_transport's CompressedImage beside the raw Image).
 
     Raises MvposeError when ``camera`` is not a valid ROS namespace (parameter 'cameras').
     """
     if not _NAME.match(camera):
         raise MvposeError(f"parameter 'cameras': '{camera}' is not a valid ROS namespace")
-    return {"image": f"{camera}/image_raw", "info": f"{camera}/camera_info",
-            "sync_image": f"{camera}/sync/image_raw", "sync_info": f"{camera}/sync/camera_info"}
+    return {"image": f"{camera}/image_raw", "compressed": f"{camera}/image_raw/compressed",
+            "info": f"{camera}/camera_info", "sync_image": f"{camera}/sync/image_raw",
+            "sync_compressed": f"{camera}/sync/image_raw/compressed", "sync_info": f"{camera}/sync/camera_info"}
 
 
 def check_camera_info(msg, topic: str) -> None:
@@ -119,13 +121,16 @@ def sync_status(stats: dict, cameras: tuple[str, ...], invalid: dict[str, int], 
 class SyncPublishers:
     """sync_node's outputs: per camera the re-stamped Image bytes and CameraInfo, then the set report.
 
-    An Image is re-stamped and published only while somebody subscribes to it (as image_transport does).
+    An Image is re-stamped and published only while somebody subscribes to it (as image_transport does);
+    a CompressedImage goes out on ``<cam>/sync/image_raw/compressed``, re-stamped the same way.
     """
 
     def __init__(self, node, cameras: tuple[str, ...], qos) -> None:
         self.cameras = cameras
         self.per_camera = {cam: (node.create_publisher(Image, camera_topics(cam)["sync_image"], qos),
                                  node.create_publisher(CameraInfo, camera_topics(cam)["sync_info"], qos))
+                           for cam in cameras}
+        self.compressed = {cam: node.create_publisher(CompressedImage, camera_topics(cam)["sync_compressed"], qos)
                            for cam in cameras}
         self.sets = node.create_publisher(String, "sync/sets", qos)
 
@@ -137,6 +142,7 @@ class SyncPublishers:
                 image, info = pair
                 info.header.stamp = stamp
                 images, infos = self.per_camera[cam]
+                images = self.compressed[cam] if getattr(image, "compressed", False) else images
                 if images.get_subscription_count():
                     images.publish(restamp(image.raw, sync_set.stamp_ns))
                 infos.publish(info)

@@ -23,7 +23,7 @@ import json
 import sys
 
 from geometry_msgs.msg import PoseArray
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import String
 
 from mvpose_ros.errors import MvposeError
@@ -52,7 +52,9 @@ class FusionNode(SetNode):
         self.camera_cache = CameraCache(self.stage.grid_view)
         self.outputs_pub = HeatmapPublishers(self, self.cameras, output_qos(10))
         for cam in self.cameras:
-            if images:
+            if images:  # either transport (the sync node forwards one per camera); decoded in the stage
+                self.subscribe_part(CompressedImage, cam, "image", camera_topics(cam)["sync_compressed"],
+                                    output_qos(10))
                 self.subscribe_part(Image, cam, "image", camera_topics(cam)["sync_image"], output_qos(10))
             self.subscribe_part(CameraInfo, cam, "info", camera_topics(cam)["sync_info"], output_qos(10))
         self.subscribe_reports("sync/sets", output_qos(10))

@@ -23,6 +23,7 @@ from mvpose_ros.ros.bag_play import (
     BagMessages,
     InFlightWindow,
     bag_publishers,
+    camera_image_topic,
     paced,
     parse_remaps,
     parse_waits,
@@ -63,14 +64,15 @@ class ReplayNode(GraphNode):
 
     def _play(self) -> None:
         p = self.p
-        wanted = {p["frame_topic"]: 1} | parse_waits(split_list(p["wait_subscribers"]))
+        frame_topic = p["frame_topic"] or camera_image_topic(self.bag.topics)
+        wanted = {frame_topic: 1} | parse_waits(split_list(p["wait_subscribers"]))
         wait_for_subscribers(self.pubs, wanted, self._stop)
         self._stop.wait(p["start_delay"])
         while not self._stop.is_set():
             offset = round(p["start_offset"] * 1e9)
             origin = self.bag.start_ns + offset
             for topic, stamp, raw in paced(self.bag.messages(offset), origin, p["rate"], self._stop):
-                if topic == p["frame_topic"]:
+                if topic == frame_topic:
                     self.window.wait_for_room(self._stop)
                     self.window.record(stamp)
                     self.counts["frames"] += 1

@@ -10,7 +10,9 @@ age of the oldest image). The original capture stamps, the skew and the cameras 
 naming their topic, counted, and skipped; an Image whose size disagrees with its CameraInfo is left
 out of its set (counted invalid). Images travel as serialized bytes (``ros.image_cdr``): their header
 fields are read and checked, only the stamp is rewritten, the pixels are never deserialized, and an
-image nobody subscribes to is not re-published (as image_transport publishers do).
+image nobody subscribes to is not re-published (as image_transport publishers do). A camera may send
+raw ``<cam>/image_raw`` or JPEG/PNG ``<cam>/image_raw/compressed`` (out on ``<cam>/sync/image_raw/compressed``,
+never decoded here): the first of the two that delivers is the camera's, the other is then ignored.
 """
 
 from __future__ import annotations
@@ -21,11 +23,11 @@ import time
 from functools import partial
 
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import String
 
 from mvpose_ros.errors import MvposeError
-from mvpose_ros.ros.image_cdr import parse_image
+from mvpose_ros.ros.image_cdr import parse_compressed, parse_image
 from mvpose_ros.ros.node_shell import spin_main
 from mvpose_ros.ros.params import declare_parameters, reject_invalid_updates
 from mvpose_ros.ros.qos import input_qos, output_qos, status_qos
@@ -60,9 +62,12 @@ class SyncNode(Node):
         self.size_drops = 0  # sets left with no camera whose image and camera_info sizes agree
         qos_in = input_qos(p["input_qos"], p["queue_size"])
         for cam, names in self.topics.items():
-            for kind, part in ((Image, "image"), (CameraInfo, "info")):
+            for kind, part in ((Image, "image"), (CompressedImage, "compressed"), (CameraInfo, "info")):
                 self.create_subscription(kind, names[part], partial(self._on_msg, cam, names[part]), qos_in,
-                                         raw=kind is Image)
+                                         raw=kind is not CameraInfo)
+        self.parsers = {names["image"]: parse_image for names in self.topics.values()}
+        self.parsers |= {names["compressed"]: parse_compressed for names in self.topics.values()}
+        self.transport: dict[str, str] = {}  # camera -> the image topic it delivers on (the first to deliver)
         self.set_pubs = SyncPublishers(self, self.cameras, output_qos(p["queue_size"]))
         self.status_pub = self.create_publisher(String, "sync/status", status_qos())
         self.sync.register_callback(self._publish_set)
@@ -77,7 +82,9 @@ class SyncNode(Node):
         """One input: serialized Image bytes or a CameraInfo."""
         try:
             if isinstance(msg, bytes):
-                image = parse_image(msg, topic)
+                if self.transport.setdefault(cam, topic) != topic:
+                    return
+                image = self.parsers[topic](msg, topic)
                 self.sync.add_image(cam, image.stamp_ns, image, time.monotonic())
                 return
             check_camera_info(msg, topic)
