@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -55,6 +56,15 @@ CHUNK = 20  # frames per RPSM call (heatmaps of 20 frames x 4 views: 113 MB)
 VARIANTS = ("tracked", "static", "tracked_tiles", "legacy")
 FIGURES = ("reprojection_px_median", "reprojection_px_median_30_70", "reprojection_px_median_per_view",
            "bone_length_std_mm_median", "loo_px_median", "pose_rate", "detection_rate")
+
+
+def _code_state() -> dict:
+    """HEAD and the files under mvpose_ros/core changed beside it (the 3D stage moves while this runs)."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+
+    return {"git_head": git("rev-parse", "--short", "HEAD"),
+            "core_files_changed_in_tree": git("status", "--short", "mvpose_ros/core").splitlines()}
 
 
 def _ms(start: float) -> float:
@@ -220,6 +230,7 @@ def main() -> int:
         print(f"skipped: {VIDEO_DIR} is missing")
         return 0
     torch.set_num_threads(1)
+    code = _code_state()
     rig = load_shipped_rig("pose2sim_single")
     frames = itertools.islice(iter_video_frames([VIDEO_DIR / f"{c.name}.mp4" for c in rig]), args.frames)
     results = run_clip(frames, len(rig), args.two_person_frames)
@@ -245,7 +256,7 @@ def main() -> int:
     for key, value in figures.items():
         print(f"{key}: {value}", flush=True)
     write_result(RESULT, json_ready({
-        "name": "blazepose_direct",
+        "name": "blazepose_direct", "code": code,
         "clip": "pose2sim_single (4 views, 1080x1920 / 1088x1920, 60 fps)", "frames": F,
         "litert_threads": 1, "torch_threads": 1, "os_cpu_count": os.cpu_count(),
         "variants": {"legacy": "mediapipe solutions.pose, static_image_mode=True (the graph's blazepose source)",

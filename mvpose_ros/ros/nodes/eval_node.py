@@ -1,4 +1,4 @@
-"""eval_node: MPJPE of /human_pose_3d against /human_pose_3d/ground_truth, matched by exact stamp.
+"""eval_node: MPJPE of /human_pose_3d against /human_pose_3d/ground_truth at each pose's stamp (interpolated).
 
 The action of a frame is the ``action`` field of the latest ``/dataset/metadata`` JSON when its ground
 truth arrived (frames before the first metadata take its action; 'unknown' if none ever comes). At
@@ -61,7 +61,10 @@ class EvalNode(GraphNode):
         return self.matches.pairs.unmatched
 
     def report(self) -> dict:
-        """The evaluation of every match so far (``eval_report.evaluation_report``)."""
+        """The evaluation at the end of the streams (``eval_report.evaluation_report``): the poses after the
+        last ground truth by up to half its interval are matched by extrapolation first.
+        """
+        self.matches.finish()
         return self.matches.report()
 
     def publish_status(self) -> None:

@@ -1,8 +1,10 @@
 """fusion_node: the 2D stage. Each synchronized set -> per-view heatmaps for the 3D stage.
 
 Subscribes ``<cam>/sync/image_raw`` + ``<cam>/sync/camera_info`` per camera, ``sync/sets`` (which
-cameras a set holds) and, for ``source: ground_truth``, ``/human_pose_3d/ground_truth`` of the same
-stamp. The ground-truth source needs no pixels, so it does not subscribe to the images at all: a set
+cameras a set holds) and, for ``source: ground_truth``, ``/human_pose_3d/ground_truth``, sampled at
+each camera's own capture time (``sync/sets`` gives it; cameras that are not hardware-synchronized see
+the person at slightly different times). The ground-truth source needs no pixels, so it does not
+subscribe to the images at all: a set
 is the cameras its ``sync/sets`` report lists, each with its camera_info (the sync node then stops
 re-publishing images nobody takes, which halves the image copies of the graph). Runs the heatmap
 source (``stages.heatmap_sources``: ground_truth, optionally with the seeded ``corruption`` of
@@ -22,6 +24,7 @@ from __future__ import annotations
 import json
 import sys
 
+import numpy as np
 from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import String
@@ -48,7 +51,7 @@ class FusionNode(SetNode):
         p = self.p
         self.stage = HeatmapStage(p)
         images = self.stage.needs_images
-        self.assemble(("image", "info") if images else ("info",), () if images else ("gt",), p["min_cameras"])
+        self.assemble(("image", "info") if images else ("info",), (), p["min_cameras"], () if images else ("gt",))
         self.camera_cache = CameraCache(self.stage.grid_view)
         self.outputs_pub = HeatmapPublishers(self, self.cameras, output_qos(10))
         for cam in self.cameras:
@@ -69,8 +72,10 @@ class FusionNode(SetNode):
             return self.count_drop("no_cameras")
         cams, grids, infos = [v.cam for v in views], [v.derived[0] for v in views], [v.derived[1] for v in views]
         images = [(v.parts["image"], self.topics[v.cam]["image"]) for v in views] if self.stage.needs_images else None
+        gt = entry.globals.get("gt")  # {cam: ground truth at its capture time} (set_node, sampled)
+        gt = None if gt is None else np.stack([gt[v.cam] for v in views])
         try:
-            maps = self.stage(grids, images, entry.globals.get("gt"), entry.stamp_ns)
+            maps = self.stage(grids, images, gt, entry.stamp_ns)
         except MvposeError as exc:
             self.invalid_input(cams[0], exc)
             return self.count_drop("bad_image")

@@ -56,7 +56,7 @@ class SyncNode(Node):
         self.topics = {cam: {part: self.resolve_topic_name(name) for part, name in camera_topics(cam).items()}
                        for cam in self.cameras}
         self.sync = CameraSynchronizer(self.cameras, p["slop"], p["queue_size"], p["min_cameras"] or None,
-                                       p["camera_timeout"], p["jump_back"])
+                                       p["camera_timeout"], p["jump_back"], p["slop_periods"])
         reject_invalid_updates(self, SYNC_PARAMS, self._on_params)
         self.invalid = {cam: 0 for cam in self.cameras}
         self.size_drops = 0  # sets left with no camera whose image and camera_info sizes agree
