@@ -6,7 +6,9 @@ the last two), a pose score in [0, 1] (is a person in the crop), a segmentation 
 logits. Landmarks 0-32 are the 33 body landmarks (``skeleton.BLAZEPOSE33``, mapped to H36M17 by
 ``joint_maps.BLAZEPOSE33_TO_H36M17``); 33 and 34 are the auxiliary hip centre and full-body scale point,
 the same two points the detector gives, from which the next frame's crop is made (tracking); 35-38 are
-not used by MediaPipe's graph and not here.
+not used by MediaPipe's graph and not here. Measured on 12 views of the shared clip (median, as a share
+of the hip-to-scale-point distance): landmark 33 lies 0.002 from the mid-hip point of landmarks 23/24,
+34 lies 0.10 from the detector's scale point; 35-38 are 0.57 or more from the detector's shoulder points.
 
 Heatmap convention: heatmap cell (c, r) stands for crop position (4c, 4r) in edge coordinates (0 at the
 crop's left edge), i.e. crop pixel (4c - 0.5, 4r - 0.5), as MediaPipe's heatmap refinement reads it.
