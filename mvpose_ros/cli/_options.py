@@ -11,16 +11,28 @@ import time
 
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["add_evaluation_options", "options_from_args", "Progress", "print_table"]
+__all__ = ["add_evaluation_options", "options_from_args", "stage_from_args", "Progress", "print_table"]
 
 
 def add_evaluation_options(parser: argparse.ArgumentParser, corruption_default: str) -> None:
     """The 2D/3D-stage options shared by ``eval`` and ``demo``."""
-    parser.add_argument("--source", choices=["ground_truth", "keypoints"], default="ground_truth",
-                        help="2D stage: heatmaps at the projected 3D ground truth (default, as fusion_node) or at "
-                             "the bag's 2D keypoints (amplitude = visibility)")
-    parser.add_argument("--corruption", choices=["none", "realistic"], default=corruption_default,
-                        help=f"2D-stage corruption (default {corruption_default})")
+    parser.add_argument("--source", choices=["ground_truth", "keypoints", "blazepose", "network"],
+                        default="ground_truth",
+                        help="2D stage: heatmaps at the projected 3D ground truth (default, as fusion_node), at the "
+                             "bag's 2D keypoints (amplitude = visibility), or a real 2D stage on the bag's images: "
+                             "MediaPipe BlazePose, or a fusion network (--checkpoint)")
+    parser.add_argument("--checkpoint", help="network source: project checkpoint (default: the shipped model)")
+    parser.add_argument("--crop", choices=["ground_truth", "whole"], default="ground_truth",
+                        help="network source: person crops around the ground-truth 2D joints (default; the paper's "
+                             "H36M protocol and the shipped model's training) or the whole image (as fusion_node)")
+    parser.add_argument("--input-size", type=int, help="network source: square input side, px (default: the "
+                                                       "checkpoint's)")
+    parser.add_argument("--min-confidence", type=float, default=0.3,
+                        help="blazepose source: joints below this visibility get an empty map (default 0.3)")
+    parser.add_argument("--corruption", choices=["none", "realistic"], default=None,
+                        help=f"corruption of the rendered 2D stages ground_truth/keypoints (default "
+                             f"{corruption_default}; none for the image sources)")
+    parser.set_defaults(corruption_default=corruption_default)
     parser.add_argument("--seed", type=int, default=0, help="seed of the corruption draws (default 0)")
     parser.add_argument("--heatmap-size", type=int, default=64, help="heatmap grid side, px (default 64)")
     parser.add_argument("--sigma", type=float, default=2.0, help="heatmap Gaussian sigma, px (default 2)")
@@ -37,6 +49,12 @@ def options_from_args(args: argparse.Namespace, methods: tuple[str, ...]):
 
     if args.heatmap_size < 8 or args.sigma <= 0:
         raise MvposeError("options --heatmap-size must be >= 8 and --sigma > 0")
+    image_source = args.source in ("blazepose", "network")
+    if args.corruption is None:
+        args.corruption = "none" if image_source else args.corruption_default
+    elif image_source and args.corruption != "none":
+        raise MvposeError(f"option --corruption applies to the rendered sources ground_truth/keypoints, got "
+                          f"--source {args.source} with --corruption {args.corruption}")
     corruption = Corruption.realistic(args.seed) if args.corruption == "realistic" else Corruption(seed=args.seed)
     try:
         config = RpsmConfig(bins=args.bins, passes=args.passes)
@@ -44,6 +62,16 @@ def options_from_args(args: argparse.Namespace, methods: tuple[str, ...]):
         raise MvposeError(f"options --bins/--passes: {exc}") from exc
     return EvalOptions(methods=methods, source=args.source, heatmap_size=(args.heatmap_size, args.heatmap_size),
                        sigma=args.sigma, corruption=corruption, config=config)
+
+
+def stage_from_args(args: argparse.Namespace) -> tuple:
+    """(2D stage, its report entry) of an image source; (None, {}) for ground_truth / keypoints."""
+    from mvpose_ros.stages.evaluation_stage import build_evaluation_stage
+
+    if args.source != "network" and (args.input_size is not None or args.crop != "ground_truth"):
+        raise MvposeError(f"options --input-size and --crop apply to --source network only, got --source {args.source}")
+    return build_evaluation_stage(args.source, (args.heatmap_size, args.heatmap_size), args.sigma, args.checkpoint,
+                                  args.input_size, args.min_confidence, args.crop)
 
 
 class Progress:

@@ -1,6 +1,7 @@
 """`mvpose demo`: the whole pipeline on shipped data, no dataset and no download.
 
     mvpose demo [--frames N] [--out DIR] [--json] [--no-graph] [--image-scale S] [--corruption none|realistic]
+                [--source ground_truth|keypoints|blazepose|network] [--checkpoint PT] [--crop ground_truth|whole]
 
 Builds a 4-camera scene from the shipped motion clip (Human3.6M S11 walking, 500 frames) seen by the
 real Human3.6M cameras of subject S9, writes it as a bag (images at ``--image-scale`` of 1000 px), then
@@ -11,6 +12,11 @@ real Human3.6M cameras of subject S9, writes it as a bag (images at ``--image-sc
 - runs the ROS graph (replay -> sync -> fusion -> rpsm -> eval, ``mvpose run``'s in-process graph) on
   the bag for end-to-end poses per second and latency. fusion_node renders its heatmaps with the
   same corruption when it has the ``corruption`` parameter, else clean (the report says which).
+
+``--source network`` runs the shipped fusion model (``mvpose_ros/data/models/fusion_small_h36m.pt``, or
+``--checkpoint``) on the bag's rendered images instead, on person crops placed by the ground truth
+(``--crop whole``: whole images, as fusion_node does live; the graph run always does that);
+``--source blazepose`` runs MediaPipe BlazePose (installed with the ``blazepose`` extra).
 
 Prints a short table and where the report (markdown + PNG plots) is; ``--json`` prints one JSON object
 instead (``mpjpe_mm`` of the default method, rpsm; ``frames``; ``seconds``; per-method figures; graph).
@@ -23,7 +29,7 @@ import json
 import sys
 from pathlib import Path
 
-from mvpose_ros.cli._options import Progress, add_evaluation_options, options_from_args, print_table
+from mvpose_ros.cli._options import Progress, add_evaluation_options, options_from_args, print_table, stage_from_args
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["register", "run"]
@@ -48,7 +54,10 @@ def _table(report: dict, note: str, file=sys.stdout) -> None:
     graph = report["graph"]
     if graph is not None:
         mp = "-" if graph.get("mpjpe_mm") is None else f"{graph['mpjpe_mm']:.1f}"
-        print(f"graph ({graph['method']}, {'corrupted' if graph['corrupted'] else 'clean'} heatmaps): "
+        heatmaps = graph.get("source") or "ground_truth"
+        if heatmaps == "ground_truth":
+            heatmaps = f"{'corrupted' if graph['corrupted'] else 'clean'} ground-truth"
+        print(f"graph ({graph['method']}, {heatmaps} heatmaps): "
               f"{graph['poses_out']}/{graph['frames_in']} poses, MPJPE {mp} mm, {graph['poses_per_s']:.1f} poses/s, "
               f"latency median {graph['latency_ms_median']:.0f} ms, p95 {graph['latency_ms_p95']:.0f} ms", file=file)
 
@@ -69,11 +78,21 @@ def run(args: argparse.Namespace) -> int:
         raise MvposeError(f"option --out: cannot create '{out}' ({exc})") from exc
     options = options_from_args(args, ("triangulation", "psm", "rpsm"))
     progress = Progress(not args.quiet and not args.json)
-    report = run_demo(out, args.frames, args.image_scale, options, args.corruption, not args.no_graph, progress)
+    stage, stage_info = stage_from_args(args)
+    try:
+        report = run_demo(out, args.frames, args.image_scale, options, args.corruption, not args.no_graph, progress,
+                          stage, stage_info)
+    finally:
+        if stage is not None:
+            stage.close()
     if args.json:
         print(json.dumps(report))
         return 0
-    _table(report, f"mvpose demo: {report['frames']} frames, 4 cameras ({DEMO_RIG}), 2D stage: ground-truth "
-                   f"heatmaps, corruption {args.corruption}")
+    two_d = {"ground_truth": f"ground-truth heatmaps, corruption {args.corruption}",
+             "keypoints": f"heatmaps at the 2D keypoints, corruption {args.corruption}",
+             "blazepose": "BlazePose on the rendered images",
+             "network": f"fusion network {Path(stage_info.get('checkpoint', '')).name} on the rendered images "
+                        f"({stage_info.get('crop')} crops)"}[args.source]
+    _table(report, f"mvpose demo: {report['frames']} frames, 4 cameras ({DEMO_RIG}), 2D stage: {two_d}")
     print(f"done in {report['seconds']:.1f} s; report: {report['report']}")
     return 0

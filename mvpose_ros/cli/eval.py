@@ -2,13 +2,18 @@
 
     mvpose eval --dataset {h36m,totalcapture,generic} BAG_OR_DIR [--method triangulate|psm|rpsm|all]
                 [--corruption none|realistic] [--heatmap-size N] [--sigma S] [--passes T] [--bins N]
+                [--source ground_truth|keypoints|blazepose|network] [--checkpoint PT] [--crop ground_truth|whole]
                 [--max-frames N] [--out DIR] [--json] [--quiet]
 
 BAG_OR_DIR is one bag (a rosbag2 folder in the mvpose layout) or a folder searched for bags. The 2D
-stage is the graph's: Gaussian heatmaps rendered from each frame's 3D ground truth through the bag's
-cameras on a grid covering each image (fusion_node's ``source: ground_truth``), optionally corrupted
-like a real detector (``--corruption realistic``: jitter, an occluded joint, a left/right swap and a
-spurious peak; seeded by the capture stamp). The 3D stage is rpsm_node's (same core calls).
+stage is the graph's (fusion_node's ``source``). ``ground_truth`` (default): Gaussian heatmaps rendered
+from each frame's 3D ground truth through the bag's cameras on a grid covering each image, optionally
+corrupted like a real detector (``--corruption realistic``: jitter, an occluded joint, a left/right swap
+and a spurious peak; seeded by the capture stamp); ``keypoints``: at the bag's 2D keypoints. A real 2D
+stage on the bag's images (raw ``image_raw`` or ``image_raw/compressed``): ``blazepose`` (MediaPipe) or
+``network`` (a fusion checkpoint, default the shipped model, on person crops placed by the ground truth
+as in the paper's Human3.6M protocol, or ``--crop whole`` images as fusion_node runs it live). The 3D
+stage is rpsm_node's (same core calls).
 
 h36m: MPJPE per action in Table 1's columns (action names from ``/dataset/metadata``); totalcapture:
 W2, FS3, A3 for subjects 1-3 and 4-5 (subject/action from the metadata, else the bag name, e.g.
@@ -22,7 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from mvpose_ros.cli._options import Progress, add_evaluation_options, options_from_args, print_table
+from mvpose_ros.cli._options import Progress, add_evaluation_options, options_from_args, print_table, stage_from_args
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["register", "run"]
@@ -52,7 +57,13 @@ def run(args: argparse.Namespace) -> int:
     if args.max_frames is not None and args.max_frames < 1:
         raise MvposeError("option --max-frames must be >= 1")
     options = options_from_args(args, _METHOD_NAMES[args.method])
-    summary = evaluate_dataset(args.bags, args.dataset, options, args.max_frames, Progress(not args.quiet), args.out)
+    stage, stage_info = stage_from_args(args)
+    try:
+        summary = evaluate_dataset(args.bags, args.dataset, options, args.max_frames, Progress(not args.quiet),
+                                   args.out, stage=stage, stage_info=stage_info)
+    finally:
+        if stage is not None:
+            stage.close()
     if args.json:
         print(json.dumps(summary))
     else:

@@ -2,7 +2,9 @@
 
 The bag side of ``mvpose eval`` and ``mvpose demo``; the figures themselves are computed in the core.
 A ``progress`` argument is a callable ``(text, force=False)`` with a ``done()`` method (the CLI's
-progress line); it only reports, so any such object works.
+progress line); it only reports, so any such object works. A ``stage`` argument is the 2D stage of an image
+source (``blazepose``, ``network``), built above io (``stages.evaluation_stage``) and handed in: see
+``core.evaluation.methods.evaluate``.
 """
 
 from __future__ import annotations
@@ -52,8 +54,11 @@ def _with_bag_labels(frames: Iterator, bag: Path) -> Iterator:
 
 
 def evaluate_bags(bags: list[Path], options, priors, max_frames: int | None, progress,
-                  keep: int = 0) -> tuple:
-    """Evaluate every bag; returns (merged EvalResult, {'frame', 'index', 'rig'} of the ``keep``-th frame)."""
+                  keep: int = 0, stage=None) -> tuple:
+    """Evaluate every bag; returns (merged EvalResult, {'frame', 'index', 'rig'} of the ``keep``-th frame).
+
+    ``stage``: the 2D stage of an image source (None for ``ground_truth`` / ``keypoints``).
+    """
     from mvpose_ros.core.evaluation.methods import evaluate, merge_results
     from mvpose_ros.io.bag_reader import BagReader
 
@@ -69,7 +74,7 @@ def evaluate_bags(bags: list[Path], options, priors, max_frames: int | None, pro
                 progress(f"eval: bag {k + 1}/{len(bags)} {bag.name}: {done}/{known} frames, {before + done} in all")
 
             try:
-                results.append(evaluate(frames, reader.rig, options, priors, progress=report))
+                results.append(evaluate(frames, reader.rig, options, priors, progress=report, stage=stage))
             except MvposeError as exc:
                 raise MvposeError(f"bag '{bag}': {exc}") from exc
             total += results[-1].num_frames
@@ -91,11 +96,12 @@ def report_frame(result, kept: dict, method: str, view: int = 0) -> dict | None:
 
 
 def evaluate_dataset(path: str | Path, dataset: str, options, max_frames: int | None, progress,
-                     out: str | Path | None = None) -> dict:
+                     out: str | Path | None = None, stage=None, stage_info: dict | None = None) -> dict:
     """``mvpose eval``: every bag at ``path`` with the default limb priors; the summary, report written to ``out``.
 
     The summary is ``core.evaluation.methods.summary``'s plus ``bags``, ``seconds`` and, with ``out``,
-    ``report`` (the markdown file).
+    ``report`` (the markdown file). ``stage``: the 2D stage of an image source (see ``evaluate_bags``);
+    ``stage_info`` what the report's options record about it (checkpoint, crop, sizes).
     """
     from mvpose_ros.core.evaluation.methods import summary as make_summary
     from mvpose_ros.core.evaluation.metrics import mpjpe
@@ -104,8 +110,9 @@ def evaluate_dataset(path: str | Path, dataset: str, options, max_frames: int | 
 
     start = time.perf_counter()
     bags = find_bags(path)
-    result, kept = evaluate_bags(bags, options, LimbPriors.default(), max_frames, progress)
+    result, kept = evaluate_bags(bags, options, LimbPriors.default(), max_frames, progress, stage=stage)
     summary = make_summary(result, dataset, options)
+    summary["options"].update(stage_info or {})
     summary["bags"] = [str(b) for b in bags]
     summary["seconds"] = round(time.perf_counter() - start, 3)
     if out:

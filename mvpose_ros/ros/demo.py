@@ -17,7 +17,7 @@ __all__ = ["DEFAULT_METHOD", "run_demo", "run_demo_graph", "graph_json"]
 
 DEFAULT_METHOD = "rpsm"
 _GRAPH_KEYS = ("frames_in", "poses_out", "sets_dropped", "latency_ms_median", "latency_ms_p95", "poses_per_s",
-               "wall_s", "mpjpe_mm", "method", "corrupted")
+               "wall_s", "mpjpe_mm", "method", "corrupted", "source")
 
 
 def _fusion_params() -> set[str]:
@@ -26,8 +26,12 @@ def _fusion_params() -> set[str]:
     return {spec.name for spec in FUSION_PARAMS}
 
 
-def run_demo_graph(bag: Path, folder: Path, options, corruption: str) -> dict:
-    """Run ``mvpose run``'s in-process graph on ``bag`` with the demo's 2D/3D settings; its summary dict."""
+def run_demo_graph(bag: Path, folder: Path, options, corruption: str, stage_info: dict | None = None) -> dict:
+    """Run ``mvpose run``'s in-process graph on ``bag`` with the demo's 2D/3D settings; its summary dict.
+
+    An image source runs in fusion_node as it would live: BlazePose, or the network on whole images
+    (``stage_info``'s checkpoint and input size; fusion_node has no person crops).
+    """
     import yaml
 
     from mvpose_ros.ros.graph import run_graph
@@ -36,6 +40,13 @@ def run_demo_graph(bag: Path, folder: Path, options, corruption: str) -> dict:
               "sigma": float(options.sigma)}
     names = _fusion_params()
     corrupted = "corruption" in names
+    if options.source in ("blazepose", "network"):
+        fusion["source"] = options.source
+        if options.source == "network":
+            side = (stage_info or {}).get("input_size", [256, 256])
+            fusion.update(checkpoint=str(stage_info["checkpoint"]), input_width=int(side[0]),
+                          input_height=int(side[1]))
+        corrupted = False
     if corrupted:  # fusion_node renders with core.heatmaps.corruption: 'none' | 'realistic', seeded
         fusion["corruption"] = corruption
         if "corruption_seed" in names:
@@ -46,6 +57,7 @@ def run_demo_graph(bag: Path, folder: Path, options, corruption: str) -> dict:
                                       "rpsm_node": {"ros__parameters": rpsm}}))
     summary = run_graph(config, bag, None, 2)
     summary["corrupted"] = corrupted and corruption != "none"
+    summary["source"] = fusion.get("source", "ground_truth")
     return summary
 
 
@@ -56,7 +68,10 @@ def graph_json(graph: dict | None) -> dict | None:
     return {k: graph.get(k) for k in _GRAPH_KEYS}
 
 
-def _path_note(graph: dict | None) -> str:
+def _path_note(graph: dict | None, options) -> str:
+    if options.source in ("blazepose", "network"):
+        live = "" if graph is None else f"; graph run with fusion_node's {graph['source']} source"
+        return f"2D stage: {options.source} on the bag's rendered images (offline path){live}"
     if graph is None:
         return "3D methods: offline evaluation path (graph run skipped with --no-graph)"
     if graph["corrupted"]:
@@ -66,11 +81,13 @@ def _path_note(graph: dict | None) -> str:
 
 
 def run_demo(out: Path, frames: int, image_scale: float, options, corruption: str, with_graph: bool,
-             progress) -> dict:
+             progress, stage=None, stage_info: dict | None = None) -> dict:
     """Build the bag, evaluate it, run the graph (``with_graph``), write the report into ``out``.
 
     Returns the demo's JSON object: mpjpe_mm (of DEFAULT_METHOD), method, frames, seconds, methods, passes_mm,
-    jdr_average_percent, corruption, graph, report, files. ``progress`` is the CLI's progress line.
+    jdr_average_percent, corruption, source, graph, report, files. ``progress`` is the CLI's progress line;
+    ``stage`` / ``stage_info``: the 2D stage of an image source and its report entry
+    (``stages.evaluation_stage.build_evaluation_stage``).
     """
     from mvpose_ros.core.evaluation.methods import summary as make_summary
     from mvpose_ros.core.evaluation.metrics import mpjpe
@@ -85,16 +102,18 @@ def run_demo(out: Path, frames: int, image_scale: float, options, corruption: st
         build_seconds = time.perf_counter()
         build_demo_bag(bag, frames, image_scale)
         build_seconds = time.perf_counter() - build_seconds
-        result, kept = evaluate_bags([bag], options, LimbPriors.default(), None, progress, keep=frames // 2)
+        result, kept = evaluate_bags([bag], options, LimbPriors.default(), None, progress, keep=frames // 2,
+                                     stage=stage)
         graph = None
         if with_graph:
             progress("demo: running the ROS graph (replay -> sync -> fusion -> rpsm -> eval) ...", force=True)
-            graph = run_demo_graph(bag, Path(tmp), options, corruption)
+            graph = run_demo_graph(bag, Path(tmp), options, corruption, stage_info)
         summary = make_summary(result, "h36m", options)
+        summary["options"].update(stage_info or {})
         history = np.array([1000 * mpjpe(h, result.gt) for h in result.history])
         frame_info = report_frame(result, kept, DEFAULT_METHOD, view=1)
     notes = [f"scene: shipped clip (H36M S11 walking) through the real H36M {DEMO_RIG} cameras, "
-             f"images x{image_scale}, bag written in {build_seconds:.1f} s", _path_note(graph)]
+             f"images x{image_scale}, bag written in {build_seconds:.1f} s", _path_note(graph, options)]
     if graph is not None:
         notes.append("graph: " + ", ".join(f"{k} {v:.1f}" if isinstance(v, float) else f"{k} {v}"
                                            for k, v in graph_json(graph).items()))
@@ -106,5 +125,6 @@ def run_demo(out: Path, frames: int, image_scale: float, options, corruption: st
             "methods": {m: {"mpjpe_mm": v["mpjpe_mm"], "frames_per_second": v["frames_per_second"]}
                         for m, v in summary["methods"].items()},
             "passes_mm": summary["passes_mm"], "jdr_average_percent": summary["jdr_percent"].get("Average"),
-            "corruption": corruption, "graph": graph_json(graph), "report": str(paths[-1]),
+            "corruption": corruption, "source": options.source, "source_options": dict(stage_info or {}),
+            "graph": graph_json(graph), "report": str(paths[-1]),
             "files": [str(p) for p in paths]}

@@ -6,7 +6,9 @@ and the rig, renders each set's heatmaps the way fusion_node does (``heatmap_sou
 on the same grids, or its seeded corruption ``heatmap_corruption``; or at the bag's 2D keypoints) and
 lifts them with the same core calls as rpsm_node (``heatmap_pose.estimate_pose`` for triangulation,
 ``pictorial.estimate_psm`` batched for the PSM and RPSM: per frame it gives the same numbers as the
-per-set call). No DDS.
+per-set call). No DDS. A real 2D stage (``blazepose``, ``network``) is passed in as ``stage``: the graph's
+2D-stage choice lives above the core (``stages.heatmap_sources.SetHeatmapSource``), and it runs on each
+frame's images.
 
 Tables (millimetres): ``h36m_table`` (the paper's Table 1 columns), ``passes_table`` (Table 2, MPJPE
 after RPSM pass t), ``jdr_table`` (Table 3, the 2D stage's joint detection rate), ``totalcapture_table``
@@ -33,7 +35,7 @@ from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
 
 __all__ = [
-    "METHODS", "DATASETS", "SOURCES", "PASS_STEPS", "H36M_COLUMNS", "TC_ACTIONS", "TC_GROUPS",
+    "METHODS", "DATASETS", "SOURCES", "IMAGE_SOURCES", "PASS_STEPS", "H36M_COLUMNS", "TC_ACTIONS", "TC_GROUPS",
     "EvalOptions", "EvalResult", "evaluate", "merge_results", "h36m_column", "totalcapture_labels",
     "h36m_table", "passes_table", "jdr_table", "totalcapture_table", "per_action_table", "summary",
 ]
@@ -44,6 +46,8 @@ DATASETS = ("h36m", "totalcapture", "generic")
 #: 2D stages: Gaussians at the 3D ground truth's projections (fusion_node's ``ground_truth``), or at the
 #: bag's 2D keypoints (``/cam_<i>/keypoints_2d_gt`` or recorded detections; amplitude = visibility).
 SOURCES = ("ground_truth", "keypoints")
+#: 2D stages that run on the frames' images; ``evaluate`` gets them as its ``stage`` argument.
+IMAGE_SOURCES = ("blazepose", "network")
 #: RPSM passes reported in the passes table (the paper's Table 2).
 PASS_STEPS = (0, 1, 3, 5, 10)
 #: The paper's Table 1 columns, then the mean over the actions present.
@@ -71,7 +75,7 @@ Progress = Callable[[int], None]
 class EvalOptions:
     """How to evaluate: 3D methods, 2D stage, PSM settings.
 
-    methods : among ``METHODS``; source : among ``SOURCES``; heatmap_size (w, h) and sigma (heatmap
+    methods : among ``METHODS``; source : among ``SOURCES`` or ``IMAGE_SOURCES``; heatmap_size (w, h) and sigma (heatmap
     px) as fusion_node's ``heatmap_width``/``heatmap_height``/``sigma``; corruption of the 2D stage;
     config : the PSM/RPSM settings (its ``passes`` is the RPSM's); chunk : frames solved at once.
     """
@@ -88,8 +92,8 @@ class EvalOptions:
         bad = [m for m in self.methods if m not in METHODS]
         if bad or not self.methods:
             raise MvposeError(f"evaluation methods must be among {list(METHODS)}, got {list(self.methods)}")
-        if self.source not in SOURCES:
-            raise MvposeError(f"evaluation source must be one of {list(SOURCES)}, got '{self.source}'")
+        if self.source not in SOURCES + IMAGE_SOURCES:
+            raise MvposeError(f"evaluation source must be one of {list(SOURCES + IMAGE_SOURCES)}, got '{self.source}'")
         if self.chunk < 1 or min(self.heatmap_size) < 2 or not self.sigma > 0:
             raise MvposeError(f"evaluation: chunk >= 1, heatmap size >= 2 and sigma > 0 needed, got chunk={self.chunk}"
                               f" heatmap_size={self.heatmap_size} sigma={self.sigma}")
@@ -154,10 +158,14 @@ def _labels(frame: object) -> tuple[str, str]:
 class _Accumulator:
     """Chunks of frames -> heatmaps -> estimates; kept per chunk, joined at the end."""
 
-    def __init__(self, rig: CameraRig, options: EvalOptions, priors: object, skeleton: Skeleton) -> None:
-        self.rig, self.options, self.priors, self.skeleton = rig, options, priors, skeleton
+    def __init__(self, rig: CameraRig, options: EvalOptions, priors: object, skeleton: Skeleton,
+                 stage: object | None = None) -> None:
+        self.rig, self.options, self.priors, self.skeleton, self.stage = rig, options, priors, skeleton, stage
         w, h = options.heatmap_size
-        self.grids = [heatmap_camera(camera, w, h) for camera in rig]
+        if stage is not None:
+            self.grids = [stage.grid_camera(camera) for camera in rig]
+        else:
+            self.grids = [heatmap_camera(camera, w, h) for camera in rig]
         self.parts: dict[str, list[np.ndarray]] = {}
         self.seconds = dict.fromkeys(("heatmaps",) + tuple(options.methods), 0.0)
 
@@ -173,11 +181,21 @@ class _Accumulator:
         scale = np.array([[g.width / c.width, g.height / c.height] for g, c in zip(self.grids, self.rig)])
         return (np.asarray(uv, dtype=np.float64) + 0.5) * scale[:, None, :] - 0.5
 
+    def _stage_maps(self, frame: object, gt: np.ndarray) -> np.ndarray:
+        """The real 2D stage on one frame's images -> (V, J, h, w)."""
+        images = getattr(frame, "images", ())
+        if len(images) != len(self.rig):
+            raise MvposeError(f"evaluation source '{self.options.source}': the frame at stamp {frame.stamp_ns} ns "
+                              f"has {len(images)} images for {len(self.rig)} cameras")
+        return np.asarray(self.stage(self.grids, images, gt, int(frame.stamp_ns)), dtype=np.float32)
+
     def add(self, frames: list) -> None:
         o, J, V = self.options, self.skeleton.num_joints, len(self.rig)
         gt = np.stack([np.asarray(f.joints_3d, dtype=np.float64).reshape(J, 3) for f in frames])
         start = time.perf_counter()
-        if o.source == "keypoints":
+        if self.stage is not None:
+            maps = np.stack([self._stage_maps(f, g) for f, g in zip(frames, gt)])
+        elif o.source == "keypoints":
             maps = np.stack([render_points_corrupted(self._grid_points(f), getattr(f, "visibility", None),
                                                      o.heatmap_size, o.sigma, o.corruption, f.stamp_ns, self.skeleton)
                              for f in frames])
@@ -228,13 +246,21 @@ def evaluate(
     priors: object,
     skeleton: Skeleton = H36M17,
     progress: Progress | None = None,
+    stage: object | None = None,
 ) -> EvalResult:
     """Run the 2D stage and ``options.methods`` over ``frames`` of ``rig``; frames without 3D GT are skipped.
 
     priors : ``LimbPriors`` or (E,) lengths (metres). progress(frames done) is called after each chunk.
-    Raises MvposeError when no frame has ground truth, or a frame's views disagree with the rig.
+    stage : the 2D stage for an ``IMAGE_SOURCES`` source (None otherwise): ``grid_camera(camera)`` gives a
+    view's heatmap-grid camera and ``stage(grids, images, ground_truth, stamp_ns)`` a set's (V, J, h, w)
+    heatmaps from its RGB images (``stages.heatmap_sources.SetHeatmapSource``).
+    Raises MvposeError when no frame has ground truth, a frame's views disagree with the rig, or an image
+    source comes without its stage.
     """
-    acc = _Accumulator(rig, options, priors, skeleton)
+    if (options.source in IMAGE_SOURCES) != (stage is not None):
+        raise MvposeError(f"evaluation source '{options.source}': a 2D stage is given exactly for the image "
+                          f"sources {list(IMAGE_SOURCES)}")
+    acc = _Accumulator(rig, options, priors, skeleton, stage)
     chunk, done = [], 0
     for frame in frames:
         if getattr(frame, "joints_3d", None) is None:
