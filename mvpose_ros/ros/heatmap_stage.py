@@ -19,7 +19,15 @@ from mvpose_ros.io.image_codec import decode_compressed
 from mvpose_ros.ros.convert import camera_to_camera_info, image_to_array
 from mvpose_ros.stages.heatmap_sources import EpipolarFuser, SetHeatmapSource, image_rgb8
 
-__all__ = ["HeatmapStage"]
+__all__ = ["HeatmapStage", "ImageError"]
+
+
+class ImageError(MvposeError):
+    """An image of a set that cannot be decoded; ``view`` is its index in the set (the node counts that camera)."""
+
+    def __init__(self, message: str, view: int) -> None:
+        super().__init__(message)
+        self.view = view
 
 
 class HeatmapStage:
@@ -67,7 +75,12 @@ class HeatmapStage:
         tic = time.perf_counter()
         pixels = None
         if images is not None:
-            pixels = [self.decode(msg, topic) for msg, topic in images]
+            pixels = []
+            for view, (msg, topic) in enumerate(images):
+                try:
+                    pixels.append(self.decode(msg, topic))
+                except MvposeError as exc:
+                    raise ImageError(str(exc), view) from exc
         maps = self.source(grids, pixels, ground_truth, stamp_ns)
         toc = time.perf_counter()
         maps = self.fuse(maps, grids) if self.fuse is not None else maps

@@ -2,8 +2,9 @@
 
 ``GraphNode`` declares its ParamSpecs (values in ``self.p``), checks the camera namespaces, opens the
 rig source when it has a ``rig_file`` parameter, and counts invalid inputs per camera and dropped
-sets per reason. ``spin_main`` is the body of every node's ``main``: the shared-memory profile, the
-heap tuning (``heap``), init, spin (EventsExecutor unless ``MVPOSE_EXECUTOR=single``), and exit code 2
+sets per reason; ``diagnostics`` publishes each status on ``/diagnostics``. ``spin_main`` is the
+body of every node's ``main``: the shared-memory profile, the heap tuning (``heap``), init, spin
+(EventsExecutor unless ``MVPOSE_EXECUTOR=single``), and exit code 2
 with a one-line message on a parameter error.
 """
 
@@ -19,6 +20,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.diagnostics import NodeDiagnostics
 from mvpose_ros.ros.heap import keep_freed_memory
 from mvpose_ros.ros.params import declare_parameters
 from mvpose_ros.ros.qos import use_shm_profile
@@ -45,6 +47,7 @@ class GraphNode(Node):
         self.outputs = 0
         self.sets = None
         self.backlog: list = []
+        self.diagnostics = NodeDiagnostics(self)  # /diagnostics beside the JSON status (ros.diagnostics)
 
     def with_rig(self, entries: list) -> list:
         """Sets that can run now: held back (up to 100, the oldest dropped as 'no_rig') until the rig is known."""

@@ -71,6 +71,7 @@ class EvalNode(GraphNode):
         status = {"frames": len(self.matches.matched), "unmatched": self.unmatched,
                   "recent_mpjpe_mm": self.matches.recent_mpjpe_mm()}
         self.status_pub.publish(String(data=json.dumps(status)))
+        self.diagnostics.update(status)
 
     def destroy_node(self) -> None:
         if getattr(self, "matches", None) is not None and self.p["output_dir"]:

@@ -77,7 +77,7 @@ class FusionNode(SetNode):
         try:
             maps = self.stage(grids, images, gt, entry.stamp_ns)
         except MvposeError as exc:
-            self.invalid_input(cams[0], exc)
+            self.invalid_input(cams[getattr(exc, "view", 0)], exc)  # the camera whose image failed
             return self.count_drop("bad_image")
         self.outputs_pub.publish(entry.stamp_ns, cams, grids, infos, maps, self.p["publish_preview"])
         self.outputs += 1
@@ -94,6 +94,7 @@ class FusionNode(SetNode):
                                        "corruption": self.p["corruption"], "corruption_seed": self.p["corruption_seed"],
                                        "seconds": dict(self.stage.seconds)}
         self.status_pub.publish(String(data=json.dumps(status)))
+        self.diagnostics.update(status)
 
 
 def main(args=None) -> int:

@@ -94,6 +94,7 @@ class ReplayNode(GraphNode):
         status = self.counts | {"lost": self.window.lost, "finished": self.finished, "in_flight": len(self.window),
                                  "bag": str(self.bag.path), "skipped_topics": sorted(self.skipped)}
         self.status_pub.publish(String(data=json.dumps(status)))
+        self.diagnostics.update(status)
 
     def destroy_node(self) -> None:
         if hasattr(self, "_thread"):

@@ -73,6 +73,7 @@ class RpsmNode(SetNode):
     def publish_status(self) -> None:
         status = self.base_status() | {"poses_out": self.outputs, "method": self.p["method"]}
         self.status_pub.publish(String(data=json.dumps(status)))
+        self.diagnostics.update(status)
 
 
 def main(args=None) -> int:

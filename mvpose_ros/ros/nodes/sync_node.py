@@ -27,6 +27,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import String
 
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.diagnostics import NodeDiagnostics
 from mvpose_ros.ros.image_cdr import parse_compressed, parse_image
 from mvpose_ros.ros.node_shell import spin_main
 from mvpose_ros.ros.params import declare_parameters, reject_invalid_updates
@@ -70,6 +71,7 @@ class SyncNode(Node):
         self.transport: dict[str, str] = {}  # camera -> the image topic it delivers on (the first to deliver)
         self.set_pubs = SyncPublishers(self, self.cameras, output_qos(p["queue_size"]))
         self.status_pub = self.create_publisher(String, "sync/status", status_qos())
+        self.diagnostics = NodeDiagnostics(self)  # /diagnostics beside sync/status (ros.diagnostics)
         self.sync.register_callback(self._publish_set)
         self.create_timer(min(0.1, p["camera_timeout"] / 4), lambda: self.sync.poll(time.monotonic()))
         self.create_timer(p["status_period"], self.publish_status)
@@ -106,8 +108,9 @@ class SyncNode(Node):
             self.set_pubs.publish(sized)
 
     def publish_status(self) -> None:
-        self.status_pub.publish(String(data=json.dumps(sync_status(self.sync.stats(), self.cameras, self.invalid,
-                                                                   self.size_drops))))
+        status = sync_status(self.sync.stats(), self.cameras, self.invalid, self.size_drops)
+        self.status_pub.publish(String(data=json.dumps(status)))
+        self.diagnostics.update(status)
 
 
 def main(args=None) -> int:
