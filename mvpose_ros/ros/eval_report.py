@@ -1,7 +1,10 @@
 """Evaluation of estimated against ground-truth poses (no rclpy): MPJPE per joint and per action, JSON + markdown.
 
 Errors are computed in metres (``core.evaluation.metrics``) and reported in millimetres. ``PoseMatches``
-pairs eval_node's two pose streams by stamp, each ground truth labelled with the dataset's action.
+pairs eval_node's two pose streams: each pose with the ground truth *at its stamp*, the sample of that
+stamp or the linear blend of the two around it (``stamp_sets.SampledPairs``), so poses of cameras that
+are not hardware-synchronized (stamped with their set's time, off the mocap clock) are evaluated too.
+Each ground truth is labelled with the dataset's action; a blended one takes its nearer sample's.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import numpy as np
 
 from mvpose_ros.core.evaluation.metrics import missing_joints, mpjpe, mpjpe_per_action, mpjpe_per_joint
 from mvpose_ros.core.skeleton import H36M17, Skeleton
-from mvpose_ros.ros.stamp_sets import StampPairs
+from mvpose_ros.ros.stamp_sets import SampledPairs
 
 __all__ = ["evaluation_report", "report_markdown", "write_report", "PoseMatches"]
 
@@ -64,30 +67,42 @@ def write_report(report: dict, output_dir: str | Path) -> list[Path]:
 
 
 class PoseMatches:
-    """Estimated poses matched to ground truths by exact stamp: ``matched`` (stamp, pose, gt, action) tuples.
+    """Estimated poses matched to the ground truth at their stamps: ``matched`` (stamp, pose, gt, action) tuples.
 
     A ground truth takes the ``action`` current when it arrives; before the first one is known (None), the
     metadata comes on another topic and may be overtaken, so those frames take the first action set.
+    ``max_gap`` (s): ground truths further apart are not blended (a pose in that gap is unmatched).
     """
 
-    def __init__(self, max_waiting: int = 1000) -> None:
-        self.pairs = StampPairs(("pose", "gt"), max_waiting)
+    def __init__(self, max_waiting: int = 1000, max_gap: float = 1.0) -> None:
+        self.pairs = SampledPairs(("pose", "gt"), max_waiting, max_gap)
         self.matched: list[tuple[int, np.ndarray, np.ndarray, str | None]] = []
+        self.actions: dict[int, str | None] = {}
         self.action: str | None = None
 
     def add(self, side: str, stamp_ns: int, joints: np.ndarray) -> None:
-        """One (J, 3) pose of ``side`` 'pose' or 'gt'; a match joins ``matched``."""
-        pair = self.pairs.add(side, stamp_ns, (joints, self.action) if side == "gt" else joints)
-        if pair is not None:
-            pose, (gt, action) = pair
-            self.matched.append((stamp_ns, pose, gt, action))
+        """One (J, 3) pose of ``side`` 'pose' or 'gt'; the matches it completes join ``matched``."""
+        if side == "gt":
+            self.actions[int(stamp_ns)] = self.action
+        self._keep(self.pairs.add(side, stamp_ns, joints))
+
+    def finish(self) -> None:
+        """The streams ended: poses after the last ground truth by up to half its interval are matched too."""
+        self._keep(self.pairs.finish())
+
+    def _keep(self, pairs) -> None:
+        for stamp, pose, gt, (t0, t1) in pairs:
+            nearer = t0 if abs(stamp - t0) <= abs(t1 - stamp) else t1
+            self.matched.append((stamp, pose, gt, self.actions.get(nearer)))
+        kept = self.pairs.track.values
+        if len(self.actions) > 2 * len(kept) + 16:
+            self.actions = {s: a for s, a in self.actions.items() if s in kept}
 
     def set_action(self, action: str) -> None:
         """The dataset's current action; the frames still without one (matched or waiting) take it."""
         self.action = action
         self.matched = [(s, p, g, action if a is None else a) for s, p, g, a in self.matched]
-        waiting = self.pairs.waiting
-        waiting["gt"] = {s: (g, action if a is None else a) for s, (g, a) in waiting["gt"].items()}
+        self.actions = {s: action if a is None else a for s, a in self.actions.items()}
 
     def report(self) -> dict:
         """``evaluation_report`` of every match of (17, 3) poses so far ('unknown' for a frame without action)."""

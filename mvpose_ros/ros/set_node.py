@@ -1,7 +1,8 @@
 """A graph node whose inputs come per camera and stamp and are assembled into sets (fusion_node, rpsm_node).
 
 ``SetNode`` subscribes each camera's parts (a CameraInfo is checked before it counts), the upstream
-set reports and global parts (ground truth), gathers them by exact stamp (``StampAssembler``), and
+set reports (with each camera's capture stamp) and global parts (ground truth; a ``sampled`` one is
+taken at each camera's capture time), gathers them by exact stamp (``StampAssembler``), and
 hands every set that is ready, once the rig is known, to the node's ``on_set``. Flushing of
 unfinished sets runs on a timer. ``views`` turns a set into its usable cameras (``set_views``),
 counting and logging each camera left out.
@@ -19,7 +20,7 @@ from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.node_shell import GraphNode
 from mvpose_ros.ros.set_views import SetView, set_views
-from mvpose_ros.ros.stamp_sets import StampAssembler, StampSet, parse_set_report
+from mvpose_ros.ros.stamp_sets import StampAssembler, StampSet, read_set_report
 from mvpose_ros.ros.sync import check_camera_info, stamp_ns
 
 __all__ = ["SetNode"]
@@ -36,11 +37,14 @@ class SetNode(GraphNode):
         """One ready set (its rig known): the node's work."""
         raise NotImplementedError
 
-    def assemble(self, parts: Sequence[str], global_parts: Sequence[str], min_cameras: int) -> None:
-        """Gather inputs into sets of ``parts`` per camera (+ ``global_parts``), flushed after ``set_timeout``."""
+    def assemble(self, parts: Sequence[str], global_parts: Sequence[str], min_cameras: int,
+                 sampled: Sequence[str] = ()) -> None:
+        """Gather inputs into sets of ``parts`` per camera (+ ``global_parts``, + ``sampled`` at each camera's
+        capture stamp), flushed after ``set_timeout``.
+        """
         p = self.p
         self.sets = StampAssembler(self.cameras, parts, global_parts, p["set_timeout"], p["camera_timeout"],
-                                   min_cameras)
+                                   min_cameras, sampled=sampled)
         self.create_timer(min(0.05, p["set_timeout"] / 2), lambda: self._hand_out(self.sets.poll(time.monotonic())))
 
     def subscribe_part(self, kind: type, cam: str, part: str, name: str, qos) -> None:
@@ -67,10 +71,10 @@ class SetNode(GraphNode):
 
     def _on_report(self, name: str, topic: str, msg: String) -> None:
         try:
-            stamp, cameras = parse_set_report(msg.data, topic)
+            report = read_set_report(msg.data, topic)
         except MvposeError as exc:
             return self.invalid_input(name, exc)
-        self._hand_out(self.sets.expect(stamp, cameras, time.monotonic()))
+        self._hand_out(self.sets.expect(report.stamp_ns, report.cameras, time.monotonic(), report.capture_ns))
 
     def _hand_out(self, entries: list[StampSet]) -> None:
         for entry in self.with_rig(entries):

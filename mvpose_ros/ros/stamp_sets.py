@@ -11,6 +11,15 @@ dropped and counted. Memory is bounded by ``max_pending`` stamps (the oldest goe
 arriving after newer sets went out, for a set never seen, is counted ``late_report`` (a set lost);
 ``late`` counts late parts (messages) of sets already out; ``unreported`` the sets flushed (partial or
 dropped) without their report once reports come (their report was lost upstream).
+
+Cameras that are not hardware-synchronized: a set report also carries each camera's own capture stamp
+(``capture_stamps_ns``). A global part named in ``sampled`` (ground truth) is not matched by stamp but
+kept as a stream (``core.timing.interpolation.SampleTrack``) and sampled at each camera's capture stamp:
+the set is complete once a sample at or after its newest capture stamp came, and then carries
+``globals[part] = {cam: value at that camera's capture time}``. A set flushed before that (the last
+frames of a stream) extrapolates up to half a sample interval; a camera still without a value is left
+out of it. ``SampledPairs`` matches one stream to another the same way (a pose to the ground truth at
+its stamp).
 """
 
 from __future__ import annotations
@@ -20,7 +29,10 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-__all__ = ["StampSet", "StampAssembler", "StampPairs", "parse_set_report"]
+from mvpose_ros.core.timing.interpolation import SampleTrack
+
+__all__ = ["StampSet", "StampAssembler", "StampPairs", "SampledPairs", "SetReport", "parse_set_report",
+           "read_set_report"]
 
 
 @dataclass
@@ -32,10 +44,15 @@ class StampSet:
     cameras: dict[str, dict[str, object]] = field(default_factory=dict)
     globals: dict[str, object] = field(default_factory=dict)
     expected: tuple[str, ...] | None = None
+    capture_ns: dict[str, int] = field(default_factory=dict)
 
     def whole(self, parts: Sequence[str]) -> list[str]:
         """Cameras that have every part in ``parts``."""
         return [cam for cam, got in self.cameras.items() if all(p in got for p in parts)]
+
+    def captured(self, cam: str) -> int:
+        """The capture stamp of ``cam``'s view (its set report's, else the set's stamp)."""
+        return self.capture_ns.get(cam, self.stamp_ns)
 
 
 class StampAssembler:
@@ -43,8 +60,9 @@ class StampAssembler:
 
     def __init__(self, cameras: Sequence[str], parts: Sequence[str], global_parts: Sequence[str] = (),
                  timeout: float = 0.5, camera_timeout: float = 1.0, min_cameras: int = 1,
-                 max_pending: int = 30) -> None:
+                 max_pending: int = 30, sampled: Sequence[str] = ()) -> None:
         self.cameras, self.parts, self.global_parts = tuple(cameras), tuple(parts), tuple(global_parts)
+        self.tracks = {part: SampleTrack(max(64, 8 * max_pending)) for part in sampled}
         self.timeout, self.camera_timeout = timeout, camera_timeout
         self.min_cameras, self.max_pending = min_cameras, max_pending
         self.pending: dict[int, StampSet] = {}
@@ -94,6 +112,9 @@ class StampAssembler:
         if cam is not None:
             self.last_seen[cam] = now  # a late part still shows the camera is alive
             self.last_stamp[cam] = max(stamp_ns, self.last_stamp.get(cam, stamp_ns))
+        if cam is None and part in self.tracks:
+            self.tracks[part].add(stamp_ns, value)
+            return self._ready(now)
         entry = self._set(stamp_ns, now)
         if entry is None:
             return []
@@ -103,13 +124,15 @@ class StampAssembler:
             entry.cameras.setdefault(cam, {})[part] = value
         return self._ready(now)
 
-    def expect(self, stamp_ns: int, cameras: Sequence[str], now: float) -> list[StampSet]:
-        """An upstream report: the set at ``stamp_ns`` holds exactly ``cameras``."""
+    def expect(self, stamp_ns: int, cameras: Sequence[str], now: float,
+               capture_ns: dict[str, int] | None = None) -> list[StampSet]:
+        """An upstream report: the set at ``stamp_ns`` holds exactly ``cameras``, captured at ``capture_ns``."""
         self._tick(now)
         entry = self._set(stamp_ns, now, report=True)
         if entry is None:
             return []
         entry.expected = tuple(c for c in cameras if c in self.cameras)
+        entry.capture_ns.update({c: int(t) for c, t in (capture_ns or {}).items() if c in self.cameras})
         self.reports = True
         return self._ready(now)
 
@@ -142,13 +165,33 @@ class StampAssembler:
             behind = set(self.lagging())
             expected = tuple(c for c in self.cameras if c not in behind)
         whole = entry.whole(self.parts)
-        return bool(expected) and all(c in whole for c in expected)
+        return bool(expected) and all(c in whole for c in expected) and self._sample(entry, expected, False)
+
+    def _sample(self, entry: StampSet, cameras: Sequence[str], final: bool) -> bool:
+        """Put each sampled global at each of ``cameras``' capture stamps into the set; False while one is missing.
+
+        Beyond either end of a track values are extrapolated up to half its interval there; before the
+        flush (``final``) a set waits for a sample at or after its newest capture stamp, at the flush
+        the cameras still without a value are taken out of the set.
+        """
+        for part, track in self.tracks.items():
+            stamps = {cam: entry.captured(cam) for cam in cameras}
+            if not final and not all(track.covers(t) for t in stamps.values()):
+                return False
+            values = {cam: track.at(t, track.edge_interval(t) / 2) for cam, t in stamps.items()}
+            if not final and any(v is None for v in values.values()):
+                return False
+            entry.globals[part] = {cam: v for cam, v in values.items() if v is not None}
+            for cam in [c for c, v in values.items() if v is None]:
+                entry.cameras.pop(cam, None)
+        return True
 
     def _flush(self, stamp_ns: int) -> StampSet | None:
         """Remove an unfinished set: emit it partial when enough cameras are whole, else count it dropped."""
         entry = self.pending.pop(stamp_ns)
         self.finished.append(stamp_ns)
         self.unreported += entry.expected is None and self.reports  # its report was lost upstream
+        self._sample(entry, entry.whole(self.parts), True)
         ok = len(entry.whole(self.parts)) >= self.min_cameras and all(p in entry.globals for p in self.global_parts)
         if not ok:
             self._drop("incomplete")
@@ -225,8 +268,90 @@ class StampPairs:
         return (value, partner) if side == self.sides[0] else (partner, value)
 
 
-def parse_set_report(data: str, topic: str) -> tuple[int, list[str]]:
-    """A set report (JSON ``{"stamp_ns": int, "cameras": [str]}``) -> (stamp_ns, cameras).
+class SampledPairs:
+    """Each value of stream ``sides[0]`` (poses) paired with stream ``sides[1]`` (ground truth) *at its stamp*.
+
+    The second stream is a ``SampleTrack``: a pose stamped between two of its samples (at most ``max_gap`` s
+    apart) pairs with their linear blend, one stamped on a sample with that sample, so cameras captured
+    off the ground truth's clock still find theirs. Both streams come in stamp order: a pose waits until a
+    sample at or after it arrives; one that then has no bracket (before the first sample, inside a gap) is
+    ``unmatched``, as is a sample that no pose used once poses moved past it. ``waiting[side]`` maps
+    stamp -> value; each side holds at most ``max_waiting``.
+    """
+
+    def __init__(self, sides: tuple[str, str] = ("pose", "gt"), max_waiting: int = 1000, max_gap: float = 1.0) -> None:
+        self.sides, self.max_waiting = sides, max_waiting
+        self.track = SampleTrack(max(2, max_waiting), max_gap)
+        self.poses: dict[int, object] = {}
+        self.used: set[int] = set()
+        self.unmatched = dict.fromkeys(sides, 0)
+
+    @property
+    def waiting(self) -> dict[str, dict[int, object]]:
+        return {self.sides[0]: self.poses, self.sides[1]: self.track.values}
+
+    def add(self, side: str, stamp_ns: int, value) -> list[tuple[int, object, object, tuple[int, int]]]:
+        """Offer ``value``; returns the pairs this completes: (pose stamp, pose, sample value, (t0, t1)).
+
+        (t0, t1) are the stamps of the samples blended (equal when the pose fell on one).
+        """
+        if side == self.sides[0]:
+            self.poses[int(stamp_ns)] = value
+            if len(self.poses) > self.max_waiting:
+                del self.poses[min(self.poses)]
+                self.unmatched[side] += 1
+        else:
+            self._count_unused(self.track.add(stamp_ns, value))
+        return self._resolve()
+
+    def _count_unused(self, stamps: list[int]) -> None:
+        """Samples let go: the ones no pose used are unmatched."""
+        self.unmatched[self.sides[1]] += sum(s not in self.used for s in stamps)
+        self.used.difference_update(stamps)
+
+    def _resolve(self) -> list[tuple[int, object, object, tuple[int, int]]]:
+        out = []
+        for stamp in sorted(self.poses):
+            if not self.track.covers(stamp):
+                break
+            out += self._match(stamp, self.poses.pop(stamp))
+        return out
+
+    def _match(self, stamp: int, pose) -> list[tuple[int, object, object, tuple[int, int]]]:
+        """The pair of one pose whose stamp the track covers (or that ``finish`` lets go), or it is unmatched.
+
+        Off either end of the track by up to half its interval there, the value is extrapolated.
+        """
+        value = self.track.at(stamp, self.track.edge_interval(stamp) / 2)
+        if value is None:
+            self.unmatched[self.sides[0]] += 1
+            return []
+        bracket = self.track.bracket(stamp)
+        t0, t1 = (bracket.t0, bracket.t1) if bracket is not None else (self.track.oldest,) * 2 \
+            if stamp < self.track.oldest else (self.track.newest,) * 2
+        self.used.update((t0, t1))
+        self._count_unused(self.track.forget_before(t0))  # no later pose needs an older sample
+        return [(stamp, pose, value, (t0, t1))]
+
+    def finish(self) -> list[tuple[int, object, object, tuple[int, int]]]:
+        """The end of the streams: poses still waiting pair with the last samples extrapolated, or are unmatched."""
+        out = []
+        for stamp in sorted(self.poses):
+            out += self._match(stamp, self.poses.pop(stamp))
+        return out
+
+
+@dataclass(frozen=True)
+class SetReport:
+    """A set report: the set's stamp, its cameras, and each one's capture stamp where the report gives it."""
+
+    stamp_ns: int
+    cameras: list[str]
+    capture_ns: dict[str, int]
+
+
+def read_set_report(data: str, topic: str) -> SetReport:
+    """A set report (JSON ``{"stamp_ns": int, "cameras": [str], "capture_stamps_ns"?: {cam: int}}``).
 
     Raises MvposeError naming ``topic`` when the report is malformed, so callers count it and go on.
     """
@@ -234,6 +359,14 @@ def parse_set_report(data: str, topic: str) -> tuple[int, list[str]]:
 
     try:
         report = json.loads(data)
-        return int(report["stamp_ns"]), [str(c) for c in report["cameras"]]
-    except (ValueError, TypeError, KeyError) as exc:
+        capture = report.get("capture_stamps_ns") or {}
+        return SetReport(int(report["stamp_ns"]), [str(c) for c in report["cameras"]],
+                         {str(c): int(t) for c, t in capture.items()})
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:
         raise MvposeError(f"{topic}: malformed set report ({exc!r})") from exc
+
+
+def parse_set_report(data: str, topic: str) -> tuple[int, list[str]]:
+    """A set report -> (stamp_ns, cameras) (``read_set_report``)."""
+    report = read_set_report(data, topic)
+    return report.stamp_ns, report.cameras

@@ -30,6 +30,8 @@ SYNC_PARAMS = (
               "camera namespaces; inputs <cam>/image_raw + <cam>/camera_info", min_items=1),
     ParamSpec("slop", "float", 0.010, "largest spread of capture stamps within one set (s)", 0.0, 1.0,
               read_only=False),
+    ParamSpec("slop_periods", "float", 0.0, "slop follows the measured frame period: max(slop, this x period); "
+              "0 = fixed slop, 0.5 = cameras up to half a period apart", 0.0, 0.5),
     ParamSpec("queue_size", "int", 10, "messages kept per input while waiting for partners", 1, 1000),
     ParamSpec("min_cameras", "int", 0, "fewest cameras a set may have once others go silent (0 = all)", 0, 1024),
     ParamSpec("camera_timeout", "float", 1.0, "a camera without messages this long is 'degraded' (s)",

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from mvpose_ros.core.geometry.camera import Camera
-from mvpose_ros.core.heatmaps.grid import heatmap_camera
+from mvpose_ros.core.heatmaps.grid import heatmap_camera, per_view_joints
 from mvpose_ros.core.heatmaps.maps import render_gaussians
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
@@ -113,18 +113,16 @@ def render_corrupted(
     stamp_ns: int,
     skeleton: Skeleton = H36M17,
 ) -> np.ndarray:
-    """Heatmaps of ground-truth ``joints`` (J, 3) world metres, corrupted as ``corruption`` says.
+    """Heatmaps of ground-truth ``joints`` (J, 3) or per view (V, J, 3) world metres, corrupted as ``corruption`` says.
 
     cameras : the V image cameras; grid_size : (width, height) of the heatmap grid covering each
     image (``heatmap_sources.heatmap_camera``); sigma in heatmap pixels; stamp_ns seeds the draws.
     A NaN joint or one behind a camera gives an all-zero map. Returns (V, J, h, w) float32; with no
     corruption active it equals ``heatmap_sources.render_ground_truth`` on the same grids.
     """
-    joints = np.asarray(joints, dtype=np.float64)
-    if joints.ndim != 2 or joints.shape != (skeleton.num_joints, 3):
-        raise MvposeError(f"ground truth joints must be ({skeleton.num_joints}, 3), got {joints.shape}")
+    per_view = per_view_joints(joints, len(cameras), skeleton.num_joints)  # (V, J, 3): a view may have its own
     width, height = grid_size
-    uv = np.stack([heatmap_camera(camera, width, height).project(joints) for camera in cameras])  # (V, J, 2)
+    uv = np.stack([heatmap_camera(camera, width, height).project(j) for camera, j in zip(cameras, per_view)])
     return render_points_corrupted(uv, None, grid_size, sigma, corruption, stamp_ns, skeleton)
 
 

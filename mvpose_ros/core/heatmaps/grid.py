@@ -17,7 +17,7 @@ from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.core.heatmaps.maps import render_gaussians
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["heatmap_camera", "render_ground_truth"]
+__all__ = ["heatmap_camera", "render_ground_truth", "per_view_joints"]
 
 
 def heatmap_camera(camera: Camera, width: int, height: int) -> Camera:
@@ -33,15 +33,25 @@ def heatmap_camera(camera: Camera, width: int, height: int) -> Camera:
 def render_ground_truth(joints: np.ndarray, cameras: Sequence[Camera], sigma: float) -> np.ndarray:
     """Gaussian heatmaps at the projections of ``joints`` (J, 3) world metres in each heatmap camera.
 
-    sigma in heatmap pixels. A joint that is NaN or behind a camera gives an all-zero map there.
-    Returns (V, J, h, w) float32 (all cameras share one grid size). Raises MvposeError otherwise.
+    ``joints`` may also be (V, J, 3): each view its own (a camera captured off the others' clock sees the
+    person at its own time). sigma in heatmap pixels. A joint that is NaN or behind a camera gives an
+    all-zero map there. Returns (V, J, h, w) float32 (all cameras share one grid size). Raises MvposeError
+    otherwise.
     """
-    joints = np.asarray(joints, dtype=np.float64)
-    if joints.ndim != 2 or joints.shape[1] != 3:
-        raise MvposeError(f"ground truth joints must be (J, 3), got {joints.shape}")
+    per_view = per_view_joints(joints, len(cameras))
     sizes = {(c.width, c.height) for c in cameras}
     if len(sizes) != 1:
         raise MvposeError(f"heatmap cameras must share one grid size, got {sorted(sizes)}")
     width, height = sizes.pop()
-    uv = np.stack([camera.project(joints) for camera in cameras])  # (V, J, 2), NaN behind a camera
+    uv = np.stack([camera.project(j) for camera, j in zip(cameras, per_view)])  # (V, J, 2), NaN behind a camera
     return render_gaussians(uv, width, height, sigma)
+
+
+def per_view_joints(joints: np.ndarray, views: int, num_joints: int | None = None) -> np.ndarray:
+    """(J, 3) joints shared by all views, or (V, J, 3) one set per view -> (V, J, 3); MvposeError otherwise."""
+    joints = np.asarray(joints, dtype=np.float64)
+    ok = joints.ndim == 2 or (joints.ndim == 3 and joints.shape[0] == views)
+    if not ok or joints.shape[-1] != 3 or (num_joints is not None and joints.shape[-2] != num_joints):
+        want = "J" if num_joints is None else num_joints
+        raise MvposeError(f"ground truth joints must be ({want}, 3) or ({views}, {want}, 3), got {joints.shape}")
+    return np.broadcast_to(joints, (views,) + joints.shape[-2:])

@@ -17,6 +17,14 @@ input; a set is emitted when every (active) input holds a message and the set's 
   least ``min_inputs`` remain; an input recovers with its next message.
 - A stamp that jumps back by more than ``jump_back`` seconds (a looping bag) clears all queues and is
   counted as a reset.
+- Slop and frame rate (cameras that are not hardware-synchronized): camera i captures frame k at
+  k*T + o_i + jitter. When every set's true spread D (offsets + jitter) is below T/2, any slop s with
+  D <= s < T - D groups each frame's views and never a view of the next frame (that spread is at least
+  T - D > s). ``slop_periods`` = f > 0 makes the slop follow the measured frame period:
+  s = max(slop, f * T), T the median of the inputs' recent stamp intervals (``slop_for_period``), so a
+  rig switched from 30 to 10 fps keeps grouping; f = 0.5 accepts spreads up to just below half a
+  period, the most any synchronizer can tell apart. The fixed ``slop`` is the floor; no set is matched
+  before the first period is measured (two frames of one input), so the first frames are not lost.
 
 Stamps are integer ns (exact pairing is exact); arrival times ``now`` are float seconds on a monotonic
 clock, the stamp standing in when omitted (replay, tests). Sets dropped are counted per reason as
@@ -27,6 +35,7 @@ from __future__ import annotations
 
 import threading
 from bisect import bisect_left, bisect_right
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +44,7 @@ from mvpose_ros.errors import MvposeError
 
 __all__ = [
     "DROP_REASONS",
+    "slop_for_period",
     "SyncSet",
     "ApproximateTimePolicy",
     "ExactPairer",
@@ -72,6 +82,20 @@ class SyncSet:
         return tuple(s is not None for s in self.stamps_ns)
 
 
+def slop_for_period(period_s: float, fraction: float = 0.5, floor_s: float = 0.0) -> float:
+    """The slop (s) for a frame period: ``fraction`` of it, at least ``floor_s`` (module docstring).
+
+    Raises MvposeError for a fraction outside [0, 0.5] (beyond half a period views of two frames mix).
+    """
+    if not 0.0 <= fraction <= 0.5:
+        raise MvposeError(f"sync: parameter 'slop_periods' must be in [0, 0.5], got {fraction}")
+    return max(float(floor_s), fraction * float(period_s))
+
+
+#: Recent stamp intervals kept per input for the frame-period estimate.
+PERIOD_WINDOW = 16
+
+
 def _count_clusters(stamps: list[int], gap: int) -> int:
     """Number of groups in ``stamps`` when neighbours closer than ``gap`` belong together."""
     if not stamps:
@@ -95,9 +119,14 @@ class ApproximateTimePolicy:
         min_inputs: int | None = None,
         input_timeout: float | None = None,
         jump_back: float = 1.0,
+        slop_periods: float = 0.0,
     ) -> None:
         if num_inputs < 1:
             raise MvposeError(f"sync: need at least one input, got {num_inputs}")
+        slop_for_period(0.0, slop_periods)  # checks the fraction
+        self.slop_periods = float(slop_periods)
+        self._intervals: list[deque[int]] = [deque(maxlen=PERIOD_WINDOW) for _ in range(num_inputs)]
+        self.period_ns: int | None = None
         self.set_slop(slop)
         if queue_size < 1:
             raise MvposeError(f"sync: parameter 'queue_size' must be >= 1, got {queue_size}")
@@ -131,7 +160,16 @@ class ApproximateTimePolicy:
         """Change the largest allowed spread of a set (s); raises MvposeError when negative."""
         if not slop >= 0:
             raise MvposeError(f"sync: parameter 'slop' must be >= 0 s, got {slop}")
-        self.slop_ns = round(slop * 1e9)
+        self.base_slop_ns = round(slop * 1e9)
+        self._follow_period()
+
+    def _follow_period(self) -> None:
+        """slop_ns = max(slop, slop_periods * the median recent stamp interval of all inputs)."""
+        self.slop_ns = self.base_slop_ns
+        intervals = sorted(d for queue in self._intervals for d in queue)
+        if self.slop_periods > 0 and intervals:
+            self.period_ns = intervals[len(intervals) // 2]
+            self.slop_ns = round(slop_for_period(self.period_ns, self.slop_periods, self.base_slop_ns))
 
     # -- bookkeeping -------------------------------------------------------------------------
     def _drop(self, index: int, reason: str, count: int = 1) -> None:
@@ -183,6 +221,9 @@ class ApproximateTimePolicy:
         stamps.insert(position, stamp_ns)
         self._items[index].insert(position, item)
         self._newest_seen[index] = stamp_ns if newest is None else max(newest, stamp_ns)
+        if self.slop_periods > 0 and newest is not None and stamp_ns > newest:
+            self._intervals[index].append(stamp_ns - newest)
+            self._follow_period()
         if len(stamps) > self.queue_size:
             del stamps[0], self._items[index][0]
             self._drop(index, "overflow")
@@ -220,8 +261,8 @@ class ApproximateTimePolicy:
         self._update_silence(now)
         active = [i for i in range(self.num_inputs) if i not in self.silent]
         sets: list[SyncSet] = []
-        if len(active) < self.min_inputs:
-            return sets
+        if len(active) < self.min_inputs or (self.slop_periods > 0 and self.period_ns is None):
+            return sets  # a slop that follows the frame rate waits for the first period measured
         while all(self._stamps[i] for i in active):
             pivot = max(self._stamps[i][0] for i in active)
             if self._prune(active, pivot - self.slop_ns):
@@ -325,13 +366,14 @@ class CameraSynchronizer:
         min_cameras: int | None = None,
         camera_timeout: float | None = None,
         jump_back: float = 1.0,
+        slop_periods: float = 0.0,
     ) -> None:
         self.cameras = tuple(cameras)
         if not self.cameras or len(set(self.cameras)) != len(self.cameras):
             raise MvposeError(f"sync: parameter 'cameras' must be non-empty and unique, got {list(cameras)}")
         self._index = {name: i for i, name in enumerate(self.cameras)}
         self._policy = ApproximateTimePolicy(len(self.cameras), slop, queue_size, min_cameras, camera_timeout,
-                                             jump_back)
+                                             jump_back, slop_periods)
         self._pairers = [ExactPairer(queue_size) for _ in self.cameras]
         self._lock = threading.Lock()
         self._callbacks: list[Callable[[SyncSet], None]] = []
@@ -404,4 +446,5 @@ class CameraSynchronizer:
                 "last_skew_s": None if policy.last_skew_ns is None else policy.last_skew_ns * 1e-9,
                 "degraded": [self.cameras[i] for i in sorted(policy.silent)],
                 "resets": policy.resets,
+                "slop_s": policy.slop_ns * 1e-9,
             }
