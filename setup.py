@@ -10,7 +10,7 @@ VERSION = "0.1.0"
 #: Runtime dependencies. ROS client libraries come from a ROS 2 install, or from PyPI with the
 #: `ros` extra; torch is left unpinned here so GPU users may choose their CUDA build (the Makefile
 #: pins the cheap CPU wheel).
-INSTALL_REQUIRES = ["numpy", "torch", "opencv-python-headless", "rosbags", "pyyaml", "matplotlib"]
+INSTALL_REQUIRES = ["numpy", "torch", "opencv-python-headless", "rosbags", "pyyaml", "matplotlib", "numba"]
 ROS_REQUIRES = [
     "ros-rclpy",
     "ros-rmw-fastrtps-cpp",

@@ -467,6 +467,11 @@ class CameraRig:
             "groups": {m: (np.array(v), _coefficients(dist[v][:, None, :])) for m, v in groups.items()},
         }
 
+    @property
+    def stacked_parameters(self) -> dict:
+        """The per-view arrays ``project_planes`` uses (read-only use: compiled projections mirror it)."""
+        return self._stacked
+
     def subset(self, keys: Iterable[int | str]) -> CameraRig:
         """The rig restricted to the given camera indices or names, in that order."""
         return replace(self, cameras=tuple(self[k] for k in keys))

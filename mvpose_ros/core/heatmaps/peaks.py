@@ -1,6 +1,6 @@
 """Each heatmap as a few Gaussian peaks: sub-pixel centre, height and width, found once per map.
 
-The RPSM's unary (``heatmaps.views.PeakUnary``) evaluates these fitted peaks instead of interpolating
+The RPSM's unary (``pose3d.peak_unary.PeakUnary``) evaluates these fitted peaks instead of interpolating
 the map, so it can be blurred to any scale exactly (a Gaussian widened by a Gaussian) and it does not
 depend on the heatmap's resolution: a sharp 256 px map and a broad 64 px map of the same detection give
 the same peak in image pixels. Its centre and width come from a parabola through the logs of the peak
@@ -59,7 +59,6 @@ def find_peaks(maps: np.ndarray, k: int = 2, min_ratio: float = 0.3) -> MapPeaks
     B, V, J, H, W = maps.shape
     flat = np.ascontiguousarray(maps, dtype=np.float32).reshape(B * V * J, H * W)
     work = flat.copy() if k > 1 else flat
-    cols, rows = np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32)
     uv, height, width = [], [], []
     for n in range(k):
         index = np.argmax(work, axis=-1)
@@ -81,10 +80,14 @@ def find_peaks(maps: np.ndarray, k: int = 2, min_ratio: float = 0.3) -> MapPeaks
         uv.append(np.where(found[:, None], np.stack([col + du, row + dv], axis=-1), 0.0))
         height.append(np.where(found, value, 0.0))
         width.append(sigma)
-        if n + 1 < k:  # mask a disk around this peak for the next one
-            radius2 = np.maximum(2.0 * sigma, 2.0) ** 2
-            d2 = (rows[None, :, None] - row[:, None, None]) ** 2 + (cols[None, None, :] - col[:, None, None]) ** 2
-            work[(d2 <= radius2[:, None, None]).reshape(len(work), -1)] = -1.0
+        if n + 1 < k:  # mask a disk around this peak for the next one (a window of offsets, not the map)
+            radius = np.minimum(np.maximum(2.0 * sigma, 2.0), max(H, W))
+            reach = int(np.ceil(radius.max()))
+            d = np.arange(-reach, reach + 1)
+            dr, dc = (a.ravel() for a in np.meshgrid(d, d, indexing="ij"))
+            r, c = row[:, None] + dr, col[:, None] + dc  # (N, window)
+            hit = (r >= 0) & (r < H) & (c >= 0) & (c < W) & (dr * dr + dc * dc <= (radius * radius)[:, None])
+            np.put_along_axis(work, np.where(hit, r * W + c, index[:, None]), np.float32(-1.0), axis=-1)
     shape = (B, V, J, k)
     return MapPeaks(np.stack(uv, axis=1).reshape(shape + (2,)), np.stack(height, axis=1).reshape(shape),
                     np.stack(width, axis=1).reshape(shape))

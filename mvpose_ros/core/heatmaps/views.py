@@ -28,10 +28,9 @@ import torch
 
 from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.core.heatmaps.maps import apply_affine, invert_affine, sample_flat
-from mvpose_ros.core.heatmaps.peaks import MapPeaks
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["HeatmapViews", "OUTSIDE_POLICIES", "PeakUnary", "UnarySampler", "mean_heatmap", "usable_views"]
+__all__ = ["HeatmapViews", "OUTSIDE_POLICIES", "UnarySampler", "mean_heatmap", "usable_views"]
 
 OUTSIDE_POLICIES = ("zero", "visible")
 _MIN_VISIBLE_VIEWS = 2
@@ -50,6 +49,7 @@ class HeatmapViews:
     rig: CameraRig | None
     projections: np.ndarray | None
     image_to_heatmap: np.ndarray
+    compiled: bool = True  # numba's projection where importable (``pose3d.compiled``); False: numpy
 
     @classmethod
     def from_rig(cls, rig: CameraRig | list[Camera], image_to_heatmap: np.ndarray | None = None) -> HeatmapViews:
@@ -95,8 +95,23 @@ class HeatmapViews:
             return uv
         return apply_affine(self._pick(self.image_to_heatmap, frames), uv)
 
+    @cached_property
+    def _compiled_rig(self) -> tuple | None:
+        from mvpose_ros.core.pose3d import compiled
+
+        return compiled.rig_parameters(self.rig) if compiled.AVAILABLE and self.compiled else None
+
     def _project_rig(self, points: np.ndarray, frames: np.ndarray) -> np.ndarray:
-        """``project`` through the rig, mapping pixel planes (numpy is slow along a trailing axis of 2)."""
+        """``project`` through the rig, mapping pixel planes (numpy is slow along a trailing axis of 2).
+
+        With numba, one compiled loop (``pose3d.compiled.project_rig``, the same formulas).
+        """
+        from mvpose_ros.core.pose3d import compiled
+
+        if self._compiled_rig is not None and compiled.ready():
+
+            affine = None if self._identity else self._pick(self.image_to_heatmap, frames)
+            return compiled.project_rig(self._compiled_rig, points, affine)
         B, M = points.shape[:2]
         u, v = (np.swapaxes(plane.reshape(-1, B, M), 0, 1) for plane in self.rig.project_planes(points.reshape(-1, 3)))
         if not self._identity:
@@ -108,6 +123,15 @@ class HeatmapViews:
     @cached_property
     def _heatmap_to_image(self) -> np.ndarray:
         return invert_affine(self.image_to_heatmap)
+
+    @property
+    def identity(self) -> bool:
+        """Every image -> heatmap affine is the identity (heatmap-grid cameras)."""
+        return self._identity
+
+    def affines(self, frames: np.ndarray) -> np.ndarray:
+        """(B, V, 2, 3) image -> heatmap affines of frames ``frames``."""
+        return self._pick(self.image_to_heatmap, frames)
 
     @cached_property
     def _identity(self) -> bool:
@@ -216,89 +240,3 @@ def mean_heatmap(
     """
     return UnarySampler(heatmaps, usable, policy).mean(uv, mode)
 
-
-class PeakUnary:
-    """The RPSM's robust unary from fitted peaks (``heatmaps.peaks``): a sum of per-view log-likelihoods.
-
-    For joint j at a point whose projection into view v is x: l_v = max over the map's peaks k of
-    log(h_k / h_1) - |x - c_k|^2 / (2 s_k^2), floored at -``floor``, and the unary is sum_v w_v l_v with
-    w_v the view's confidence (its highest peak, at most 1; 0 for an unusable view). s_k^2 = (share *
-    width_k)^2 + noise_v^2 + spread^2: the peak's own width (a share of it), the 2D noise measured on this
-    frame (cross-view residuals), and the blur of the current pass (``spread``, matched to its cell).
-    With all views agreeing the optimum is the confidence-weighted least-squares point; a view that
-    disagrees (a swap, a spurious peak, an outlier) costs only its floor, so the others outvote it.
-
-    peaks : ``MapPeaks`` of (B, V, J) maps; usable : (B, V, J) 1/0; noise : (B, V) heatmap px.
-    """
-
-    def __init__(self, peaks: MapPeaks, usable: np.ndarray, noise: np.ndarray, floor: float = 4.5,
-                 width_share: float = 0.5) -> None:
-        top = peaks.height[..., 0]
-        self.weight = (np.asarray(usable, np.float64) * np.clip(top, 0.0, 1.0))  # (B, V, J)
-        with np.errstate(divide="ignore"):
-            self.relative = np.where(peaks.height > 0, np.log(np.maximum(peaks.height, 1e-30) /
-                                                              np.maximum(top[..., None], 1e-30)), -np.inf)
-        self.base_var = (width_share * peaks.width) ** 2 + np.asarray(noise, np.float64)[:, :, None, None] ** 2
-        self.pu, self.pv = peaks.uv[..., 0], peaks.uv[..., 1]  # (B, V, J, K)
-        self.floor = float(floor)
-        self.peak_var = peaks.width ** 2 + np.asarray(noise, np.float64)[:, :, None, None] ** 2
-
-    def evidence(self, uv: np.ndarray) -> np.ndarray:
-        """(B, J) in [0, 1]: the fitted maps' mean value over usable views at (B, V, J, 1, 2) points.
-
-        Each view gives its confidence times its best peak's relative height and Gaussian at the point,
-        with the peak's own width (and the frame's noise): a heatmap value, independent of resolution.
-        """
-        u, v = uv[..., 0][:, :, :, None, :], uv[..., 1][:, :, :, None, :]
-        d2 = (u - self.pu[..., None]) ** 2 + (v - self.pv[..., None]) ** 2  # (B, V, J, K, 1)
-        value = np.exp(self.relative[..., None] - d2 / (2.0 * self.peak_var[..., None]))
-        value = np.nan_to_num(np.max(value, axis=3)[..., 0])  # (B, V, J)
-        used = np.maximum(np.count_nonzero(self.weight > 0, axis=1), 1)
-        return np.sum(self.weight * value, axis=1) / used
-
-    def _ll(self, uv: np.ndarray, spread: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-        """(B, V, J, K, M) unfloored log-likelihoods per peak, and the peaks' variances (B, V, J, K)."""
-        spread = np.broadcast_to(np.asarray(spread, np.float64), self.weight.shape[:2])
-        var = self.base_var + spread[:, :, None, None] ** 2  # (B, V, J, K)
-        u, v = uv[..., 0][:, :, :, None, :], uv[..., 1][:, :, :, None, :]  # (B, V, 1|J, 1, M)
-        d2 = (u - self.pu[..., None]) ** 2 + (v - self.pv[..., None]) ** 2  # (B, V, J, K, M)
-        d2 *= (-0.5 / var)[..., None]
-        d2 += self.relative[..., None]
-        return d2, var
-
-    def view_log_likelihood(self, uv: np.ndarray, spread: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-        """Per-view floored log-likelihoods (B, V, J, M) and the variance of the peak that gave each.
-
-        uv : (B, V, 1, M, 2) points shared by all joints or (B, V, J, M, 2) per joint, heatmap px (NaN
-        behind a camera: the floor); spread : (B, V) extra blur, heatmap px.
-        """
-        ll, var = self._ll(uv, spread)
-        ll = np.where(np.isnan(ll), -np.inf, ll)
-        k = np.argmax(ll, axis=3)  # (B, V, J, M)
-        best = np.take_along_axis(ll, k[:, :, :, None], axis=3)[:, :, :, 0]
-        chosen_var = np.take_along_axis(np.broadcast_to(var[..., None], ll.shape), k[:, :, :, None], axis=3)[:, :, :, 0]
-        return np.maximum(best, -self.floor), chosen_var
-
-    def log_score(self, uv: np.ndarray, spread: np.ndarray | float = 0.0) -> np.ndarray:
-        """(B, J, M) sum over views of the weighted floored log-likelihoods (see the class docstring)."""
-        B, M = uv.shape[0], uv.shape[-2]
-        J = self.weight.shape[2]
-        spread = np.broadcast_to(np.asarray(spread, np.float64), self.weight.shape[:2])
-        step = max(1, int(4_000_000 // max(1, self.weight.shape[1] * J * self.pu.shape[-1] * M)))
-        out = np.empty((B, J, M))
-        for start in range(0, B, step):  # bounded memory for the t = 0 grid of a large batch
-            part = slice(start, start + step)
-            ll, _ = _Slice(self, part)._ll(uv[part], spread[part])
-            best = np.max(ll, axis=3)  # NaN (behind a camera) propagates: floored below
-            best = np.where(best >= -self.floor, best, -self.floor)
-            out[part] = np.einsum("bvjm,bvj->bjm", best, self.weight[part])
-        return out
-
-
-class _Slice(PeakUnary):
-    """A ``PeakUnary`` restricted to a slice of its frames (shares the arrays)."""
-
-    def __init__(self, parent: PeakUnary, part: slice) -> None:  # noqa: D107 - no call to super: views only
-        self.weight, self.relative, self.base_var = parent.weight[part], parent.relative[part], parent.base_var[part]
-        self.pu, self.pv, self.floor = parent.pu[part], parent.pv[part], parent.floor
-        self.peak_var = parent.peak_var[part]

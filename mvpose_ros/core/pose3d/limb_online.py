@@ -10,17 +10,29 @@ points on a real body). With few or no confident frames the estimate is the prio
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["LimbTracker", "LimbEstimate"]
+__all__ = ["LimbTracker", "LimbEstimate", "row_nanmedian"]
 
 _MAD_TO_STD = 1.4826
 _MEDIAN_EFFICIENCY = 1.2533  # standard error of a median over that of a mean, Gaussian samples
+_FIRM, _REFRESH = 100, 8  # with >= 100 lengths per limb the estimate is recomputed every 8th update only
+
+
+def row_nanmedian(values: np.ndarray) -> np.ndarray:
+    """Median of each row of a 2D array, ignoring NaN (NaN for an all-NaN row), in a few whole-array calls.
+
+    ``np.nanmedian`` along an axis loops over the rows in Python; this sorts once (NaN sort last).
+    """
+    ordered = np.sort(values, axis=1)
+    n = np.count_nonzero(np.isfinite(values), axis=1)
+    lo = np.clip((n - 1) // 2, 0, values.shape[1] - 1)[:, None]
+    hi = np.clip(n // 2, 0, values.shape[1] - 1)[:, None]
+    median = 0.5 * (np.take_along_axis(ordered, lo, axis=1) + np.take_along_axis(ordered, hi, axis=1))[:, 0]
+    return np.where(n > 0, median, np.nan)
 
 
 class LimbEstimate:
@@ -50,7 +62,10 @@ class LimbTracker:
         self.prior = lengths
         self.prior_std = np.maximum(np.nan_to_num(std), prior_floor)
         self.min_views, self.rigid_std = int(min_views), float(rigid_std)
-        self._samples = [deque(maxlen=window) for _ in range(E)]
+        self._ring = np.full((E, int(window)), np.nan)  # per limb, the last ``window`` lengths
+        self._next = np.zeros(E, dtype=np.int64)  # lengths written per limb so far
+        self._cached: LimbEstimate | None = None
+        self._updates = 0
         edges = np.array(skeleton.edges, dtype=np.int64).reshape(-1, 2)
         self._parent, self._child = edges[:, 0], edges[:, 1]
 
@@ -61,25 +76,34 @@ class LimbTracker:
         length = np.linalg.norm(joints[:, self._child] - joints[:, self._parent], axis=-1)  # (B, E)
         good = (support[:, self._child] >= self.min_views) & (support[:, self._parent] >= self.min_views)
         good &= np.isfinite(length)
-        for e in range(len(self._samples)):
-            self._samples[e].extend(length[good[:, e], e].tolist())
+        for e in np.flatnonzero(np.any(good, axis=0)):
+            values = length[good[:, e], e]
+            slots = (self._next[e] + np.arange(len(values))) % self._ring.shape[1]
+            self._ring[e, slots] = values
+            self._next[e] += len(values)
+        self._updates += 1
+        if self._cached is not None and (self._updates % _REFRESH == 0 or np.min(self.counts) < _FIRM):
+            self._cached = None
 
     @property
     def counts(self) -> np.ndarray:
         """(E,) measurements held per limb."""
-        return np.array([len(s) for s in self._samples])
+        return np.minimum(self._next, self._ring.shape[1])
 
     def estimate(self) -> LimbEstimate:
         """The current lengths and pairwise tolerances (priors where a limb has fewer than 3 measurements)."""
+        if self._cached is not None:
+            return self._cached
         mean, var = self.prior.copy(), self.prior_std ** 2
-        for e, samples in enumerate(self._samples):
-            if len(samples) < 3:
-                continue
-            values = np.fromiter(samples, dtype=np.float64)
-            median = float(np.median(values))
-            spread = _MAD_TO_STD * float(np.median(np.abs(values - median)))
-            error2 = max((_MEDIAN_EFFICIENCY * spread) ** 2 / len(values), 1e-8)
-            post = 1.0 / (1.0 / var[e] + 1.0 / error2)
-            mean[e] = post * (mean[e] / var[e] + median / error2)
-            var[e] = post
-        return LimbEstimate(mean, np.sqrt(var + self.rigid_std ** 2))
+        n = self.counts
+        some = n >= 3
+        if np.any(some):
+            values = self._ring[some]
+            median = row_nanmedian(values)
+            spread = _MAD_TO_STD * row_nanmedian(np.abs(values - median[:, None]))
+            error2 = np.maximum((_MEDIAN_EFFICIENCY * spread) ** 2 / n[some], 1e-8)
+            post = 1.0 / (1.0 / var[some] + 1.0 / error2)
+            mean[some] = post * (mean[some] / var[some] + median / error2)
+            var[some] = post
+        self._cached = LimbEstimate(mean, np.sqrt(var + self.rigid_std ** 2))
+        return self._cached

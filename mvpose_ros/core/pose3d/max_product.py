@@ -28,10 +28,11 @@ from functools import lru_cache
 
 import numpy as np
 
+from mvpose_ros.core.pose3d.compiled import ready, refine_dp
 from mvpose_ros.core.skeleton import Skeleton
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["limb_shell", "max_product_grid", "grid_offsets", "refine_candidates", "refine_pass"]
+__all__ = ["limb_shell", "max_product_grid", "grid_offsets", "refine_candidates", "refine_pass", "refine_tree"]
 
 
 @lru_cache(maxsize=256)
@@ -222,35 +223,44 @@ def _refine_tree(skeleton: Skeleton, lengths: tuple[float, ...], epsilon: float)
         start = stop
     lo = np.maximum(length - epsilon, 0.0)[:, None, None]
     hi = (length + epsilon)[:, None, None]
-    return _RefineTree(edges[:, 0], edges[:, 1], tuple(levels), lo * lo, hi * hi, order, length)
+    return _RefineTree(np.ascontiguousarray(edges[:, 0]), np.ascontiguousarray(edges[:, 1]), tuple(levels),
+                       lo * lo, hi * hi, order, length)
+
+
+def refine_tree(skeleton: Skeleton, lengths: np.ndarray, epsilon: float) -> _RefineTree:
+    """The skeleton's edges sorted deepest first with their length bounds (cached per lengths)."""
+    return _refine_tree(skeleton, tuple(np.asarray(lengths, dtype=np.float64).tolist()), float(epsilon))
 
 
 def refine_pass(
     candidates: np.ndarray, log_unary: np.ndarray, skeleton: Skeleton, lengths: np.ndarray, epsilon: float,
-    limb_std: np.ndarray | None = None,
+    limb_std: np.ndarray | None = None, compiled: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact max-product when every joint has its own C candidate positions (one RPSM pass).
 
     The edges of one tree depth are solved together as (B, E, C, C) tables, deepest first.
     candidates : (B, J, C, 3) metres; log_unary : (B, J, C); lengths : (E,) in edge order.
     limb_std : (E,) metres or None; when given, a pair that fits also scores
-    -(|x_p - x_c| - L)^2 / (2 limb_std^2) (the soft limb term), else 0.
+    -(|x_p - x_c| - L)^2 / (2 limb_std^2) (the soft limb term), else 0. compiled : use the numba kernel
+    (``compiled.refine_dp``, same arithmetic) when numba is importable; False: this numpy reference.
     Returns (choice (B, J) candidate indices, score (B,)); score -inf where no choice fits every limb.
     """
-    B, J, C = log_unary.shape
     tree = _refine_tree(skeleton, tuple(np.asarray(lengths, dtype=np.float64).tolist()), float(epsilon))
+    sorted_std = None if limb_std is None else np.asarray(limb_std, dtype=np.float64)[tree.order]
+    if compiled and ready():
+        return refine_dp(candidates, log_unary, tree.parents, tree.children, tree.lo2.ravel(), tree.hi2.ravel(),
+                         tree.length, sorted_std, skeleton.root)
+    B, J, C = log_unary.shape
     totals = np.array(log_unary, dtype=np.float64)
     best = np.zeros((B, len(tree.parents), C), dtype=np.int64)  # per sorted edge: the child's best per parent choice
-    sq = np.sum(candidates * candidates, axis=-1)  # (B, J, C)
     pa, ch = tree.parents, tree.children
     # Which candidate pairs fit each limb, for all edges at once (the levels below only slice them).
-    d2 = sq[:, pa, :, None] + sq[:, ch, None, :] - 2.0 * (
-        candidates[:, pa] @ np.swapaxes(candidates[:, ch], -1, -2))  # (B, E, Cp, Cc)
+    diff = candidates[:, pa, :, None, :] - candidates[:, ch, None, :, :]  # (B, E, Cp, Cc, 3)
+    d2 = diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1] + diff[..., 2] * diff[..., 2]
     fits = (d2 >= tree.lo2) & (d2 <= tree.hi2)
-    if limb_std is not None:
-        sorted_std = np.asarray(limb_std, dtype=np.float64)[tree.order][:, None, None]
-        error = np.sqrt(np.maximum(d2, 0.0)) - tree.length[:, None, None]
-        pair = np.where(fits, -0.5 * (error / sorted_std) ** 2, -np.inf)
+    if sorted_std is not None:
+        q = (np.sqrt(d2) - tree.length[:, None, None]) / sorted_std[:, None, None]
+        pair = np.where(fits, -0.5 * (q * q), -np.inf)
     for start, stop, children, parents, unique in tree.levels:
         if limb_std is None:
             table = np.where(fits[:, start:stop], totals[:, children, None, :], -np.inf)

@@ -14,22 +14,30 @@
 4. a per-joint standard deviation from the curvature of the final objective (``uncertainty``).
 
 ``unary="mean"`` keeps the acb2ad8 unary (the mean heatmap value, sampled) for comparison. The
-kernels are described in ``max_product``; the unaries in ``heatmaps.views``.
+kernels are described in ``max_product``; the unaries in ``peak_unary`` and ``heatmaps.views``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.core.heatmaps.maps import INTERPOLATIONS, SUBPIXEL_METHODS, flush_tiny, torch_threads
 from mvpose_ros.core.heatmaps.peaks import find_peaks
-from mvpose_ros.core.heatmaps.views import OUTSIDE_POLICIES, HeatmapViews, PeakUnary, UnarySampler, usable_views
+from mvpose_ros.core.heatmaps.views import OUTSIDE_POLICIES, HeatmapViews, UnarySampler, usable_views
+from mvpose_ros.core.pose3d import compiled
 from mvpose_ros.core.pose3d.limb_online import LimbTracker
-from mvpose_ros.core.pose3d.max_product import grid_offsets, max_product_grid, refine_candidates, refine_pass
+from mvpose_ros.core.pose3d.max_product import (
+    grid_offsets,
+    max_product_grid,
+    refine_candidates,
+    refine_pass,
+    refine_tree,
+)
+from mvpose_ros.core.pose3d.peak_unary import PeakUnary
 from mvpose_ros.core.pose3d.robust_start import pixels_per_metre, robust_peaks
 from mvpose_ros.core.pose3d.uncertainty import joint_std
 from mvpose_ros.core.skeleton import H36M17, Skeleton
@@ -63,7 +71,11 @@ class RpsmConfig:
     (acb2ad8's mean heatmap value; then outside_policy, unary_floor and the interpolations apply);
     peaks : peaks kept per map; floor : a view's log-likelihood floor (4.5: 3 sigma); width_share : the
     share of a peak's fitted width in its variance; blur : the pass's spread as a share of its candidate
-    spacing, projected; soft_limbs : the Gaussian limb-length term (False: only the 0 / -inf gate).
+    spacing, projected; soft_limbs : the Gaussian limb-length term (False: only the 0 / -inf gate);
+    skip_grid : with refinement passes, a frame whose robust triangulation is already a whole skeleton
+    within the limb tolerance starts there instead of on the t = 0 grid (``PsmResult.history[0]`` is then
+    that triangulation); the PSM (no passes) always solves its grid. compiled : the numba kernels
+    (``pose3d.compiled``) where numba is importable; False: the numpy reference path throughout.
     Raises MvposeError naming a bad parameter.
     """
 
@@ -85,6 +97,8 @@ class RpsmConfig:
     width_share: float = 0.0
     blur: float = 0.5
     soft_limbs: bool = True
+    skip_grid: bool = True
+    compiled: bool = True
 
     def __post_init__(self) -> None:
         checks = {
@@ -176,6 +190,7 @@ class _Problem:
     config: RpsmConfig
     solver: GridSolver
     tracker: LimbTracker | None
+    grid_lengths: np.ndarray  # the priors': the t = 0 shells are cached per length
 
 
 class _MeanUnary:
@@ -195,8 +210,19 @@ def _psm(p: _Problem, unary, frames: np.ndarray, centre: np.ndarray, scale: np.n
     uv = p.views.project(centre[:, None, :] + offsets[None], frames)  # (B, V, M, 2)
     log_unary = unary.log_score(uv[:, :, None], config.blur * config.bin_size * scale)
     log_unary = log_unary.astype(np.float32).reshape(len(centre), J, n, n, n)
-    bins, score = p.solver(log_unary, p.skeleton, p.lengths, config.epsilon, config.bin_size)
+    bins, score = p.solver(log_unary, p.skeleton, p.grid_lengths, config.epsilon, config.bin_size)
     return centre[:, None, :] + offsets[bins], score
+
+
+def _consistent(p: _Problem, points: np.ndarray, support: np.ndarray) -> np.ndarray:
+    """(B,) the robust triangulation already is a whole skeleton: every joint from >= 2 agreeing views and
+    every limb within ``epsilon`` of its length. Such a frame skips the t = 0 grid search (it starts there).
+    """
+    edges = np.array(p.skeleton.edges, dtype=np.int64).reshape(-1, 2)
+    length = np.linalg.norm(points[:, edges[:, 1]] - points[:, edges[:, 0]], axis=-1)  # (B, E)
+    with np.errstate(invalid="ignore"):
+        fits = np.all(np.abs(length - p.lengths) <= p.config.epsilon, axis=1)
+    return fits & np.all(support >= 2, axis=1)
 
 
 def _refine(p: _Problem, unary, frames: np.ndarray, joints: np.ndarray, score: np.ndarray, scale: np.ndarray,
@@ -207,6 +233,9 @@ def _refine(p: _Problem, unary, frames: np.ndarray, joints: np.ndarray, score: n
     is always a candidate (the 3x3x3 lattice holds it; the 2x2x2 one gets it added).
     """
     config, (B, J) = p.config, joints.shape[:2]
+    fused = _fused_refine(p, unary, frames, joints, score, scale, start, limb_std)
+    if fused is not None:
+        return fused
     steps, cell = [], config.bin_size  # the t = 0 bin, then halving (see max_product)
     for t in range(config.passes):
         lattice = refine_candidates(config.refine_grid, cell)  # (C, 3)
@@ -222,7 +251,8 @@ def _refine(p: _Problem, unary, frames: np.ndarray, joints: np.ndarray, score: n
         if isinstance(unary, _MeanUnary):
             unary.mode = config.refine_interpolation
         log_unary = unary.log_score(uv, config.blur * 0.5 * spacing * scale)
-        choice, pass_score = refine_pass(cand, log_unary, p.skeleton, p.lengths, config.epsilon, limb_std)
+        choice, pass_score = refine_pass(cand, log_unary, p.skeleton, p.lengths, config.epsilon, limb_std,
+                                         config.compiled)
         fits = np.isfinite(pass_score)  # no candidate set fits every limb: keep the previous estimate
         chosen = np.take_along_axis(cand, choice[:, :, None, None], axis=2)[:, :, 0]
         joints = np.where(fits[:, None, None], chosen, joints)
@@ -230,6 +260,28 @@ def _refine(p: _Problem, unary, frames: np.ndarray, joints: np.ndarray, score: n
         steps.append(joints)
         cell /= 2.0
     return steps, score
+
+
+def _fused_refine(p: _Problem, unary, frames: np.ndarray, joints: np.ndarray, score: np.ndarray, scale: np.ndarray,
+                  start: np.ndarray | None, limb_std: np.ndarray | None) -> tuple[list[np.ndarray], np.ndarray] | None:
+    """``_refine`` as one compiled call (``compiled.refine_passes``) where it applies, else None."""
+    rig = getattr(p.views, "_compiled_rig", None) if p.views.rig is not None else None
+    if not (isinstance(unary, PeakUnary) and unary.compiled and rig is not None and compiled.ready()):
+        return None
+    config = p.config
+    if config.passes == 0:
+        return [], score
+    cells = config.bin_size / 2.0 ** np.arange(config.passes)
+    spacing = cells if config.refine_grid == 3 else cells / 2.0
+    spreads = (config.blur * 0.5 * spacing)[:, None, None] * scale[None]  # (T, B, V)
+    base = refine_candidates(config.refine_grid, 1.0)
+    tree = refine_tree(p.skeleton, p.lengths, config.epsilon)
+    affine = None if p.views.identity else p.views.affines(frames)
+    start = None if start is None else np.where(np.isfinite(start), start, joints)
+    history, score = compiled.refine_passes(joints, start, config.refine_grid == 2, base, cells, spreads, unary, rig,
+                                            affine, tree, None if limb_std is None else limb_std[tree.order],
+                                            p.skeleton.root, score)
+    return list(history), score
 
 
 def estimate_psm(
@@ -256,6 +308,8 @@ def estimate_psm(
     Returns a ``PsmResult`` (metres). Raises MvposeError on inconsistent shapes or parameters.
     """
     views = _as_views(views)
+    if not config.compiled and views.compiled:
+        views = replace(views, compiled=False)
     maps = np.asarray(heatmaps)
     single = maps.ndim == 4
     maps = maps[None] if single else maps
@@ -274,7 +328,7 @@ def estimate_psm(
         tracker = LimbTracker(priors, skeleton)  # this call's frames: one person's
     limb_std = None
     problem = _Problem(views, skeleton, lengths, limb_std, config, max_product_grid if solver is None else solver,
-                       tracker)
+                       tracker, lengths)
     J = skeleton.num_joints
     history = np.full((config.passes + 1, F, J, 3), np.nan)
     out = PsmResult(history[-1], np.zeros((F, J), np.float32), np.full(F, -np.inf), np.full((F, 3), np.nan), history,
@@ -296,7 +350,8 @@ def _estimate_frames(p: _Problem, maps: np.ndarray, frames: np.ndarray, out: Psm
     usable = usable_views(chunk)
     if not np.all(usable):
         chunk[~np.isfinite(chunk)] = 0.0
-    flush_tiny(chunk)
+    if config.unary == "mean":  # sampled maps: denormal tails would slow every sample down
+        flush_tiny(chunk)
     peaks = find_peaks(chunk, config.peaks)
     usable *= (peaks.height[..., 0] > 0).astype(np.float32)  # a map with nothing in it is no evidence
     start = robust_peaks(p.views, frames, peaks, usable, max(chunk.shape[-2:]))
@@ -312,7 +367,7 @@ def _estimate_frames(p: _Problem, maps: np.ndarray, frames: np.ndarray, out: Psm
     if p.tracker is not None:
         estimate = p.tracker.estimate()
         lengths, limb_std = estimate.lengths, (estimate.std if config.soft_limbs else None)
-        p = _Problem(p.views, p.skeleton, lengths, limb_std, config, p.solver, p.tracker)
+        p = replace(p, lengths=lengths, limb_std=limb_std)
     solved = frames[ok]
     sub = (lambda a: a[ok]) if not np.all(ok) else (lambda a: a)
     chunk, usable = sub(chunk), sub(usable)
@@ -320,12 +375,19 @@ def _estimate_frames(p: _Problem, maps: np.ndarray, frames: np.ndarray, out: Psm
     if config.unary == "peaks":
         peaks_ok = type(peaks)(sub(peaks.uv), sub(peaks.height), sub(peaks.width))
         unary = PeakUnary(peaks_ok, usable, np.broadcast_to(sub(start.noise)[:, None], scale.shape),
-                          config.floor, config.width_share)
+                          config.floor, config.width_share, config.compiled)
     else:
         unary = _MeanUnary(UnarySampler(chunk, usable, config.outside_policy), config)
-    joints, score = _psm(p, unary, solved, root[ok], scale)
-    steps, score = _refine(p, unary, solved, joints, score, scale,
-                           sub(start.points) if config.unary == "peaks" else None, limb_std)
+    points = sub(start.points)
+    joints, score = np.where(np.isfinite(points), points, root[ok][:, None, :]), np.zeros(len(solved))
+    skip = config.unary == "peaks" and config.skip_grid and config.passes > 0  # the PSM itself always solves t = 0
+    grid = ~_consistent(p, points, sub(start.support)) if skip else None
+    if grid is None or np.all(grid):
+        joints, score = _psm(p, unary, solved, root[ok], scale)
+    elif np.any(grid):
+        joints[grid], score[grid] = _psm(p, unary.subset(grid), solved[grid], root[ok][grid], scale[grid])
+    steps, score = _refine(p, unary, solved, joints, score, scale, points if config.unary == "peaks" else None,
+                           limb_std)
     seen = np.any(usable > 0, axis=1)[:, :, None]  # (b, J, 1): a joint no view saw stays NaN
     history = np.stack([np.where(seen, h, np.nan) for h in [joints, *steps]])
     out.history[:, solved], out.log_score[solved] = history, score

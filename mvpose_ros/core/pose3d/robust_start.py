@@ -19,6 +19,7 @@ import numpy as np
 from mvpose_ros.core.geometry.triangulation import triangulate_dlt
 from mvpose_ros.core.heatmaps.peaks import MapPeaks
 from mvpose_ros.core.heatmaps.views import HeatmapViews
+from mvpose_ros.core.pose3d.limb_online import row_nanmedian
 
 __all__ = ["RobustStart", "robust_peaks", "pixels_per_metre"]
 
@@ -58,6 +59,45 @@ def _errors(views: HeatmapViews, frames: np.ndarray, points: np.ndarray, uv: np.
     return np.where(bad, np.inf, err)
 
 
+def _view_normals(ideal: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """(B, V, J, 4, 4) each view's normal matrix A^T A of its two unit-norm DLT rows (0 where NaN)."""
+    u, v = ideal[..., 0][..., None], ideal[..., 1][..., None]  # (B, V, J, 1)
+    P3 = P[:, :, None, 2, :]  # (B, V, 1, 4)
+    rows = np.stack([u * P3 - P[:, :, None, 0, :], v * P3 - P[:, :, None, 1, :]], axis=-2)  # (B, V, J, 2, 4)
+    rows = np.nan_to_num(rows / np.maximum(np.linalg.norm(rows, axis=-1, keepdims=True), 1e-12))
+    return np.einsum("bvjri,bvjrk->bvjik", rows, rows)
+
+
+def _solve_normals(pair: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """(..., 3) points from (..., 4, 4) summed normal matrices; NaN where ``usable`` (...) is False."""
+    system = np.where(usable[..., None, None], pair[..., :3, :3], np.eye(3))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        try:
+            points = np.linalg.solve(system, -pair[..., :3, 3:])[..., 0]
+        except np.linalg.LinAlgError:  # a degenerate pair (parallel rays): one point at a time
+            points = np.stack([np.linalg.lstsq(a, -b, rcond=None)[0][:, 0] for a, b in
+                               zip(system.reshape(-1, 3, 3), pair[..., :3, 3:].reshape(-1, 3, 1))]).reshape(
+                system.shape[:-1])
+    return np.where(usable[..., None], points, np.nan)
+
+
+def _pair_hypotheses(ideal: np.ndarray, P: np.ndarray, weight: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """(B, H, J, 3) two-view points of every view pair: linear triangulation by the 3x3 normal equations.
+
+    Only picks inliers (the final points are ``triangulate_dlt``'s), so unit-norm rows and no SVD: about
+    ten array calls for all pairs, joints and frames. NaN where a view of the pair is unusable.
+    """
+    normal = _view_normals(ideal, P)
+    usable = (weight[:, pairs[:, 0]] > 0) & (weight[:, pairs[:, 1]] > 0)  # (B, H, J)
+    return _solve_normals(normal[:, pairs[:, 0]] + normal[:, pairs[:, 1]], usable)
+
+
+def _normal_points(ideal: np.ndarray, P: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """(B, J, 3) weighted normal-equation points of all views with weight (B, V, J) > 0 (>= 2 needed)."""
+    normal = np.einsum("bvj,bvjik->bjik", weight, _view_normals(ideal, P))
+    return _solve_normals(normal, np.count_nonzero(weight > 0, axis=1) >= 2)
+
+
 def robust_peaks(views: HeatmapViews, frames: np.ndarray, peaks: MapPeaks, usable: np.ndarray, size: int,
                  threshold_share: float = 0.05) -> RobustStart:
     """Robust triangulation of (B, V, J) maps' strongest peaks (see the module docstring).
@@ -70,16 +110,15 @@ def robust_peaks(views: HeatmapViews, frames: np.ndarray, peaks: MapPeaks, usabl
     threshold = threshold_share * size
     ideal = views.ideal_image_points(uv, frames)
     P = views.projection_matrices(frames)
-    pairs = list(combinations(range(V), 2))
-    hypotheses = np.stack([triangulate_dlt(ideal[:, list(pair)], P[:, list(pair)], weight[:, list(pair)])
-                           for pair in pairs], axis=1)  # (B, H, J, 3)
+    pairs = np.array(list(combinations(range(V), 2)), dtype=np.intp).reshape(-1, 2)  # (H, 2)
+    hypotheses = _pair_hypotheses(ideal, P, weight, pairs)  # (B, H, J, 3)
     err = _errors(views, frames, hypotheses.reshape(B, -1, 3), np.tile(uv, (1, 1, len(pairs), 1)))
     err = err.reshape(B, V, len(pairs), J)
     cost = np.sum(np.minimum(err, threshold) ** 2, axis=1)  # (B, H, J)
     cost = np.where(np.all(np.isfinite(hypotheses), axis=-1), cost, np.inf)
     best = np.argmin(cost, axis=1)  # (B, J)
     inliers = np.take_along_axis(err, best[:, None, None, :], axis=2)[:, :, 0] < threshold  # (B, V, J)
-    points = triangulate_dlt(ideal, P, weight * inliers)
+    points = _normal_points(ideal, P, weight * inliers)  # only re-selects the inliers
     err = _errors(views, frames, points, uv)
     again = (weight > 0) & (err < threshold)
     grow = (np.count_nonzero(again, axis=1) >= np.count_nonzero(inliers, axis=1))[:, None, :]
@@ -95,7 +134,7 @@ def robust_peaks(views: HeatmapViews, frames: np.ndarray, peaks: MapPeaks, usabl
     with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         scaled = np.where(counted, err ** 2 / shrink, np.nan).reshape(B, -1)
-        noise = np.sqrt(np.nanmedian(scaled, axis=1) / (2.0 * np.log(2.0)))
+        noise = np.sqrt(row_nanmedian(scaled) / (2.0 * np.log(2.0)))
     noise = np.where(np.isfinite(noise), np.maximum(noise, _MIN_NOISE_PX), _DEFAULT_NOISE_PX)
     return RobustStart(points, support, inliers, noise)
 

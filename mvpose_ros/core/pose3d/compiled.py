@@ -1,0 +1,347 @@
+"""Compiled (numba) forms of the RPSM's two per-pass kernels; the numpy forms stay the reference.
+
+A refinement pass is a few hundred small numpy calls on arrays of a few hundred entries, so its cost is
+the calls, not the arithmetic. These loops do the same arithmetic in one call each:
+
+- ``peak_log_score``: ``peak_unary.PeakUnary.log_score`` (the robust sum of per-view peak
+  log-likelihoods), same formula, float64;
+- ``refine_dp``: ``max_product.refine_pass``'s exact tree max-product over per-joint candidates, with the
+  hard limb gate and the soft limb term, same edge order (deepest first) and first-maximum tie-breaking;
+- ``project_rig``: ``CameraRig.project_planes`` (pinhole, plumb_bob and h36m distortion, the validity
+  radius) followed by the heatmap affine, as ``heatmaps.views.HeatmapViews.project`` does it;
+- ``refine_passes``: all refinement passes of ``pictorial._refine`` in one call (candidates, the three
+  kernels above, the choice), for rig cameras and the peak unary.
+
+``AVAILABLE`` is False when numba cannot be imported. Compiled with ``cache=True`` (numba's on-disk cache
+beside this file, or ``NUMBA_CACHE_DIR``). ``ready()`` starts compiling (or loading the cache) in a
+background thread on its first call and says whether that has finished; until then callers use the
+numpy forms, so no estimate waits for the compiler: in a fresh environment compiling takes a few
+seconds of one core once (``bench/bench_rpsm.py`` measures it), later processes load the cache in
+about 0.3 s. ``wait()`` blocks until the kernels are usable (tests, benchmarks).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+try:  # numba is a dependency, but the numpy path must keep working without it
+    import numba as _nb
+
+    AVAILABLE = True
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    _nb = None
+    AVAILABLE = False
+
+__all__ = ["AVAILABLE", "ready", "wait", "peak_log_score", "refine_dp", "project_rig", "refine_passes"]
+
+
+def _c(array: np.ndarray, dtype: type = np.float64) -> np.ndarray:
+    """A writable C-contiguous copy when needed: numba compiles once per array layout and writability."""
+    array = np.asarray(array, dtype=dtype)
+    return array if array.flags.c_contiguous and array.flags.writeable else np.array(array, dtype=dtype, order="C")
+
+
+def _jit(function):
+    return _nb.njit(cache=True, nogil=True, error_model="numpy")(function) if AVAILABLE else function
+
+
+@_jit
+def _peak_log_score(pu, pv, relative, var, weight, u, v, floor):  # pragma: no cover - compiled
+    B, V, J, K = pu.shape
+    shared = u.shape[2] == 1
+    M = u.shape[3]
+    out = np.zeros((B, J, M))
+    for b in range(B):
+        for view in range(V):
+            for j in range(J):
+                w = weight[b, view, j]
+                if w == 0.0:
+                    continue
+                jj = 0 if shared else j
+                for m in range(M):
+                    x, y = u[b, view, jj, m], v[b, view, jj, m]
+                    best = -floor
+                    if x == x and y == y:  # NaN (behind a camera): the floor
+                        for k in range(K):
+                            r = relative[b, view, j, k]
+                            if r == -np.inf:
+                                continue
+                            dx, dy = x - pu[b, view, j, k], y - pv[b, view, j, k]
+                            value = r - (dx * dx + dy * dy) * (0.5 / var[b, view, j, k])
+                            if value > best:
+                                best = value
+                    out[b, j, m] += w * best
+    return out
+
+
+def peak_log_score(pu: np.ndarray, pv: np.ndarray, relative: np.ndarray, var: np.ndarray, weight: np.ndarray,
+                   uv: np.ndarray, floor: float) -> np.ndarray:
+    """(B, J, M) unary of (B, V, 1|J, M, 2) points; arrays as held by ``PeakUnary`` (var with the spread)."""
+    u = np.ascontiguousarray(uv[..., 0], dtype=np.float64)
+    v = np.ascontiguousarray(uv[..., 1], dtype=np.float64)
+    return _peak_log_score(_c(pu), _c(pv), _c(relative), _c(var), _c(weight), u, v, float(floor))
+
+
+@_jit
+def _refine_dp(cand, unary, parents, children, lo2, hi2, length, std, soft, root):  # pragma: no cover
+    B, J, C = unary.shape
+    E = parents.shape[0]
+    choice = np.zeros((B, J), np.int64)
+    score = np.empty(B)
+    totals = np.empty((J, C))
+    best = np.zeros((E, C), np.int64)
+    for b in range(B):
+        for j in range(J):
+            for c in range(C):
+                totals[j, c] = unary[b, j, c]
+        for e in range(E):  # deepest first: a child's total is final before its edge is used
+            p, ch = parents[e], children[e]
+            for a in range(C):
+                top, arg = -np.inf, 0
+                for c in range(C):
+                    dx = cand[b, p, a, 0] - cand[b, ch, c, 0]
+                    dy = cand[b, p, a, 1] - cand[b, ch, c, 1]
+                    dz = cand[b, p, a, 2] - cand[b, ch, c, 2]
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 < lo2[e] or d2 > hi2[e]:
+                        continue
+                    value = totals[ch, c]
+                    if soft:
+                        q = (np.sqrt(d2) - length[e]) / std[e]
+                        value = -0.5 * (q * q) + value
+                    if value > top:
+                        top, arg = value, c
+                best[e, a] = arg
+                totals[p, a] += top
+        top, arg = -np.inf, 0
+        for a in range(C):
+            if totals[root, a] > top:
+                top, arg = totals[root, a], a
+        score[b] = top
+        choice[b, root] = arg
+        for e in range(E - 1, -1, -1):  # shallowest first: the parent's choice is known
+            choice[b, children[e]] = best[e, choice[b, parents[e]]]
+    return choice, score
+
+
+def refine_dp(candidates: np.ndarray, log_unary: np.ndarray, parents: np.ndarray, children: np.ndarray,
+              lo2: np.ndarray, hi2: np.ndarray, length: np.ndarray, limb_std: np.ndarray | None,
+              root: int) -> tuple[np.ndarray, np.ndarray]:
+    """``refine_pass`` on edges already sorted deepest first (its ``_RefineTree``); limb_std in that order."""
+    soft = limb_std is not None
+    std = np.asarray(limb_std, np.float64) if soft else np.ones(len(parents))
+    return _refine_dp(_c(candidates), _c(log_unary), _c(parents, np.int64), _c(children, np.int64), _c(lo2), _c(hi2),
+                      _c(length), _c(std), soft, int(root))
+
+
+_MODELS = {"plumb_bob": 1, "h36m": 2}
+
+
+@_jit
+def _project_point(X, Y, Z, view, R, t, k, model, coeffs, radius2, undistorted):  # pragma: no cover - compiled
+    """One world point -> image pixels of one view (NaN behind the camera or outside the valid radius)."""
+    cx_ = R[view, 0, 0] * X + R[view, 0, 1] * Y + R[view, 0, 2] * Z + t[view, 0]
+    cy_ = R[view, 1, 0] * X + R[view, 1, 1] * Y + R[view, 1, 2] * Z + t[view, 1]
+    cz_ = R[view, 2, 0] * X + R[view, 2, 1] * Y + R[view, 2, 2] * Z + t[view, 2]
+    x, y = cx_ / cz_, cy_ / cz_
+    r2 = x * x + y * y
+    if not (cz_ > 0 and (r2 <= radius2[view] or undistorted[view])):
+        return np.nan, np.nan
+    c0, c1, c2, c3, c4 = coeffs[view, 0], coeffs[view, 1], coeffs[view, 2], coeffs[view, 3], coeffs[view, 4]
+    if model[view] == 1:  # plumb_bob: k1 k2 p1 p2 k3
+        radial = 1 + r2 * (c0 + r2 * (c1 + r2 * c4))
+        xd = x * radial + 2 * c2 * x * y + c3 * (r2 + 2 * x * x)
+        yd = y * radial + c2 * (r2 + 2 * y * y) + 2 * c3 * x * y
+        x, y = xd, yd
+    elif model[view] == 2:  # h36m: k1 k2 k3 p1 p2
+        scale = 1 + r2 * (c0 + r2 * (c1 + r2 * c2)) + c3 * y + c4 * x
+        x, y = x * scale + c4 * r2, y * scale + c3 * r2
+    return k[view, 0] * x + k[view, 1] * y + k[view, 2], k[view, 3] * y + k[view, 4]
+
+
+@_jit
+def _project_rig(points, R, t, k, model, coeffs, radius2, undistorted, affine, identity):  # pragma: no cover
+    B, N = points.shape[0], points.shape[1]
+    V = R.shape[0]
+    u_out = np.empty((B, V, N))
+    v_out = np.empty((B, V, N))
+    for b in range(B):
+        for view in range(V):
+            for n in range(N):
+                u, v = _project_point(points[b, n, 0], points[b, n, 1], points[b, n, 2], view, R, t, k, model, coeffs,
+                                      radius2, undistorted)
+                if not identity:
+                    a00, a01, a02 = affine[b, view, 0, 0], affine[b, view, 0, 1], affine[b, view, 0, 2]
+                    a10, a11, a12 = affine[b, view, 1, 0], affine[b, view, 1, 1], affine[b, view, 1, 2]
+                    u, v = a00 * u + a01 * v + a02, a10 * u + a11 * v + a12
+                u_out[b, view, n] = u
+                v_out[b, view, n] = v
+    return u_out, v_out
+
+
+def rig_parameters(rig) -> tuple[np.ndarray, ...]:
+    """The arrays ``project_rig`` takes, from a ``CameraRig`` (compute once per rig)."""
+    p = rig.stacked_parameters
+    grouped = np.zeros(len(rig), np.int64)
+    for name, (views, _) in p["groups"].items():
+        grouped[views] = _MODELS[name]
+    k = np.stack([term[:, 0] for term in p["k"]], axis=-1)
+    return (np.ascontiguousarray(p["R"], np.float64), np.ascontiguousarray(p["t"], np.float64), k, grouped,
+            np.ascontiguousarray(p["dist"], np.float64), p["valid_radius2"][:, 0].astype(np.float64),
+            p["undistorted"][:, 0].copy())
+
+
+def project_rig(parameters: tuple[np.ndarray, ...], points: np.ndarray, affine: np.ndarray | None) -> np.ndarray:
+    """(B, N, 3) world points -> (B, V, N, 2) heatmap px through ``rig_parameters`` and (B, V, 2, 3) affines."""
+    identity = affine is None
+    affine = np.zeros((1, 1, 2, 3)) if identity else _c(affine)
+    u, v = _project_rig(_c(points), *parameters, affine, identity)
+    return np.stack([u, v], axis=-1)
+
+
+@_jit
+def _refine_passes(joints, start, has_start, keep_current, base, cells, spreads, pu, pv, relative, base_var, weight,
+                   floor, R, t, k, model, coeffs, radius2, undistorted, affine, identity, parents, children, lo2, hi2,
+                   length, std, soft, root, score0):  # pragma: no cover - compiled
+    T = cells.shape[0]
+    B, J = joints.shape[0], joints.shape[1]
+    V, K = pu.shape[1], pu.shape[3]
+    history = np.empty((T, B, J, 3))
+    score = score0.copy()
+    current = joints.copy()
+    var = np.empty((B, V, J, K))
+    for step in range(T):
+        extra_start = step == 0 and has_start
+        C = base.shape[0] + (1 if keep_current else 0) + (1 if extra_start else 0)
+        cand = np.empty((B, J, C, 3))
+        for b in range(B):
+            for j in range(J):
+                for c in range(base.shape[0]):
+                    for a in range(3):
+                        cand[b, j, c, a] = current[b, j, a] + base[c, a] * cells[step]
+                c = base.shape[0]
+                if keep_current:
+                    for a in range(3):
+                        cand[b, j, c, a] = current[b, j, a]
+                    c += 1
+                if extra_start:
+                    for a in range(3):
+                        cand[b, j, c, a] = start[b, j, a]
+        u = np.empty((B, V, J, C))
+        v = np.empty((B, V, J, C))
+        for b in range(B):
+            for view in range(V):
+                for j in range(J):
+                    for c in range(C):
+                        x, y = _project_point(cand[b, j, c, 0], cand[b, j, c, 1], cand[b, j, c, 2], view, R, t, k,
+                                              model, coeffs, radius2, undistorted)
+                        if not identity:
+                            a00, a01, a02 = affine[b, view, 0, 0], affine[b, view, 0, 1], affine[b, view, 0, 2]
+                            a10, a11, a12 = affine[b, view, 1, 0], affine[b, view, 1, 1], affine[b, view, 1, 2]
+                            x, y = a00 * x + a01 * y + a02, a10 * x + a11 * y + a12
+                        u[b, view, j, c] = x
+                        v[b, view, j, c] = y
+        for b in range(B):
+            for view in range(V):
+                spread2 = spreads[step, b, view] * spreads[step, b, view]
+                for j in range(J):
+                    for kk in range(K):
+                        var[b, view, j, kk] = base_var[b, view, j, kk] + spread2
+        unary = _peak_log_score(pu, pv, relative, var, weight, u, v, floor)
+        choice, pass_score = _refine_dp(cand, unary, parents, children, lo2, hi2, length, std, soft, root)
+        for b in range(B):
+            if np.isfinite(pass_score[b]):  # no candidate set fits every limb: keep the previous estimate
+                score[b] = pass_score[b]
+                for j in range(J):
+                    for a in range(3):
+                        current[b, j, a] = cand[b, j, choice[b, j], a]
+        for b in range(B):  # explicit loops: a slice assignment pulls numba's string-formatting errors in
+            for j in range(J):
+                for a in range(3):
+                    history[step, b, j, a] = current[b, j, a]
+    return history, score
+
+
+def refine_passes(joints: np.ndarray, start: np.ndarray | None, keep_current: bool, base: np.ndarray,
+                  cells: np.ndarray, spreads: np.ndarray, unary, rig: tuple[np.ndarray, ...], affine: np.ndarray | None,
+                  tree, limb_std: np.ndarray | None, root: int, score: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """All passes: joints (B, J, 3), start (B, J, 3) or None, base (C, 3) lattice for a unit cell, cells (T,),
+    spreads (T, B, V) heatmap px, unary a ``PeakUnary``, rig ``rig_parameters``, tree ``max_product._RefineTree``.
+
+    Returns (history (T, B, J, 3), score (B,)).
+    """
+    identity = affine is None
+    affine = np.zeros((1, 1, 2, 3)) if identity else _c(affine)
+    soft = limb_std is not None
+    std = np.asarray(limb_std, np.float64) if soft else np.ones(len(tree.parents))
+    has_start = start is not None
+    start = start if has_start else joints
+    return _refine_passes(_c(joints), _c(start), has_start, keep_current, _c(base), _c(cells), _c(spreads),
+                          _c(unary.pu), _c(unary.pv), _c(unary.relative), _c(unary.base_var), _c(unary.weight),
+                          float(unary.floor), *rig, affine, identity, _c(tree.parents, np.int64),
+                          _c(tree.children, np.int64), _c(tree.lo2.ravel()), _c(tree.hi2.ravel()), _c(tree.length),
+                          _c(std), soft, int(root), _c(score))
+
+
+_warmed = threading.Event()
+_start_lock = threading.Lock()
+_thread: threading.Thread | None = None
+#: Seconds the background compile (or cache load) took, once finished.
+warm_seconds: float | None = None
+
+
+def _warm() -> None:
+    """Compile (or load from the cache) every kernel with tiny inputs of the types the callers pass."""
+    global warm_seconds
+    start = time.perf_counter()
+    try:
+        f8, i8 = np.float64, np.int64
+        rig = (np.eye(3)[None], np.array([[0.0, 0.0, 5.0]]), np.array([[500.0, 0.0, 10.0, 500.0, 10.0]]),
+               np.zeros(1, i8), np.zeros((1, 5)), np.ones(1), np.ones(1, bool))
+        points = np.zeros((1, 1, 3))
+        project_rig(rig, points, None)
+        project_rig(rig, points, np.zeros((1, 1, 2, 3)))
+        peaks = [np.zeros((1, 1, 1, 1)) for _ in range(4)]
+        peak_log_score(*peaks, np.ones((1, 1, 1)), np.zeros((1, 1, 1, 1, 2)), 4.5)
+        tree = (np.zeros(0, i8), np.zeros(0, i8), np.zeros(0), np.zeros(0), np.zeros(0))
+        refine_dp(np.zeros((1, 1, 1, 3)), np.zeros((1, 1, 1)), *tree, None, 0)
+        refine_dp(np.zeros((1, 1, 1, 3)), np.zeros((1, 1, 1)), *tree, np.zeros(0), 0)
+
+        class _Unary:  # the attributes refine_passes reads from a PeakUnary
+            pu, pv, relative, base_var = peaks
+            weight, floor = np.ones((1, 1, 1)), 4.5
+
+        class _Tree:
+            parents, children, lo2, hi2, length = tree
+
+        for std in (None, np.zeros(0)):
+            for affine in (None, np.zeros((1, 1, 2, 3))):
+                refine_passes(points, None, False, np.zeros((1, 3)), np.ones(1, f8), np.zeros((1, 1, 1)), _Unary,
+                              rig, affine, _Tree, std, 0, np.zeros(1))
+    finally:
+        warm_seconds = time.perf_counter() - start
+        _warmed.set()
+
+
+def ready() -> bool:
+    """Whether the compiled kernels can be used now (the first call starts preparing them)."""
+    global _thread
+    if not AVAILABLE:
+        return False
+    if _thread is None:
+        with _start_lock:
+            if _thread is None:
+                _thread = threading.Thread(target=_warm, name="rpsm-numba-warm", daemon=True)
+                _thread.start()
+    return _warmed.is_set()
+
+
+def wait(timeout: float | None = None) -> bool:
+    """Block until the kernels are usable (starting them if needed); False without numba or on timeout."""
+    if not AVAILABLE:
+        return False
+    ready()
+    return _warmed.wait(timeout)
