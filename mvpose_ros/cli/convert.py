@@ -4,6 +4,8 @@ mvpose convert synthetic --motion builtin|FILE.npz --rig h36m:S9|FILE --frames N
 [--occluders N] --out BAG [--storage sqlite3|mcap] [--compression ...]
 mvpose convert video --calibration FILE --videos A.mp4 B.mp4 ... --out BAG [--offsets 0,0,3,0]
 [--max-frames N]
+mvpose convert h36m --root RELEASE --out DIR [--subjects S9,S11] [--actions Walking,Eating] [--stride 5]
+(the Human3.6M release: S*/Videos/*.mp4 + S*/MyPoseFeatures/D3_Positions/*.cdf; one bag per subject, DIR/S9 ...)
 
 Images are written as JPEG ``sensor_msgs/CompressedImage`` on ``/cam_<i>/image_raw/compressed``
 (image_transport's ``compressed`` transport; ``--jpeg-quality``, default 90), or as raw rgb8 ``Image`` on
@@ -96,12 +98,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tc.add_argument("--max-frames", type=_positive_int, help="stop after N frames")
     _add_bag_options(tc)
 
-    h36m = sources.add_parser("h36m", help="Human3.6M as laid out by the official cross-view fusion code")
-    h36m.add_argument("--root", required=True, help="folder holding images/ (and annot/)")
-    h36m.add_argument("--annotation", help="annotation pickle (default ROOT/annot/h36m_validation.pkl)")
-    h36m.add_argument("--subject", type=int, help="subject number (needed when the pickle holds several)")
-    h36m.add_argument("--actions", type=_offsets, help="action numbers to keep (2..16), e.g. 2,15")
-    h36m.add_argument("--max-frames", type=_positive_int, help="stop after N frames")
+    h36m = sources.add_parser("h36m", help="Human3.6M: the release (videos + D3_Positions CDF) or the official "
+                                           "cross-view fusion code's images + annotation pickle")
+    h36m.add_argument("--root", required=True, help="the release folder (S1/, S9/, ... with Videos/ and "
+                                                    "MyPoseFeatures/), or a folder holding images/ (and annot/)")
+    h36m.add_argument("--annotation", help="images layout: annotation pickle (default ROOT/annot/h36m_validation.pkl)")
+    h36m.add_argument("--subject", type=int,
+                      help="images layout: subject number (needed when the pickle holds several)")
+    h36m.add_argument("--subjects", type=lambda text: text.split(","),
+                      help="release: subjects to convert, e.g. S9,S11 (default all); --out is then a folder of bags")
+    h36m.add_argument("--actions", type=lambda text: [a for a in text.split(",") if a],
+                      help="actions to keep: names in any spelling (Walking, WalkDog, 'Walking 1') or the official "
+                           "code's numbers 2..16, e.g. 2,15")
+    h36m.add_argument("--stride", type=_positive_int, default=1, help="release: keep every K-th 50 Hz frame")
+    h36m.add_argument("--calibration", help="release: camera file (h36m_cameras.json or a rig; default the "
+                                            "shipped rig of each subject)")
+    h36m.add_argument("--max-frames", type=_positive_int, help="stop after N frames (per subject)")
     _add_bag_options(h36m)
     parser.set_defaults(func=run)
 
@@ -130,10 +142,26 @@ def _run_video(args: argparse.Namespace) -> int:
 def _run_h36m(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from mvpose_ros.io.h36m import convert_h36m
+    from mvpose_ros.errors import MvposeError
+    from mvpose_ros.io.h36m import action_numbers, convert_h36m
+    from mvpose_ros.io.h36m_raw import convert_h36m_release, is_release_layout
 
+    if is_release_layout(args.root):
+        if args.annotation or args.subject is not None:
+            raise MvposeError("options --annotation and --subject apply to the images layout; the release takes "
+                              "--subjects")
+        counts = convert_h36m_release(args.root, args.out, subjects=args.subjects, actions=args.actions,
+                                      stride=args.stride, max_frames=args.max_frames, calibration=args.calibration,
+                                      storage=args.storage, compression=args.compression, progress=not args.quiet,
+                                      **_images(args))
+        for subject, count in counts.items():
+            print(f"wrote {count} frames to {Path(args.out) / subject}", file=sys.stderr)
+        return 0
+    if args.subjects or args.stride != 1 or args.calibration:
+        raise MvposeError(f"options --subjects, --stride and --calibration apply to the Human3.6M release layout; "
+                          f"'{args.root}' has no S*/MyPoseFeatures/D3_Positions")
     annotation = args.annotation or Path(args.root) / "annot" / "h36m_validation.pkl"
-    count = convert_h36m(args.root, annotation, args.out, subject=args.subject, actions=args.actions,
+    count = convert_h36m(args.root, annotation, args.out, subject=args.subject, actions=action_numbers(args.actions),
                          max_frames=args.max_frames, storage=args.storage, compression=args.compression,
                          progress=not args.quiet, **_images(args))
     print(f"wrote {count} frames to {args.out}", file=sys.stderr)

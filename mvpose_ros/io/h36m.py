@@ -41,7 +41,7 @@ from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.bag_writer import BagWriter
 from mvpose_ros.io.image_codec import DEFAULT_JPEG_QUALITY
 
-__all__ = ["H36M_ACTIONS", "load_annotations", "h36m_rig", "group_frames", "convert_h36m"]
+__all__ = ["H36M_ACTIONS", "action_numbers", "load_annotations", "h36m_rig", "group_frames", "convert_h36m"]
 
 #: Action index -> name, as the official code numbers them (2..16).
 H36M_ACTIONS = {
@@ -51,6 +51,27 @@ H36M_ACTIONS = {
 }
 H36M_FPS = 50.0
 _SEQUENCE_GAP_NS = 1_000_000_000
+
+def action_numbers(actions: list[str | int] | None) -> list[int] | None:
+    """The official code's action numbers (2..16) of numbers or names in any spelling ('WalkDog', 'Walking').
+
+    Raises MvposeError naming an action that is neither.
+    """
+    from mvpose_ros.core.evaluation.methods import h36m_column
+
+    if not actions:
+        return None
+    by_column = {h36m_column(name): number for number, name in H36M_ACTIONS.items()}
+    numbers = []
+    for action in actions:
+        text = str(action).strip()
+        number = int(text) if text.isdigit() else by_column.get(h36m_column(text))
+        if number is None:
+            raise MvposeError(f"option --actions: '{text}' is not a Human3.6M action (names "
+                              f"{', '.join(H36M_ACTIONS.values())} or numbers 2..16)")
+        numbers.append(number)
+    return numbers
+
 
 def load_annotations(path: str | Path) -> list[dict]:
     """The records of an annotation pickle (see module docstring), read without running code."""
