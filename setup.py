@@ -25,7 +25,9 @@ ROS_REQUIRES = [
 #: second cv2 beside opencv-python-headless. Install it with `pip install --no-deps mediapipe==0.10.14` and
 #: take the rest of what its pose solution needs from this extra (the Makefile does both).
 BLAZEPOSE_REQUIRES = ["absl-py", "attrs", "flatbuffers", "protobuf<5", "matplotlib", "ai-edge-litert"]
-TEST_REQUIRES = ["pytest", "ruff", "colcon-core", "colcon-ros", "colcon-python-setup-py"]
+#: cdflib reads the Human3.6M release's D3_Positions CDF files (`mvpose convert h36m`); the tests write such files.
+H36M_REQUIRES = ["cdflib"]
+TEST_REQUIRES = ["pytest", "ruff", "colcon-core", "colcon-ros", "colcon-python-setup-py", *H36M_REQUIRES]
 
 #: Console entry points: the CLI, then one per node as they land.
 ENTRY_POINTS = [
@@ -49,7 +51,8 @@ setup(
         (f"share/{PACKAGE}/launch", glob("launch/*.py")),
     ],
     install_requires=INSTALL_REQUIRES,
-    extras_require={"ros": ROS_REQUIRES, "test": TEST_REQUIRES, "blazepose": BLAZEPOSE_REQUIRES},
+    extras_require={"ros": ROS_REQUIRES, "test": TEST_REQUIRES, "blazepose": BLAZEPOSE_REQUIRES,
+                    "h36m": H36M_REQUIRES},
     python_requires=">=3.10",
     zip_safe=True,
     maintainer="mvpose_ros maintainers",
