@@ -15,8 +15,16 @@ Scene (``rpsm_scene``): real H36M S11 walking frames through the real H36M S11 c
   OpenCV-order H36M distortion) in a subprocess, per method; its ratio baseline is the dense pipeline's
   per-frame time (estimated: a dense lift of 1,000 frames would take hours).
 
-The machine is shared with other jobs: the load average is recorded, and wall times carry that noise.
-Run: ``.venv/bin/python bench/bench_rpsm.py``. Writes ``bench/results/rpsm_speed.json``.
+- ``vs_acb2ad8``: the whole estimate (4 views, 17 joints, 64x64 maps, one frame per call, as rpsm_node
+  calls it) of this commit against commit acb2ad8's (``legacy_rpsm``: that commit's package loaded beside
+  this one), alternated frame by frame in this process; median wall and CPU ms, and their ratios; this
+  commit also with ``RpsmConfig(compiled=False)`` (the numpy reference path);
+- ``numba``: the background compile of the kernels in a fresh process with an empty cache, and the cache
+  load in a second fresh process (``compiled.warm_seconds``).
+
+The machine is shared with other jobs: the load average is recorded, and wall times carry that noise
+(CPU times less so). Run: ``.venv/bin/python bench/bench_rpsm.py [--only-ratio]``. Writes
+``bench/results/rpsm_speed.json``.
 """
 
 from __future__ import annotations
@@ -82,11 +90,66 @@ def lift_case(poses: np.ndarray, method: str, workdir: Path) -> dict:
             "mpjpe_mm": report.get("mpjpe_mm")}
 
 
+def versus_acb2ad8(rig, maps, views, priors, frames: int) -> dict:
+    """Single-frame estimates of this commit and of acb2ad8, alternated; medians and ratios."""
+    import legacy_rpsm
+
+    from mvpose_ros.core.pose3d import compiled
+    from mvpose_ros.core.pose3d.limb_online import LimbTracker
+
+    compiled.wait()
+    old, old_views = legacy_rpsm.pictorial(), legacy_rpsm.views()
+    tracker = LimbTracker(priors)
+    runs = {
+        "this_commit": lambda i: estimate_psm(maps[i], HeatmapViews.from_rig(rig, views.to_heatmap[i]), priors,
+                                              RpsmConfig(batch_size=1), tracker=tracker),
+        "this_commit_numpy_path": lambda i: estimate_psm(maps[i], HeatmapViews.from_rig(rig, views.to_heatmap[i]),
+                                                         priors, RpsmConfig(batch_size=1, compiled=False)),
+        "acb2ad8": lambda i: old.estimate_psm(maps[i], old_views.HeatmapViews.from_rig(rig, views.to_heatmap[i]),
+                                              priors, old.RpsmConfig(batch_size=1)),
+    }
+    for run in runs.values():
+        run(0)  # warm-up
+    wall = {name: [] for name in runs}
+    cpu = {name: [] for name in runs}
+    for i in range(frames):
+        for name, run in runs.items():
+            w, c = time.perf_counter(), time.process_time()
+            run(i)
+            wall[name].append(time.perf_counter() - w)
+            cpu[name].append(time.process_time() - c)
+    out = {name: {"ms_per_frame": round(1000 * float(np.median(wall[name])), 3),
+                  "cpu_ms_per_frame": round(1000 * float(np.median(cpu[name])), 3)} for name in runs}
+    for name in ("this_commit", "this_commit_numpy_path"):
+        out[name]["ratio_acb2ad8_over_this"] = round(out["acb2ad8"]["ms_per_frame"] / out[name]["ms_per_frame"], 2)
+        out[name]["cpu_ratio_acb2ad8_over_this"] = round(
+            out["acb2ad8"]["cpu_ms_per_frame"] / out[name]["cpu_ms_per_frame"], 2)
+    out["frames"] = frames
+    out["target_ms"] = 5.0
+    return out
+
+
+def numba_warm_times() -> dict:
+    """Background compile with an empty cache, then a cache load, each in a fresh process."""
+    code = ("import time; t = time.perf_counter(); from mvpose_ros.core.pose3d import compiled; compiled.wait(); "
+            "print(compiled.warm_seconds, time.perf_counter() - t)")
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**__import__("os").environ, "NUMBA_CACHE_DIR": cache}
+        times = []
+        for _ in range(2):
+            done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                  cwd=scene.ROOT, env=env)
+            times.append([round(float(x), 2) for x in done.stdout.split()])
+    return {"cold_compile_seconds": times[0][0], "cached_load_seconds": times[1][0],
+            "note": "in a background thread: estimates use the numpy path until it is done"}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=40, help="frames for the fast timings (default 40)")
     parser.add_argument("--dense-frames", type=int, default=2, help="frames for the dense 16^3 run (default 2)")
     parser.add_argument("--out", default=str(scene.RESULTS / "rpsm_speed.json"))
+    parser.add_argument("--only-ratio", action="store_true", help="only the vs_acb2ad8 and numba sections")
     args = parser.parse_args()
     scene.require_shared()
     rig = scene.load_rig("S11")
@@ -103,6 +166,15 @@ def main() -> None:
             estimate_psm(maps[idx], HeatmapViews.from_rig(rig, views.to_heatmap[idx]), priors, config, solver=solver)
         return run
 
+    report["vs_acb2ad8"] = versus_acb2ad8(rig, maps, views, priors, args.frames)
+    print(json.dumps(report["vs_acb2ad8"], indent=1), flush=True)
+    report["numba"] = numba_warm_times()
+    print(report["numba"], flush=True)
+    if args.only_ratio:
+        report["load_average_end"] = scene.machine()["load_average"]
+        Path(args.out).write_text(json.dumps(report, indent=1) + "\n")
+        print(f"wrote {args.out}")
+        return
     singles = [np.array([f]) for f in range(args.frames)]
     batches = [np.arange(b, b + 32) % args.frames for b in range(0, 4 * 32, 32)]
     rpsm = RpsmConfig()

@@ -15,8 +15,17 @@ Limb priors: H36M training subjects (S1, S5, S7, S8; the shared file has no S6) 
 file, never the test subjects. The H36M clips carry S1's bone lengths (a training subject), so for them
 the prior is close; the CMU and Bandai skeletons differ from H36M's by a few cm.
 
-Run: ``.venv/bin/python bench/bench_rpsm_accuracy.py [--per-clip 60]``. Writes
+Run: ``.venv/bin/python bench/bench_rpsm_accuracy.py --suite paper [--per-clip 60]``. Writes
 ``bench/results/rpsm_accuracy.json``.
+
+Detector suite (the default, issue 15): the same clips (20 frames each) through the H36M S11 cameras
+with detector-like 2D noise (``rpsm_scene.detections``: Gaussian 3-5 px, 5 % outliers of 20-80 px,
+left/right swaps in one view in 5 % of frames, one view missing in 2 %), rendered at 64 / 128 / 256 px
+with sigma 1-3 heatmap px (``ROWS``), plus noise-free and Gaussian-only rows; MPJPE of triangulation,
+robust triangulation, and the PSM / RPSM of acb2ad8 and of this commit (one ``LimbTracker`` per clip).
+Run: ``.venv/bin/python bench/bench_rpsm_accuracy.py [--reuse-acb2ad8 bench/results/
+rpsm_accuracy_detector_acb2ad8.json]`` (a few minutes; the acb2ad8 columns take most of it). Writes
+``bench/results/rpsm_accuracy_detector.json``.
 """
 
 from __future__ import annotations
@@ -175,6 +184,14 @@ def detector_suite(args: argparse.Namespace) -> None:
     views = scene.crops(rig, poses, seed=1)
     priors = LimbPriors.from_bone_length_file(scene.BONES_JSON)
     methods = _methods(rig, priors, legacy_rpsm.pictorial())
+    reused = {}
+    if args.reuse_acb2ad8:  # acb2ad8's columns from an earlier run of the same rows, seeds and frames
+        earlier = json.loads(Path(args.reuse_acb2ad8).read_text())
+        if earlier["frames"] != len(poses) or earlier["clips"] != {n: len(c) for n, c in clips.items()}:
+            raise SystemExit(f"{args.reuse_acb2ad8} was run on other frames: run without --reuse-acb2ad8")
+        reused = {row: {k: v for k, v in values.items() if k.endswith("acb2ad8")}
+                  for row, values in earlier["mpjpe_mm"].items()}
+        methods = {k: v for k, v in methods.items() if not k.endswith("acb2ad8")}
     if args.methods:
         methods = {k: v for k, v in methods.items() if k in args.methods.split(",")}
     detections = {c: scene.detections(views.uv, seed=7, **kw) for c, kw in NOISE.items()}
@@ -199,6 +216,7 @@ def detector_suite(args: argparse.Namespace) -> None:
                     spent[name] += time.perf_counter() - begin
         footprint = float(np.mean(sigma * views.side / size))
         table[row] = {name: round(1000 * mpjpe(est, poses), 2) for name, est in estimates.items()}
+        table[row].update(reused.get(row, {}))
         table[row]["missing_joints"] = {name: int(np.sum(~np.isfinite(est[..., 0]))) for name, est in estimates.items()}
         table[row]["footprint_image_px"] = round(footprint, 1)
         seconds[row] = {name: round(1000 * s / len(poses), 2) for name, s in spent.items()}
@@ -229,6 +247,7 @@ def detector_suite(args: argparse.Namespace) -> None:
                          "clip (online limb lengths of that person, fed frame chunk by chunk)",
         },
         "mpjpe_mm": table,
+        "acb2ad8_columns": f"reused from {Path(args.reuse_acb2ad8).name}" if reused else "run here",
         "ms_per_frame": seconds,
         "seconds": round(time.perf_counter() - STARTED, 1),
     }
@@ -247,6 +266,7 @@ def main() -> None:
     parser.add_argument("--per-clip", type=int, default=None, help="frames per clip (default 20 / paper 60)")
     parser.add_argument("--methods", help="comma-separated subset of the detector suite's methods")
     parser.add_argument("--out", default=None)
+    parser.add_argument("--reuse-acb2ad8", help="take the acb2ad8 columns from this earlier detector-suite JSON")
     args = parser.parse_args()
     scene.require_shared()
     if args.suite == "paper":

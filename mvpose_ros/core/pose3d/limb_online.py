@@ -76,11 +76,11 @@ class LimbTracker:
         length = np.linalg.norm(joints[:, self._child] - joints[:, self._parent], axis=-1)  # (B, E)
         good = (support[:, self._child] >= self.min_views) & (support[:, self._parent] >= self.min_views)
         good &= np.isfinite(length)
-        for e in np.flatnonzero(np.any(good, axis=0)):
-            values = length[good[:, e], e]
-            slots = (self._next[e] + np.arange(len(values))) % self._ring.shape[1]
-            self._ring[e, slots] = values
-            self._next[e] += len(values)
+        frame, edge = np.nonzero(good)  # frame-major: each limb's lengths in frame order
+        if len(edge):
+            rank = np.cumsum(good, axis=0)[frame, edge] - 1  # this length's place among its limb's new ones
+            self._ring[edge, (self._next[edge] + rank) % self._ring.shape[1]] = length[frame, edge]
+            self._next += np.sum(good, axis=0)
         self._updates += 1
         if self._cached is not None and (self._updates % _REFRESH == 0 or np.min(self.counts) < _FIRM):
             self._cached = None

@@ -2,8 +2,9 @@
 
 ``robust_peaks`` triangulates every joint from the strongest peak of each usable view with an
 exhaustive RANSAC over view pairs (MSAC cost, inlier threshold ``threshold_share`` of the heatmap side,
-about 20 image px on H36M crops), then re-triangulates from the inliers (confidence-weighted DLT) and
-re-selects them once. The RPSM takes the result as its root and as one candidate per joint; it is a
+about 20 image px on H36M crops), then re-triangulates from the inliers (confidence-weighted linear
+triangulation, 3x3 normal equations of unit-norm DLT rows: a few array calls, no SVD) and re-selects
+them once. The RPSM takes the result as its root and as one candidate per joint; it is a
 candidate, not an answer: the skeleton and the full unary decide. The inliers' reprojection residuals
 give the frame's 2D noise (heatmap px), which sets how sharp the unary is.
 """
@@ -16,7 +17,6 @@ from itertools import combinations
 
 import numpy as np
 
-from mvpose_ros.core.geometry.triangulation import triangulate_dlt
 from mvpose_ros.core.heatmaps.peaks import MapPeaks
 from mvpose_ros.core.heatmaps.views import HeatmapViews
 from mvpose_ros.core.pose3d.limb_online import row_nanmedian
@@ -123,7 +123,7 @@ def robust_peaks(views: HeatmapViews, frames: np.ndarray, peaks: MapPeaks, usabl
     again = (weight > 0) & (err < threshold)
     grow = (np.count_nonzero(again, axis=1) >= np.count_nonzero(inliers, axis=1))[:, None, :]
     inliers = np.where(grow, again, inliers)
-    points = triangulate_dlt(ideal, P, weight * inliers)
+    points = _normal_points(ideal, P, weight * inliers)
     err = _errors(views, frames, points, uv)
     inliers &= np.all(np.isfinite(points), axis=-1)[:, None, :] & np.isfinite(err)
     support = np.count_nonzero(inliers, axis=1)
