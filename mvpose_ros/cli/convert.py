@@ -1,6 +1,6 @@
 """`mvpose convert`: write datasets as ROS 2 bags in the mvpose layout (``mvpose_ros.io.bag_schema``).
 
-mvpose convert synthetic --motion builtin|FILE.npz --rig h36m:S9|FILE --frames N --stride K --scale 0.5
+mvpose convert synthetic --motion builtin|FILE.npz [MORE.npz ...] --rig h36m:S9|FILE --frames N --stride K --scale 0.5
 [--occluders N] --out BAG [--storage sqlite3|mcap] [--compression ...]
 mvpose convert video --calibration FILE --videos A.mp4 B.mp4 ... --out BAG [--offsets 0,0,3,0]
 [--max-frames N]
@@ -69,7 +69,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sources = parser.add_subparsers(dest="convert_source", metavar="SOURCE", required=True)
 
     synthetic = sources.add_parser("synthetic", help="render a motion clip through a calibrated rig")
-    synthetic.add_argument("--motion", default="builtin", help="motion .npz (joints_3d_mm) or 'builtin'")
+    synthetic.add_argument("--motion", nargs="+", default=["builtin"],
+                           help="motion .npz (joints_3d_mm) or 'builtin'; several: one person per clip, placed apart")
     synthetic.add_argument("--rig", default="h36m:S9", help="calibration file or shipped rig (default h36m:S9)")
     synthetic.add_argument("--frames", type=_positive_int, help="number of frames to write (default all)")
     synthetic.add_argument("--stride", type=_positive_int, default=1, help="use every K-th motion frame")

@@ -18,6 +18,13 @@ Topics (``<i>`` = camera index in rig order, 0-based)::
                                                            or outside the image; NaN u, v = behind camera
     /human_pose_3d/ground_truth geometry_msgs/msg/PoseArray  optional, frame ``world``, metres, H36M joint
                                                            order, identity orientations, NaN = missing joint
+    /humans_3d/ground_truth   geometry_msgs/msg/PoseArray  scenes of several people only: every person, blocks
+                                                           of J poses per person in a fixed order (person k =
+                                                           poses k*J .. k*J+J-1), frame ``world``, NaN = missing;
+                                                           ``/human_pose_3d/ground_truth`` then holds person 0
+    /cam_<i>/people_2d_gt     geometry_msgs/msg/PoseArray  scenes of several people only: (u px, v px,
+                                                           visibility) of every person, blocks of J as above;
+                                                           ``/cam_<i>/keypoints_2d_gt`` then holds person 0
     /tf_static                tf2_msgs/msg/TFMessage       world -> each camera's optical frame
                                                            (``Camera.pose_in_world``), once, at the start
     /rig/calibration          std_msgs/msg/String          the native rig YAML, once, at the start
@@ -63,6 +70,8 @@ __all__ = [
     "image_topics",
     "camera_info_topic",
     "keypoints_2d_topic",
+    "PEOPLE_3D_TOPIC",
+    "people_2d_topic",
     "topic_qos",
     "typestore",
 ]
@@ -80,6 +89,8 @@ TF_STATIC_TOPIC = "/tf_static"
 RIG_TOPIC = "/rig/calibration"
 GT_3D_TOPIC = "/human_pose_3d/ground_truth"
 METADATA_TOPIC = "/dataset/metadata"
+#: Every person's 3D ground truth in a scene of several people (blocks of J poses per person).
+PEOPLE_3D_TOPIC = "/humans_3d/ground_truth"
 IMAGE_ENCODING = "rgb8"
 
 #: Topics latched like a static broadcaster's.
@@ -112,6 +123,11 @@ def camera_info_topic(index: int) -> str:
 def keypoints_2d_topic(index: int) -> str:
     """2D ground-truth topic of camera ``index``."""
     return f"/cam_{index}/keypoints_2d_gt"
+
+
+def people_2d_topic(index: int) -> str:
+    """Every person's 2D ground truth in camera ``index`` (scenes of several people)."""
+    return f"/cam_{index}/people_2d_gt"
 
 
 def _qos(depth: int, durability: QosDurability) -> Qos:

@@ -97,7 +97,9 @@ class BagWriter:
     Use as a context manager; call ``write_frame`` once per capture time, in
     increasing time order. The rig (``/tf_static``, ``/rig/calibration``) is
     written with the first frame. ``with_2d`` / ``with_3d`` declare the
-    ground-truth topics up front (rosbag2 lists topics at open).
+    ground-truth topics up front (rosbag2 lists topics at open); ``with_people``
+    declares every person's ground truth of a scene of several people
+    (``/humans_3d/ground_truth``, ``/cam_<i>/people_2d_gt``; see ``bag_schema``).
 
     ``image_format``: "jpeg" (CompressedImage at ``jpeg_quality``) or "raw" (rgb8 Image).
 
@@ -117,6 +119,7 @@ class BagWriter:
         total_frames: int | None = None,
         image_format: str = "jpeg",
         jpeg_quality: int = DEFAULT_JPEG_QUALITY,
+        with_people: bool = False,
     ) -> None:
         self.path = Path(path)
         if image_format not in schema.IMAGE_FORMATS:
@@ -136,7 +139,7 @@ class BagWriter:
             raise MvposeError(f"bag '{self.path}' exists already; choose a new output path")
         self.rig = rig
         self.storage, self.compression = storage, compression
-        self.with_3d, self.with_2d = with_3d, with_2d
+        self.with_3d, self.with_2d, self.with_people = with_3d, with_2d, with_people
         self._progress = Progress(total_frames, f"writing {self.path.name}", enabled=progress)
         self._writer: Writer | None = None
         self._connections: dict[str, object] = {}
@@ -175,8 +178,12 @@ class BagWriter:
             topics.append((schema.camera_info_topic(i), schema.CAMERA_INFO_TYPE))
             if self.with_2d:
                 topics.append((schema.keypoints_2d_topic(i), schema.POSE_ARRAY_TYPE))
+            if self.with_people:
+                topics.append((schema.people_2d_topic(i), schema.POSE_ARRAY_TYPE))
         if self.with_3d:
             topics.append((schema.GT_3D_TOPIC, schema.POSE_ARRAY_TYPE))
+        if self.with_people:
+            topics.append((schema.PEOPLE_3D_TOPIC, schema.POSE_ARRAY_TYPE))
         for topic, msgtype in topics:
             self._connections[topic] = writer.add_connection(
                 topic, msgtype, typestore=ts, offered_qos_profiles=[schema.topic_qos(topic)]
@@ -253,6 +260,9 @@ class BagWriter:
         keypoints_2d: np.ndarray | None = None,
         visibility: np.ndarray | None = None,
         metadata: Mapping[str, object] | None = None,
+        people_3d: np.ndarray | None = None,
+        people_2d: np.ndarray | None = None,
+        people_visibility: np.ndarray | None = None,
     ) -> None:
         """Write one synchronized frame.
 
@@ -260,6 +270,8 @@ class BagWriter:
         joints_3d: (J, 3) world metres (NaN = missing); needs ``with_3d``.
         keypoints_2d: (V, J, 2) pixels and visibility (V, J) in [0, 1]; need ``with_2d``.
         metadata: written when it changes (see ``write_metadata``).
+        people_3d (P, J, 3) metres, people_2d (V, P, J, 2) pixels and people_visibility (V, P, J): every
+        person of a scene of several people; need ``with_people``.
         """
         if self._writer is None:
             raise MvposeError(f"bag '{self.path}' is not open for writing")
@@ -295,6 +307,8 @@ class BagWriter:
                         schema.POSE_ARRAY_TYPE)
         if keypoints_2d is not None:
             self._write_2d(stamp_ns, keypoints_2d, visibility)
+        if people_3d is not None or people_2d is not None:
+            self._write_people(stamp_ns, people_3d, people_2d, people_visibility)
         self.frames_written += 1
         self._progress.update()
 
@@ -321,3 +335,30 @@ class BagWriter:
             positions = np.concatenate([uv[i], vis[i][:, None]], axis=1)
             msg = pose_array_message(ts, stamp_ns, camera.frame_id, positions)
             self._write(schema.keypoints_2d_topic(i), stamp_ns, msg, schema.POSE_ARRAY_TYPE)
+
+    def _write_people(self, stamp_ns: int, people_3d: np.ndarray | None, people_2d: np.ndarray | None,
+                      visibility: np.ndarray | None) -> None:
+        """Every person's ground truth as blocks of J poses (``bag_schema``: /humans_3d/ground_truth, people_2d_gt)."""
+        if not self.with_people:
+            raise MvposeError(f"bag '{self.path}': people ground truth needs the writer opened with_people")
+        ts = schema.typestore()
+        if people_3d is not None:
+            joints = np.asarray(people_3d, dtype=np.float64)
+            if joints.ndim != 3 or joints.shape[2] != 3:
+                raise MvposeError(f"bag '{self.path}': people 3D ground truth must be (P, J, 3), got {joints.shape}")
+            self._write(schema.PEOPLE_3D_TOPIC, stamp_ns,
+                        pose_array_message(ts, stamp_ns, self.rig.world_frame, joints.reshape(-1, 3)),
+                        schema.POSE_ARRAY_TYPE)
+        if people_2d is None:
+            return
+        uv = np.asarray(people_2d, dtype=np.float64)
+        if uv.ndim != 4 or uv.shape[0] != len(self.rig) or uv.shape[3] != 2:
+            raise MvposeError(f"bag '{self.path}': people 2D ground truth must be (V, P, J, 2), got {uv.shape}")
+        vis = np.ones(uv.shape[:3]) if visibility is None else np.asarray(visibility, dtype=np.float64)
+        if vis.shape != uv.shape[:3]:
+            raise MvposeError(f"bag '{self.path}': people visibility must be (V, P, J) = {uv.shape[:3]}, "
+                              f"got {vis.shape}")
+        for i, camera in enumerate(self.rig):
+            positions = np.concatenate([uv[i], vis[i][..., None]], axis=-1).reshape(-1, 3)
+            msg = pose_array_message(ts, stamp_ns, camera.frame_id, positions)
+            self._write(schema.people_2d_topic(i), stamp_ns, msg, schema.POSE_ARRAY_TYPE)

@@ -128,33 +128,13 @@ def _occluder_faces(camera: Camera, occluder: Occluder, style: BodyStyle) -> lis
     return faces
 
 
-def render_view(
-    camera: Camera,
-    joints: np.ndarray,
-    skeleton: Skeleton = H36M17,
-    occluders: Sequence[Occluder] = (),
-    style: BodyStyle | None = None,
-    radii: dict[str, float] | None = None,
-) -> np.ndarray:
-    """Render one view: (H, W, 3) uint8 RGB of the body at ``joints`` (J, 3) world metres.
-
-    Bones with a NaN or behind-camera end are skipped. ``radii`` maps child joint
-    names to capsule radii (default ``H36M_BONE_RADII``; unknown joints get 0.05 m).
-    """
-    style = style or BodyStyle()
-    radii = H36M_BONE_RADII if radii is None else radii
-    image = np.empty((camera.height, camera.width, 3), dtype=np.uint8)
-    image[:] = style.background
-    joints = np.asarray(joints, dtype=np.float64)
-    focal = 0.5 * (camera.K[0, 0] + camera.K[1, 1])
-    centre = np.nanmean(joints, axis=0) if np.isfinite(joints).any() else np.zeros(3)
-    _draw_floor(image, camera, np.nan_to_num(centre), style)
-
+def _body_primitives(camera: Camera, joints: np.ndarray, skeleton: Skeleton, style: BodyStyle, radii: dict,
+                     focal: float, primitives: list) -> None:
+    """Append one body's bone capsules and head disc to ``primitives`` as (depth, tie-break, drawer)."""
     edges = np.asarray(skeleton.edges, dtype=np.int64).reshape(-1, 2)
     s = np.linspace(0.0, 1.0, _SAMPLES_PER_BONE + 1)[None, :, None]
     samples = joints[edges[:, 0]][:, None] * (1 - s) + joints[edges[:, 1]][:, None] * s  # (E, S, 3)
     uv, depth = camera.project(samples, return_depth=True)
-    primitives: list[tuple[float, int, object]] = []  # (depth, tie-break, drawer)
     for e, (_, child) in enumerate(edges):
         name = skeleton.joint_names[child]
         radius = radii.get(name, 0.05)
@@ -167,6 +147,34 @@ def render_view(
         huv, hz = camera.project(head, return_depth=True)
         if np.isfinite(huv).all() and hz > 0:
             primitives.append((float(hz), len(primitives), (huv, focal * style.head_radius / hz, None)))
+
+
+def render_view(
+    camera: Camera,
+    joints: np.ndarray,
+    skeleton: Skeleton = H36M17,
+    occluders: Sequence[Occluder] = (),
+    style: BodyStyle | None = None,
+    radii: dict[str, float] | None = None,
+) -> np.ndarray:
+    """Render one view: (H, W, 3) uint8 RGB of the body at ``joints`` (J, 3) world metres, or of several
+    bodies (P, J, 3), all parts of all bodies drawn far to near.
+
+    Bones with a NaN or behind-camera end are skipped. ``radii`` maps child joint
+    names to capsule radii (default ``H36M_BONE_RADII``; unknown joints get 0.05 m).
+    """
+    style = style or BodyStyle()
+    radii = H36M_BONE_RADII if radii is None else radii
+    image = np.empty((camera.height, camera.width, 3), dtype=np.uint8)
+    image[:] = style.background
+    joints = np.asarray(joints, dtype=np.float64)
+    focal = 0.5 * (camera.K[0, 0] + camera.K[1, 1])
+    centre = np.nanmean(joints.reshape(-1, 3), axis=0) if np.isfinite(joints).any() else np.zeros(3)
+    _draw_floor(image, camera, np.nan_to_num(centre), style)
+
+    primitives: list[tuple[float, int, object]] = []  # (depth, tie-break, drawer)
+    for body in joints.reshape(-1, *joints.shape[-2:]):
+        _body_primitives(camera, body, skeleton, style, radii, focal, primitives)
     for occluder in occluders:
         for z, quad, colour in _occluder_faces(camera, occluder, style):
             primitives.append((z, len(primitives), (quad, None, colour)))

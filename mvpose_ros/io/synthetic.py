@@ -6,6 +6,12 @@ and drawn in every camera of a rig (``render.render_view``), with optional box
 occluders placed between the person and the cameras. Every frame comes with
 full ground truth: 3D joints, their 2D projections and per-view visibility.
 
+Several motion clips make a scene of several people (``place_people``): the first clip stays where
+it is (so its person is exactly the one-person scene of that clip), each next one is resampled to the
+first one's rate and length and moved to the free floor spot nearest the first one's mean position
+where it stays ``gap_m`` from everyone at every frame and in view of every camera. Bodies are drawn
+into the same images (far to near); visibility counts occluder boxes only, not other people.
+
 The built-in clip (``load_motion('builtin')``) is 500 frames (10 s at 50 fps)
 of Human3.6M subject S11 "walking 1", recovered from the public Human3.6M
 exponential-map release (Human3.6M terms apply: research use; see
@@ -22,6 +28,7 @@ import numpy as np
 
 from mvpose_ros.core.calibration import load_rig, load_shipped_rig
 from mvpose_ros.core.geometry.camera import CameraRig
+from mvpose_ros.core.people.simulated_detections import resample_motion
 from mvpose_ros.core.safe_load import load_npz
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
@@ -37,6 +44,7 @@ __all__ = [
     "load_motion",
     "resolve_rig",
     "place_occluders",
+    "place_people",
     "write_synthetic_bag",
     "convert_synthetic",
 ]
@@ -120,20 +128,70 @@ def place_occluders(count: int, motion: Motion, rig: CameraRig, seed: int = 0) -
     return tuple(occluders)
 
 
+def _in_view(rig: CameraRig, joints: np.ndarray) -> np.ndarray:
+    """(F,) frames whose joints (F, J, 3) are all inside every camera's image."""
+    uv = rig.project(joints)  # (V, F, J, 2)
+    inside = np.stack([cam.in_image(uv[v]) & np.isfinite(uv[v]).all(axis=-1) for v, cam in enumerate(rig)])
+    return inside.all(axis=(0, 2))
+
+
+def place_people(motions: list[Motion], rig: CameraRig, gap_m: float = 0.8, step_m: float = 0.25,
+                 reach_m: float = 3.0) -> list[Motion]:
+    """The people of a scene of several clips, placed apart (module docstring); the first one unchanged.
+
+    Candidate spots are a ``step_m`` grid up to ``reach_m`` from the first clip's mean pelvis; a spot
+    counts when the moved pelvis keeps ``gap_m`` from every placed pelvis at every frame and the body
+    stays in every image in at least 95 % of the frames. Raises MvposeError when a clip fits nowhere.
+    """
+    first = motions[0]
+    frames, placed = first.num_frames, [first]
+    centre = np.nanmean(first.joints[:, 0, :2], axis=0)
+    ticks = np.arange(-reach_m, reach_m + 1e-9, step_m)
+    spots = np.stack(np.meshgrid(ticks, ticks), axis=-1).reshape(-1, 2)
+    spots = spots[np.argsort(np.linalg.norm(spots, axis=1), kind="stable")] + centre
+    for motion in motions[1:]:
+        joints = resample_motion(motion.joints, motion.fps, first.fps, frames / first.fps)
+        home = joints[:, :1, :2] - np.nanmean(joints[:, 0, :2], axis=0)  # pelvis path around the origin
+        others = np.stack([p.joints[:, 0, :2] for p in placed])  # (K, F, 2)
+        paths = home[None, :, 0] + spots[:, None]  # (S, F, 2)
+        apart = (np.linalg.norm(paths[:, None] - others[None], axis=-1) >= gap_m).all(axis=(1, 2))
+        chosen = None
+        for k in np.flatnonzero(apart):
+            moved = joints.copy()
+            moved[..., :2] += spots[k] - np.nanmean(joints[:, 0, :2], axis=0)
+            if _in_view(rig, moved).mean() >= 0.95:
+                chosen = moved
+                break
+        if chosen is None:
+            raise MvposeError(f"motion '{motion.name}': no place within {reach_m} m keeps {gap_m} m from the "
+                              f"other people and stays in view of every camera")
+        placed.append(Motion(chosen, first.fps, motion.source, motion.name))
+    return placed
+
+
 @dataclass
 class SyntheticFrame:
-    """One rendered capture: stamp (ns), V images (H, W, 3) uint8, joints (J, 3) m, uv (V, J, 2), visible (V, J)."""
+    """One rendered capture: stamp (ns), V images (H, W, 3) uint8, joints (J, 3) m, uv (V, J, 2), visible (V, J).
+
+    In a scene of several people, joints / uv / visible are person 0's, and people_3d (P, J, 3),
+    people_2d (V, P, J, 2), people_visible (V, P, J) hold everyone (None with one person).
+    """
 
     stamp_ns: int
     images: list[np.ndarray]
     joints_3d: np.ndarray
     keypoints_2d: np.ndarray
     visibility: np.ndarray
+    people_3d: np.ndarray | None = None
+    people_2d: np.ndarray | None = None
+    people_visible: np.ndarray | None = None
 
 
 @dataclass
 class SyntheticScene:
-    """A motion clip seen by a rig, with optional occluders and a body style."""
+    """A motion clip seen by a rig, with optional occluders and a body style; ``others``: more people
+    (placed by ``place_people``: the motion's rate, at least its frames).
+    """
 
     rig: CameraRig
     motion: Motion
@@ -141,6 +199,11 @@ class SyntheticScene:
     style: BodyStyle = field(default_factory=BodyStyle)
     skeleton: Skeleton = H36M17
     start_time: float = 0.0
+    others: tuple[Motion, ...] = ()
+
+    @property
+    def num_people(self) -> int:
+        return 1 + len(self.others)
 
     def frame_indices(self, num_frames: int | None = None, stride: int = 1, start: int = 0) -> np.ndarray:
         """Motion frame indices used: ``start``, ``start + stride``, ... (at most ``num_frames``)."""
@@ -162,8 +225,14 @@ class SyntheticScene:
         return int(round((self.start_time + index / self.motion.fps) * _NS))
 
     def render(self, joints: np.ndarray) -> list[np.ndarray]:
-        """V images of the body at ``joints`` (J, 3)."""
+        """V images of the body at ``joints`` (J, 3), or of the bodies (P, J, 3)."""
         return [render_view(cam, joints, self.skeleton, self.occluders, self.style) for cam in self.rig]
+
+    def people_ground_truth(self, indices: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Everyone's (joints (F, P, J, 3) m, uv (F, V, P, J, 2) px, visible (F, V, P, J)) for ``indices``."""
+        joints = np.stack([m.joints[np.asarray(indices)] for m in (self.motion, *self.others)], axis=1)
+        uv, visible = joint_visibility(self.rig, joints, self.occluders)
+        return joints, np.moveaxis(uv, 0, 1), np.moveaxis(visible, 0, 1)
 
     def frames(self, num_frames: int | None = None, stride: int = 1, start: int = 0,
                chunk: int = 64) -> Iterator[SyntheticFrame]:
@@ -171,6 +240,12 @@ class SyntheticScene:
         indices = self.frame_indices(num_frames, stride, start)
         for begin in range(0, len(indices), chunk):
             part = indices[begin:begin + chunk]
+            if self.others:
+                people, puv, pvis = self.people_ground_truth(part)
+                for k, index in enumerate(part):
+                    yield SyntheticFrame(self.stamp_ns(int(index)), self.render(people[k]), people[k, 0],
+                                         puv[k, :, 0], pvis[k, :, 0], people[k], puv[k], pvis[k])
+                continue
             joints, uv, visible = self.ground_truth(part)
             for k, index in enumerate(part):
                 yield SyntheticFrame(self.stamp_ns(int(index)), self.render(joints[k]), joints[k], uv[k], visible[k])
@@ -192,24 +267,29 @@ def write_synthetic_bag(
     """Render ``scene`` into a bag at ``out`` (layout: ``bag_schema``); returns the frame count.
 
     The bag holds images, camera infos, 3D and 2D ground truth (visibility as
-    z of the 2D poses), the rig and ``/dataset/metadata``.
+    z of the 2D poses), the rig and ``/dataset/metadata``; a scene of several people
+    adds everyone's ground truth (``bag_schema``) and ``people`` (their clip names) to the metadata.
     """
     total = len(scene.frame_indices(num_frames, stride, start))
     info = {"subject": "synthetic", "action": scene.motion.name, "subaction": "", "fps": scene.motion.fps / stride,
             "source": f"synthetic render of {scene.motion.source}", "occluders": len(scene.occluders)}
+    if scene.others:
+        info["people"] = [m.name for m in (scene.motion, *scene.others)]
     info.update(metadata or {})
     with BagWriter(out, scene.rig, storage=storage, compression=compression, with_3d=True, with_2d=True,
                    image_format=image_format, jpeg_quality=jpeg_quality,
-                   progress=progress, total_frames=total) as writer:
+                   progress=progress, total_frames=total, with_people=bool(scene.others)) as writer:
         for frame in scene.frames(num_frames, stride, start):
+            people_vis = None if frame.people_visible is None else frame.people_visible.astype(np.float64)
             writer.write_frame(frame.stamp_ns, frame.images, frame.joints_3d, frame.keypoints_2d,
-                               frame.visibility.astype(np.float64), metadata=info)
+                               frame.visibility.astype(np.float64), metadata=info, people_3d=frame.people_3d,
+                               people_2d=frame.people_2d, people_visibility=people_vis)
         return writer.frames_written
 
 
 def convert_synthetic(
     out: str | Path,
-    motion: str | Path = "builtin",
+    motion: str | Path | list[str | Path] = "builtin",
     rig: str | Path = "h36m:S9",
     num_frames: int | None = None,
     stride: int = 1,
@@ -226,6 +306,7 @@ def convert_synthetic(
 ) -> tuple[int, CameraRig]:
     """``mvpose convert synthetic``: ``motion`` through ``rig`` (scaled images, ``occluders`` pillars) into a bag.
 
+    Several motions (a list) make a scene of several people, one per clip (``place_people``).
     Returns (frames written, rig used); MvposeError names the parameter that is out of range.
     """
     if not (0.0 < scale <= 4.0):
@@ -235,8 +316,14 @@ def convert_synthetic(
     cameras = resolve_rig(rig)
     if scale != 1.0:
         cameras = cameras.scaled(scale)
-    clip = load_motion(motion)
-    scene = SyntheticScene(cameras, clip, place_occluders(occluders, clip, cameras, seed=seed), start_time=start_time)
+    motions = [motion] if isinstance(motion, (str, Path)) else list(motion)
+    if not motions:
+        raise MvposeError("parameter '--motion' needs at least one motion file")
+    people = [load_motion(m) for m in motions]
+    people = place_people(people, cameras) if len(people) > 1 else people
+    clip = people[0]
+    scene = SyntheticScene(cameras, clip, place_occluders(occluders, clip, cameras, seed=seed), start_time=start_time,
+                           others=tuple(people[1:]))
     count = write_synthetic_bag(out, scene, num_frames, stride, start, storage=storage, compression=compression,
                                 image_format=image_format, jpeg_quality=jpeg_quality,
                                 progress=progress)
