@@ -258,11 +258,50 @@ def detector_suite(args: argparse.Namespace) -> None:
 
 STARTED = time.perf_counter()
 
+#: The measurements behind the RPSM's defaults: this commit's RPSM with one option changed.
+ABLATION_ROWS = (("gaussian", 64, 2.0), ("detector", 64, 2.0), ("detector", 256, 1.0))
+ABLATIONS = {
+    "default": {}, "soft_limbs_off": {"soft_limbs": False}, "width_share_0.5": {"width_share": 0.5},
+    "floor_2": {"floor": 2.0}, "floor_8": {"floor": 8.0}, "blur_0.25": {"blur": 0.25}, "blur_1": {"blur": 1.0},
+    "one_peak_per_map": {"peaks": 1}, "grid_always": {"skip_grid": False}, "refine_grid_2": {"refine_grid": 2},
+    "passes_5": {"passes": 5}, "mean_unary_acb2ad8": {"unary": "mean"},
+}
+
+
+def ablation_suite(args: argparse.Namespace) -> None:
+    """The RPSM of this commit with one option changed, on ``ABLATION_ROWS`` (``--suite ablation``)."""
+    rig = scene.load_rig("S11")
+    clips = scene.load_clips(rig, args.per_clip)
+    poses = np.concatenate(list(clips.values()))
+    views = scene.crops(rig, poses, seed=1)
+    priors = LimbPriors.from_bone_length_file(scene.BONES_JSON)
+    bounds = np.cumsum([0] + [len(c) for c in clips.values()])
+    table: dict[str, dict[str, float]] = {}
+    for condition, size, sigma in ABLATION_ROWS:
+        row = f"{condition}_{size}px_sigma{sigma:g}"
+        det, to_heatmap = scene.detections(views.uv, seed=7, **NOISE[condition]), views.at(size)
+        maps = scene.render_detections(det, to_heatmap, size, sigma)
+        table[row] = {}
+        for name, change in ABLATIONS.items():
+            config = RpsmConfig(**change)
+            est = np.full(poses.shape, np.nan)
+            for first, end in zip(bounds[:-1], bounds[1:]):
+                est[first:end] = estimate_psm(maps[first:end], HeatmapViews.from_rig(rig, to_heatmap[first:end]),
+                                              priors, config, tracker=LimbTracker(priors)).joints
+            table[row][name] = round(1000 * mpjpe(est, poses), 2)
+        print(row, table[row], flush=True)
+    report = {**scene.machine(), "benchmark": "rpsm_accuracy_ablation", "frames": int(len(poses)),
+              "rows": "as in rpsm_accuracy_detector.json", "variants": {k: str(v) for k, v in ABLATIONS.items()},
+              "mpjpe_mm": table, "seconds": round(time.perf_counter() - STARTED, 1)}
+    out = args.out or str(scene.RESULTS / "rpsm_accuracy_ablation.json")
+    Path(out).write_text(json.dumps(report, indent=1) + "\n")
+    print(f"wrote {out}")
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--suite", choices=["detector", "paper"], default="detector",
-                        help="detector: issue 15's table (default); paper: the Table 2 suite")
+    parser.add_argument("--suite", choices=["detector", "paper", "ablation"], default="detector",
+                        help="detector: issue 15's table (default); paper: the Table 2 suite; ablation: RPSM options")
     parser.add_argument("--per-clip", type=int, default=None, help="frames per clip (default 20 / paper 60)")
     parser.add_argument("--methods", help="comma-separated subset of the detector suite's methods")
     parser.add_argument("--out", default=None)
@@ -272,6 +311,9 @@ def main() -> None:
     if args.suite == "paper":
         args.per_clip = args.per_clip or 60
         paper_suite(args)
+    elif args.suite == "ablation":
+        args.per_clip = args.per_clip or 20
+        ablation_suite(args)
     else:
         args.per_clip = args.per_clip or 20
         detector_suite(args)

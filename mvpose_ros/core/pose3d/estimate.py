@@ -9,18 +9,19 @@ i.e. the unary of the PSM; for triangulation, the mean peak height of the views 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.core.geometry.triangulation import triangulate
 from mvpose_ros.core.heatmaps.maps import argmax_subpixel
+from mvpose_ros.core.pose3d.limb_online import LimbTracker
 from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["POSE_METHODS", "estimate_pose"]
+__all__ = ["POSE_METHODS", "PoseEstimate", "estimate_pose", "estimate_pose_std"]
 
 #: Values of rpsm_node's ``method`` parameter.
 POSE_METHODS = ("triangulation", "psm", "rpsm")
@@ -47,17 +48,41 @@ def estimate_pose(maps: np.ndarray, cameras: Sequence[Camera] | CameraRig, metho
     (unused by triangulation); method 'psm' is ``config`` with no refinement pass. Joints no view
     can support are NaN with confidence 0. Raises MvposeError on a bad method or shapes.
     """
+    estimate = estimate_pose_std(maps, cameras, method, config, priors, skeleton)
+    return estimate.joints, estimate.confidence
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """joints (J, 3) metres; confidence (J,) float32 in [0, 1]; std (J,) float32 metres, each joint's per-axis
+    standard deviation (``pose3d.uncertainty``; NaN for triangulation and for NaN joints).
+    """
+
+    joints: np.ndarray
+    confidence: np.ndarray
+    std: np.ndarray
+
+
+def estimate_pose_std(maps: np.ndarray, cameras: Sequence[Camera] | CameraRig, method: str, config: RpsmConfig,
+                      priors: object, skeleton: Skeleton = H36M17, tracker: LimbTracker | None = None) -> PoseEstimate:
+    """``estimate_pose`` with the per-joint std; ``tracker`` (a ``LimbTracker`` kept by the caller, e.g. a
+    node, across sets of one person) follows the person's limb lengths online (psm / rpsm).
+    """
     maps = np.asarray(maps, dtype=np.float32)
     if method not in POSE_METHODS:
         raise MvposeError(f"parameter 'method' must be one of {list(POSE_METHODS)}, got '{method}'")
     if maps.ndim != 4 or maps.shape[0] != len(cameras) or maps.shape[1] != skeleton.num_joints:
         raise MvposeError(f"heatmaps must be (V={len(cameras)}, J={skeleton.num_joints}, h, w), got {maps.shape}")
     rig = cameras if isinstance(cameras, CameraRig) else CameraRig(tuple(cameras))
+    std = np.full(skeleton.num_joints, np.nan)
     if method == "triangulation":
         joints, confidence = _triangulate_peaks(maps, rig, config)
     else:
         config = replace(config, passes=0) if method == "psm" else config
-        result = estimate_psm(maps, rig, priors, config, skeleton)
+        result = estimate_psm(maps, rig, priors, config, skeleton, tracker=tracker)
         joints, confidence = result.joints, result.scores
-    confidence = np.where(np.all(np.isfinite(joints), axis=-1), confidence, 0.0)
-    return joints, np.clip(confidence, 0.0, 1.0).astype(np.float32)
+        std = result.std if result.std is not None else std
+    finite = np.all(np.isfinite(joints), axis=-1)
+    confidence = np.where(finite, confidence, 0.0)
+    return PoseEstimate(joints, np.clip(confidence, 0.0, 1.0).astype(np.float32),
+                        np.where(finite, std, np.nan).astype(np.float32))
