@@ -37,6 +37,7 @@ ENTRY_POINTS = [
     "fusion_node = mvpose_ros.ros.nodes.fusion_node:main",
     "rpsm_node = mvpose_ros.ros.nodes.rpsm_node:main",
     "eval_node = mvpose_ros.ros.nodes.eval_node:main",
+    "camera_node = mvpose_ros.ros.nodes.camera_node:main",
 ]
 
 setup(
