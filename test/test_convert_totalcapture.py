@@ -135,3 +135,26 @@ def test_camera_subset_and_errors(tmp_path, sequence):
     bad.write_text("Hips Spine\n1 2 3 4 5 6\n")
     with pytest.raises(MvposeError, match="header lacks joint"):
         convert_totalcapture(cal, videos, bad, tmp_path / "c")
+
+
+def test_sequence_labels_and_split_come_from_the_video_names(tmp_path, sequence, capsys):
+    folder, videos, _, _ = sequence
+    cal, gt = str(folder / "calibration.cal"), str(folder / "gt_skel_gbl_pos.txt")
+    out = tmp_path / "bag"
+    assert main(["convert", "totalcapture", "--calibration", cal, "--videos", *map(str, videos), "--gt", gt,
+                 "--split", "train", "--out", str(out), "--quiet"]) == 0
+    with BagReader(out) as reader:
+        meta = next(reader.frames(images=False)).metadata
+    assert (meta["subject"], meta["action"], meta["split"]) == ("S1", "acting1", "train")  # TC_S1_acting1_cam*
+    assert main(["convert", "totalcapture", "--calibration", cal, "--videos", *map(str, videos), "--gt", gt,
+                 "--split", "test", "--out", str(tmp_path / "refused"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "--split test: sequence S1 acting1" in err and "walking2, freestyle3, acting3" in err
+    assert not (tmp_path / "refused").exists()
+    # Metadata given by the caller wins over the names: S4 acting3 is a test sequence.
+    count = convert_totalcapture(cal, videos, gt, tmp_path / "s4", metadata={"subject": "S4", "action": "acting3"},
+                                 split="test", max_frames=2)
+    assert count == 2
+    with BagReader(tmp_path / "s4") as reader:
+        meta = next(reader.frames(images=False)).metadata
+    assert (meta["subject"], meta["action"], meta["split"]) == ("S4", "acting3", "test")

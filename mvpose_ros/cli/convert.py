@@ -97,6 +97,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     tc.add_argument("--y-up", action="store_true", help="keep Total Capture's Y-up world (default: Z up)")
     tc.add_argument("--offsets", type=_offsets, help="per-video frames to skip")
     tc.add_argument("--max-frames", type=_positive_int, help="stop after N frames")
+    tc.add_argument("--split", choices=["train", "test"],
+                    help="refuse a sequence outside the standard split (train: S1-3 ROM1-3, walking1,3, "
+                         "freestyle1-2, acting1-2; test: S1-5 walking2, freestyle3, acting3), named by the videos")
     _add_bag_options(tc)
 
     h36m = sources.add_parser("h36m", help="Human3.6M: the release (videos + D3_Positions CDF) or the official "
@@ -175,7 +178,7 @@ def _run_totalcapture(args: argparse.Namespace) -> int:
     count = convert_totalcapture(args.calibration, args.videos, args.gt, args.out, cameras=args.cameras,
                                  z_up=not args.y_up, gt_offset=args.gt_offset, offsets=args.offsets,
                                  max_frames=args.max_frames, storage=args.storage, compression=args.compression,
-                                 progress=not args.quiet, **_images(args))
+                                 progress=not args.quiet, split=args.split, **_images(args))
     print(f"wrote {count} frames to {args.out}", file=sys.stderr)
     return 0
 

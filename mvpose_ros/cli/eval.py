@@ -3,7 +3,7 @@
     mvpose eval --dataset {h36m,totalcapture,generic} BAG_OR_DIR [--method triangulate|psm|rpsm|all]
                 [--corruption none|realistic] [--heatmap-size N] [--sigma S] [--passes T] [--bins N]
                 [--source ground_truth|keypoints|blazepose|network] [--checkpoint PT] [--crop ground_truth|whole]
-                [--max-frames N] [--out DIR] [--json] [--quiet]
+                [--split train|test] [--max-frames N] [--out DIR] [--json] [--quiet]
 
 BAG_OR_DIR is one bag (a rosbag2 folder in the mvpose layout) or a folder searched for bags. The 2D
 stage is the graph's (fusion_node's ``source``). ``ground_truth`` (default): Gaussian heatmaps rendered
@@ -44,6 +44,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--dataset", choices=["h36m", "totalcapture", "generic"], required=True)
     parser.add_argument("--method", choices=list(_METHOD_NAMES), default="all", help="default all")
     parser.add_argument("--max-frames", type=int, default=None, help="evaluate at most this many frames per bag")
+    parser.add_argument("--split", choices=["train", "test"],
+                        help="only the frames of the dataset's standard split (h36m: train S1,5,6,7,8, test S9,11; "
+                             "totalcapture: train S1-3 ROM1-3/walking1,3/freestyle1-2/acting1-2, test S1-5 "
+                             "walking2/freestyle3/acting3)")
     parser.add_argument("--out", help="report folder (report.md, report.json, PNG plots)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     add_evaluation_options(parser, "none")
@@ -60,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     stage, stage_info = stage_from_args(args)
     try:
         summary = evaluate_dataset(args.bags, args.dataset, options, args.max_frames, Progress(not args.quiet),
-                                   args.out, stage=stage, stage_info=stage_info)
+                                   args.out, stage=stage, stage_info=stage_info, split=args.split)
     finally:
         if stage is not None:
             stage.close()

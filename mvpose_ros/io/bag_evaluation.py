@@ -18,7 +18,7 @@ import numpy as np
 
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["find_bags", "evaluate_bags", "report_frame", "evaluate_dataset"]
+__all__ = ["find_bags", "frames_in_split", "evaluate_bags", "report_frame", "evaluate_dataset"]
 
 
 def find_bags(path: str | Path) -> list[Path]:
@@ -53,11 +53,29 @@ def _with_bag_labels(frames: Iterator, bag: Path) -> Iterator:
         yield frame
 
 
+def frames_in_split(frames: Iterator, dataset: str, split: str | None) -> Iterator:
+    """The frames of ``dataset``'s ``split`` ('train' | 'test', ``core.evaluation.splits``); all with None."""
+    from mvpose_ros.core.evaluation.splits import split_of
+
+    for frame in frames:
+        if split is None or split_of(dataset, frame.metadata.get("subject", ""),
+                                     frame.metadata.get("action", "")) == split:
+            yield frame
+
+
+def _nonempty(frames: Iterator) -> Iterator | None:
+    """``frames`` unchanged, or None when there is none."""
+    first = next(frames, None)
+    return None if first is None else itertools.chain([first], frames)
+
+
 def evaluate_bags(bags: list[Path], options, priors, max_frames: int | None, progress,
-                  keep: int = 0, stage=None) -> tuple:
+                  keep: int = 0, stage=None, split: tuple[str, str] | None = None) -> tuple:
     """Evaluate every bag; returns (merged EvalResult, {'frame', 'index', 'rig'} of the ``keep``-th frame).
 
-    ``stage``: the 2D stage of an image source (None for ``ground_truth`` / ``keypoints``).
+    ``stage``: the 2D stage of an image source (None for ``ground_truth`` / ``keypoints``). ``split``:
+    (dataset, 'train' | 'test'): only frames of that split count, bags with none are left out; MvposeError
+    when no bag has any.
     """
     from mvpose_ros.core.evaluation.methods import evaluate, merge_results
     from mvpose_ros.io.bag_reader import BagReader
@@ -65,7 +83,12 @@ def evaluate_bags(bags: list[Path], options, priors, max_frames: int | None, pro
     results, kept, total = [], {}, 0
     for k, bag in enumerate(bags):
         with BagReader(bag) as reader:
-            frames = _with_bag_labels(_keep_frame(reader.frames(), kept, keep), bag)
+            frames = _with_bag_labels(reader.frames(), bag)
+            if split is not None:
+                frames = _nonempty(frames_in_split(frames, *split))
+                if frames is None:
+                    continue
+            frames = _keep_frame(frames, kept, keep)
             if max_frames is not None:
                 frames = itertools.islice(frames, max(0, max_frames))
             known = reader.num_frames if max_frames is None else min(reader.num_frames, max_frames)
@@ -80,7 +103,11 @@ def evaluate_bags(bags: list[Path], options, priors, max_frames: int | None, pro
             total += results[-1].num_frames
             if "frame" in kept and "rig" not in kept:
                 kept["rig"] = reader.rig
-    progress(f"eval: {total} frames from {len(bags)} bag(s)", force=True)
+    if not results:
+        from mvpose_ros.core.evaluation.splits import describe_split
+
+        raise MvposeError(f"no frame of {', '.join(str(b) for b in bags)} is in the split ({describe_split(*split)})")
+    progress(f"eval: {total} frames from {len(results)} bag(s)", force=True)
     progress.done()
     return merge_results(results), kept
 
@@ -96,12 +123,14 @@ def report_frame(result, kept: dict, method: str, view: int = 0) -> dict | None:
 
 
 def evaluate_dataset(path: str | Path, dataset: str, options, max_frames: int | None, progress,
-                     out: str | Path | None = None, stage=None, stage_info: dict | None = None) -> dict:
+                     out: str | Path | None = None, stage=None, stage_info: dict | None = None,
+                     split: str | None = None) -> dict:
     """``mvpose eval``: every bag at ``path`` with the default limb priors; the summary, report written to ``out``.
 
     The summary is ``core.evaluation.methods.summary``'s plus ``bags``, ``seconds`` and, with ``out``,
     ``report`` (the markdown file). ``stage``: the 2D stage of an image source (see ``evaluate_bags``);
-    ``stage_info`` what the report's options record about it (checkpoint, crop, sizes).
+    ``stage_info`` what the report's options record about it (checkpoint, crop, sizes). ``split``: only the
+    frames of ``dataset``'s standard 'train' or 'test' split (``core.evaluation.splits``).
     """
     from mvpose_ros.core.evaluation.methods import summary as make_summary
     from mvpose_ros.core.evaluation.metrics import mpjpe
@@ -110,9 +139,17 @@ def evaluate_dataset(path: str | Path, dataset: str, options, max_frames: int | 
 
     start = time.perf_counter()
     bags = find_bags(path)
-    result, kept = evaluate_bags(bags, options, LimbPriors.default(), max_frames, progress, stage=stage)
+    if split is not None:
+        from mvpose_ros.core.evaluation.splits import SPLIT_DATASETS, SPLITS
+
+        if dataset not in SPLIT_DATASETS or split not in SPLITS:
+            raise MvposeError(f"option --split {split}: splits {list(SPLITS)} exist for --dataset "
+                              f"{' / '.join(SPLIT_DATASETS)}, got --dataset {dataset}")
+    result, kept = evaluate_bags(bags, options, LimbPriors.default(), max_frames, progress, stage=stage,
+                                 split=None if split is None else (dataset, split))
     summary = make_summary(result, dataset, options)
     summary["options"].update(stage_info or {})
+    summary["options"]["split"] = split
     summary["bags"] = [str(b) for b in bags]
     summary["seconds"] = round(time.perf_counter() - start, 3)
     if out:

@@ -11,6 +11,11 @@ joints -> H36M17 (``joint_maps.TOTALCAPTURE21_TO_H36M17``; ``head`` has no
 source and stays NaN), and, with ``z_up`` (default), both rig and joints are
 re-expressed in a Z-up world (``TOTALCAPTURE_Z_UP_FROM_Y_UP``). Ground-truth row
 ``k + gt_offset`` belongs to bag frame ``k``.
+
+Subject and sequence ('S1', 'acting3') are read from the metadata given, else from the video and bag
+names (``TC_S1_acting3_cam1.mp4``, ``s1_acting3``), and written to the bag's metadata with the sequence's
+standard split (``core.evaluation.splits``: 'train', 'test' or none); ``split`` refuses a sequence of
+another split.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.image_codec import DEFAULT_JPEG_QUALITY
 from mvpose_ros.io.video import convert_videos
 
-__all__ = ["INCH", "load_gt_positions", "gt_to_h36m", "convert_totalcapture"]
+__all__ = ["INCH", "load_gt_positions", "gt_to_h36m", "sequence_metadata", "convert_totalcapture"]
 
 INCH = 0.0254  # metres
 
@@ -65,6 +70,28 @@ def gt_to_h36m(positions: np.ndarray, z_up: bool = True) -> np.ndarray:
     return joints @ TOTALCAPTURE_Z_UP_FROM_Y_UP.T if z_up else joints
 
 
+def sequence_metadata(videos: Sequence[str | Path], out: str | Path, metadata: dict | None = None,
+                      split: str | None = None) -> dict:
+    """Subject, action and split of a sequence (see the module docstring); MvposeError when ``split`` differs."""
+    from mvpose_ros.core.evaluation.splits import SPLITS, describe_split, split_of, totalcapture_sequence
+
+    given = metadata or {}
+    subject, sequence = totalcapture_sequence(given.get("subject", ""), given.get("action", ""))
+    names = [Path(v).stem for v in videos] + [Path(out).name]
+    found_subject, found_sequence = totalcapture_sequence(*names)
+    subject, sequence = subject or found_subject, sequence or found_sequence
+    info = {k: v for k, v in (("subject", subject), ("action", sequence)) if v}
+    info["split"] = split_of("totalcapture", subject or "", sequence or "")
+    if split is not None:
+        if split not in SPLITS:
+            raise MvposeError(f"option --split must be one of {list(SPLITS)}, got '{split}'")
+        if info["split"] != split:
+            raise MvposeError(f"option --split {split}: sequence {subject or '(subject unknown)'} "
+                              f"{sequence or '(sequence unknown)'} (from the metadata, or the names "
+                              f"{', '.join(names)}) is not in {describe_split('totalcapture', split)}")
+    return info
+
+
 def convert_totalcapture(
     calibration: str | Path,
     videos: Sequence[str | Path],
@@ -81,12 +108,14 @@ def convert_totalcapture(
     jpeg_quality: int = DEFAULT_JPEG_QUALITY,
     progress: bool = False,
     metadata: dict | None = None,
+    split: str | None = None,
 ) -> int:
     """Write a Total Capture sequence into a bag; returns the frame count.
 
     ``cameras`` names the rig cameras the videos show, in order (default: the
-    first ``len(videos)`` cameras, ``cam1`` ...).
+    first ``len(videos)`` cameras, ``cam1`` ...). ``split``: 'train' | 'test', refuse a sequence outside it.
     """
+    labels = sequence_metadata(videos, out, metadata, split)
     rig = load_rig(calibration, format="totalcapture", z_up=z_up)
     names = list(cameras) if cameras else rig.names[: len(videos)]
     rig = rig.subset(names)
@@ -96,7 +125,8 @@ def convert_totalcapture(
             raise MvposeError(f"parameter 'gt_offset' must be >= 0, got {gt_offset}")
         joints = gt_to_h36m(load_gt_positions(gt_file), z_up=z_up)[gt_offset:]
     info = {"source": f"Total Capture ({Path(calibration).parent.name})", "gt_offset": gt_offset}
-    info.update(metadata or {})
+    info.update(labels)
+    info.update({k: v for k, v in (metadata or {}).items() if v not in ("", None)})
     count, _ = convert_videos(rig, videos, out, offsets=offsets, max_frames=max_frames, storage=storage,
                               compression=compression, image_format=image_format, jpeg_quality=jpeg_quality,
                               progress=progress, metadata=info, joints_3d=joints)
