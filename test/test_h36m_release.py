@@ -180,3 +180,19 @@ def test_cli_h36m_options_of_the_other_layout_are_refused(release, tmp_path, cap
     images.mkdir()
     assert main(["convert", "h36m", "--root", str(images), "--out", str(tmp_path / "o2"), "--stride", "2"]) == 2
     assert "release layout" in capsys.readouterr().err
+
+
+SHARED_CAMERAS = Path(__file__).resolve().parents[2] / "shared" / "data" / "cameras" / "h36m_cameras.json"
+
+
+@pytest.mark.skipif(not SHARED_CAMERAS.is_file(), reason="shared/data/cameras/h36m_cameras.json not present")
+def test_the_dataset_camera_json_gives_the_shipped_rig():
+    from mvpose_ros.io.h36m_raw import release_rig
+
+    for subject in ("S9", "S11"):
+        from_json, shipped = release_rig(subject, SHARED_CAMERAS), release_rig(subject)
+        assert from_json.names == shipped.names
+        for a, b in zip(from_json, shipped):
+            np.testing.assert_allclose(a.K, b.K, atol=1e-9)
+            np.testing.assert_allclose(a.R, b.R, atol=1e-9)
+            np.testing.assert_allclose(a.t, b.t, atol=1e-9)
