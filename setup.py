@@ -38,6 +38,8 @@ ENTRY_POINTS = [
     "rpsm_node = mvpose_ros.ros.nodes.rpsm_node:main",
     "eval_node = mvpose_ros.ros.nodes.eval_node:main",
     "camera_node = mvpose_ros.ros.nodes.camera_node:main",
+    "people_2d_node = mvpose_ros.ros.nodes.people_2d_node:main",
+    "people_node = mvpose_ros.ros.nodes.people_node:main",
 ]
 
 setup(

@@ -9,6 +9,12 @@ file (``config/graph.yaml``); the cameras come from the bag (``/cam_<i>/image_ra
 (``record_images`` adds the synchronized ones), with the played bag's latched ``/rig/calibration`` and
 ``/tf_static`` and its small topics (2D / 3D ground truth, metadata), so ``mvpose quality`` needs
 nothing else.
+
+A parameter file with a ``people_node`` section runs the people graph instead: people_2d_node and
+people_node take fusion_node's and rpsm_node's places (``fusion_*`` / ``rpsm_*`` counters of the
+summary are then theirs), and a bag with ground truth is scored per person (``ros.people_eval``:
+``persons_gt``, ``persons_mpjpe_mm``, ``id_switches``, ``missed_person_frames``, ``false_person_frames``;
+``mpjpe_mm`` over matched people).
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ from mvpose_ros.ros.graph_params import EVAL_PARAMS, FUSION_PARAMS, REPLAY_PARAM
 from mvpose_ros.ros.heap import keep_freed_memory
 from mvpose_ros.ros.node_shell import make_executor
 from mvpose_ros.ros.params import load_params_file, validate_all
+from mvpose_ros.ros.people_params import PEOPLE_2D_PARAMS, PEOPLE_PARAMS
 from mvpose_ros.ros.qos import output_qos, status_qos
 from mvpose_ros.ros.sync import SYNC_PARAMS, stamp_ns
 
@@ -36,9 +43,10 @@ __all__ = ["bag_cameras", "node_overrides", "output_topics", "recorded_inputs", 
 _CAMERA_TOPIC = re.compile(r"^/(cam_\d+)/image_raw(/compressed)?$")
 #: Topics of the played bag a recording keeps (besides the graph's outputs): the rig and the small ones.
 _KEPT_INPUT = re.compile(r"^(/rig/calibration|/tf_static|/dataset/metadata|/human_pose_3d/ground_truth|"
-                         r"/cam_\d+/keypoints_2d_gt)$")
+                         r"/cam_\d+/keypoints_2d_gt|/humans_3d/ground_truth|/cam_\d+/people_2d_gt)$")
 _SPECS = {"replay_node": REPLAY_PARAMS, "sync_node": SYNC_PARAMS, "fusion_node": FUSION_PARAMS,
-          "rpsm_node": RPSM_PARAMS, "eval_node": EVAL_PARAMS}
+          "rpsm_node": RPSM_PARAMS, "eval_node": EVAL_PARAMS, "people_2d_node": PEOPLE_2D_PARAMS,
+          "people_node": PEOPLE_PARAMS}
 
 
 def bag_cameras(topics) -> list[str]:
@@ -47,9 +55,23 @@ def bag_cameras(topics) -> list[str]:
     return sorted(cams, key=lambda c: int(c.split("_")[1]))
 
 
+def _flatten(values: dict, prefix: str = "") -> dict:
+    """Nested parameter mappings as ROS names them: ``{a: {b: 1}}`` -> ``{"a.b": 1}``."""
+    out = {}
+    for key, value in values.items():
+        name = f"{prefix}{key}"
+        out.update(_flatten(value, f"{name}.") if isinstance(value, dict) else {name: value})
+    return out
+
+
+def people_graph(config: str | Path | None) -> bool:
+    """Whether the parameter file runs the people graph (it has a ``people_node`` section)."""
+    return bool(config) and bool(load_params_file(config, "people_node"))
+
+
 def node_overrides(config: str | Path | None, node: str, extra: dict) -> list[Parameter]:
     """Validated parameters of ``node``: its section of ``config`` updated by ``extra``, as rclpy Parameters."""
-    values = load_params_file(config, node) if config else {}
+    values = _flatten(load_params_file(config, node)) if config else {}
     values.update(extra)
     checked = validate_all(_SPECS[node], values, node)
     return [Parameter(k, value=v) for k, v in checked.items() if k in values and v != []]
@@ -67,7 +89,10 @@ def output_topics(cameras, images: bool = True) -> list[tuple[str, str, object]]
            ("/human_pose_3d/confidence", "std_msgs/msg/Float32MultiArray", output_qos(50)),
            ("/human_pose_3d/status", "std_msgs/msg/String", status_qos()),
            ("/eval/status", "std_msgs/msg/String", status_qos())]
+    out += [(topic, msgtype, output_qos(50)) for topic, msgtype in _PEOPLE_OUTPUTS]
     for cam in cameras:
+        out += [(f"/{cam}/people_2d", "geometry_msgs/msg/PoseArray", output_qos(50)),
+                (f"/{cam}/people_2d/camera_info", "sensor_msgs/msg/CameraInfo", output_qos(50))]
         if images:
             out += [(f"/{cam}/sync/image_raw", "sensor_msgs/msg/Image", output_qos(50)),
                     (f"/{cam}/sync/image_raw/compressed", "sensor_msgs/msg/CompressedImage", output_qos(50))]
@@ -76,6 +101,12 @@ def output_topics(cameras, images: bool = True) -> list[tuple[str, str, object]]
                 (f"/{cam}/heatmaps/camera_info", "sensor_msgs/msg/CameraInfo", output_qos(50)),
                 (f"/{cam}/heatmaps/preview", "sensor_msgs/msg/Image", output_qos(50))]
     return out
+
+
+_PEOPLE_OUTPUTS = (("/people_2d/sets", "std_msgs/msg/String"), ("/humans_3d/poses", "geometry_msgs/msg/PoseArray"),
+                   ("/humans_3d/ids", "std_msgs/msg/Int32MultiArray"),
+                   ("/humans_3d/std", "std_msgs/msg/Float32MultiArray"),
+                   ("/humans_3d/markers", "visualization_msgs/msg/MarkerArray"))
 
 
 def recorded_inputs(topics: dict[str, tuple[str, list]]) -> list[tuple[str, str, object]]:
@@ -98,6 +129,8 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
     """
     from mvpose_ros.ros.nodes.eval_node import EvalNode
     from mvpose_ros.ros.nodes.fusion_node import FusionNode
+    from mvpose_ros.ros.nodes.people_2d_node import People2dNode
+    from mvpose_ros.ros.nodes.people_node import PeopleNode
     from mvpose_ros.ros.nodes.replay_node import ReplayNode
     from mvpose_ros.ros.nodes.rpsm_node import RpsmNode
     from mvpose_ros.ros.nodes.sync_node import SyncNode
@@ -110,6 +143,7 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
     if not cameras:
         raise MvposeError(f"bag '{bag}' has no /cam_<i>/image_raw or /cam_<i>/image_raw/compressed topics")
     has_gt = "/human_pose_3d/ground_truth" in topics
+    people = people_graph(config)
     cams = {"cameras": cameras}
     keep_freed_memory()
     context = rclpy.Context()
@@ -126,16 +160,31 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
                                    context=context)
             nodes.append(recorder)
         sync = make(SyncNode, "sync_node", cams | {"input_qos": "reliable"})
-        fusion = make(FusionNode, "fusion_node", cams | {"rig_file": ""})
-        rpsm = make(RpsmNode, "rpsm_node", cams | {"rig_file": ""})
-        evaluator = make(EvalNode, "eval_node", {}) if has_gt else None
+        people_gt = "/humans_3d/ground_truth" if "/humans_3d/ground_truth" in topics else None
+        people_gt = people_gt or ("/human_pose_3d/ground_truth" if has_gt else None)
+        if people:
+            fusion = make(People2dNode, "people_2d_node", cams | {"rig_file": ""} | (
+                {"ground_truth_topic": people_gt} if people_gt else {}))
+            rpsm = make(PeopleNode, "people_node", cams | {"rig_file": ""})
+        else:
+            fusion = make(FusionNode, "fusion_node", cams | {"rig_file": ""})
+            rpsm = make(RpsmNode, "rpsm_node", cams | {"rig_file": ""})
+        evaluator = make(EvalNode, "eval_node", {}) if has_gt and not people else None
         listener = rclpy.create_node("pose_listener", context=context)
         nodes.append(listener)
+        if people:
+            from mvpose_ros.ros.people_eval import PeopleListener
+
+            scorer = PeopleListener(listener, people_gt, output_qos(50))
         listener.create_subscription(PoseArray, "/human_pose_3d",
                                      lambda m: received.setdefault(stamp_ns(m), time.monotonic()), output_qos(50))
         waits = [t for c in cameras for t in (camera_image_topic(topics, c), f"/{c}/camera_info")]
         waits += ["/rig/calibration=2"]
-        waits += ["/human_pose_3d/ground_truth=2"] if has_gt else []
+        if people:
+            gt_readers = 1 + (not fusion.source.needs_images)
+            waits += [f"{people_gt}={gt_readers}"] if people_gt else []
+        elif has_gt:
+            waits += ["/human_pose_3d/ground_truth=2"]
         replay = make(ReplayNode, "replay_node", {"bag": str(bag), "rate": 0.0, "loop": False,
                                                   "max_in_flight": max_in_flight, "start_delay": 0.3,
                                                   "frame_topic": camera_image_topic(topics, cameras[0]),
@@ -167,6 +216,12 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
         if evaluator is not None:
             report = evaluator.report()
             summary |= {"mpjpe_mm": report["mpjpe_mm"], "eval": report}
+        if people:
+            summary |= {"stages": ["people_2d_node", "people_node"], "people": scorer.summary(),
+                        "people_2d_source": fusion.p["source"]}
+            summary |= {k: summary["people"][k] for k in ("persons_gt", "persons_mpjpe_mm", "mpjpe_mm", "id_switches",
+                                                          "missed_person_frames", "false_person_frames")
+                        if k in summary["people"]}
         if recorder is not None:
             recorder.close()
             summary["recorded"] = {"bag": str(record), "messages": dict(recorder.counts),

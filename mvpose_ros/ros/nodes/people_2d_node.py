@@ -1,0 +1,114 @@
+"""people_2d_node: the people graph's 2D stage. Each synchronized set -> every camera's people as keypoints.
+
+Takes fusion_node's place when the graph follows several people. Subscribes per camera
+``<cam>/sync/camera_info`` (+ ``<cam>/sync/image_raw`` or ``.../compressed`` for ``source:
+blazepose_multi``), ``sync/sets`` and, for ``source: keypoints``, ``ground_truth_topic`` (default
+``/humans_3d/ground_truth``: every person, blocks of J; sampled at each camera's capture time). Runs the source
+(``stages.people_sources``) and publishes per camera ``<cam>/people_2d`` (PoseArray of (u, v,
+confidence) blocks, layout in ``ros.people_msgs``) and ``<cam>/people_2d/camera_info`` (the image
+camera), then ``people_2d/sets`` and latched ``people_2d/status`` (JSON counters). Each camera's
+work is independent of the others' (a node per camera subset scales over processes).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from geometry_msgs.msg import PoseArray
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from std_msgs.msg import String
+
+from mvpose_ros.core.skeleton import H36M17
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.camera_cache import CameraCache
+from mvpose_ros.ros.heatmap_stage import HeatmapStage
+from mvpose_ros.ros.markers import pose_array_to_numpy
+from mvpose_ros.ros.node_shell import spin_main
+from mvpose_ros.ros.people_msgs import PEOPLE_2D_SETS, people_2d_message, people_2d_topics
+from mvpose_ros.ros.people_params import PEOPLE_2D_PARAMS, detector_args
+from mvpose_ros.ros.qos import output_qos, status_qos
+from mvpose_ros.ros.set_node import SetNode
+from mvpose_ros.ros.sync import camera_topics, ns_to_stamp
+from mvpose_ros.stages.people_sources import PeopleSource
+
+__all__ = ["People2dNode", "main"]
+_J = H36M17.num_joints
+
+
+class People2dNode(SetNode):
+    """Thin rclpy shell around ``stages.people_sources.PeopleSource``; see the module docstring."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("people_2d_node", PEOPLE_2D_PARAMS, **kwargs)
+        p = self.p
+        try:
+            self.source = PeopleSource(p["source"], p["noise_px"], p["missed_joint"], p["spurious"], p["seed"],
+                                       detector_args(p))
+        except MvposeError as exc:
+            raise MvposeError(f"people_2d_node: {exc}") from exc
+        images = self.source.needs_images
+        self.assemble(("image", "info") if images else ("info",), (), p["min_cameras"], () if images else ("gt",))
+        self.camera_cache = CameraCache()
+        self.pubs = {cam: {part: self.create_publisher(kind, topic, output_qos(10)) for part, kind, topic in
+                           (("people", PoseArray, people_2d_topics(cam)["people"]),
+                            ("info", CameraInfo, people_2d_topics(cam)["info"]))} for cam in self.cameras}
+        self.sets_pub = self.create_publisher(String, PEOPLE_2D_SETS, output_qos(10))
+        for cam in self.cameras:
+            if images:
+                self.subscribe_part(CompressedImage, cam, "image", camera_topics(cam)["sync_compressed"],
+                                    output_qos(10))
+                self.subscribe_part(Image, cam, "image", camera_topics(cam)["sync_image"], output_qos(10))
+            self.subscribe_part(CameraInfo, cam, "info", camera_topics(cam)["sync_info"], output_qos(10))
+        self.subscribe_reports("sync/sets", output_qos(10))
+        if not images:
+            self.subscribe_global(PoseArray, "gt", p["ground_truth_topic"], pose_array_to_numpy, output_qos(10))
+        self.seconds, self.people_out = 0.0, 0
+        self.status_pub = self.create_publisher(String, "people_2d/status", status_qos())
+        self.create_timer(p["status_period"], self.publish_status)
+
+    def on_set(self, entry) -> None:
+        views = self.views(entry, self.camera_cache)
+        if not views:
+            return self.count_drop("no_cameras")
+        tic = time.perf_counter()
+        try:
+            images = [HeatmapStage.decode(v.parts["image"], self.topics[v.cam]["image"])
+                      for v in views] if self.source.needs_images else None
+        except MvposeError as exc:
+            self.invalid_input(views[0].cam, exc)
+            return self.count_drop("bad_image")
+        gt = entry.globals.get("gt")  # {cam: everyone (P*J, 3) at its capture time}
+        people = None if gt is None else [gt[v.cam].reshape(-1, _J, 3) for v in views]
+        found = self.source([v.camera for v in views], images, people, entry.stamp_ns)
+        self.seconds += time.perf_counter() - tic
+        stamp = ns_to_stamp(entry.stamp_ns)
+        for view, (points, confidence) in zip(views, found):
+            info = view.parts["info"]
+            self.pubs[view.cam]["people"].publish(people_2d_message(points, confidence, stamp, info.header.frame_id))
+            self.pubs[view.cam]["info"].publish(info)
+            self.people_out += len(points)
+        self.sets_pub.publish(String(data=json.dumps({"stamp_ns": entry.stamp_ns, "cameras": [v.cam for v in views]})))
+        self.outputs += 1
+
+    def destroy_node(self) -> None:
+        source = getattr(self, "source", None)
+        if source is not None:
+            source.close()
+        super().destroy_node()
+
+    def publish_status(self) -> None:
+        status = self.base_status() | {"sets_out": self.outputs, "source": self.p["source"],
+                                       "view_people_out": self.people_out, "seconds": {"source": self.seconds}}
+        self.status_pub.publish(String(data=json.dumps(status)))
+        self.diagnostics.update(status)
+
+
+def main(args=None) -> int:
+    """Run people_2d_node until Ctrl-C or shutdown; returns 2 on a parameter error."""
+    return spin_main(People2dNode, args, "people_2d_node")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

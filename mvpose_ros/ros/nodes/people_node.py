@@ -1,0 +1,106 @@
+"""people_node: the people graph's 3D stage. Every camera's 2D people of a set -> tracked 3D people.
+
+Subscribes per camera ``<cam>/people_2d`` + ``<cam>/people_2d/camera_info`` (same stamp) and
+``people_2d/sets``; world poses from ``rig_file`` or ``/rig/calibration``. Per set
+``core.people.estimator.PeopleEstimator`` associates the views' people, estimates each person's 3D
+pose (``method``), tracks ids and filters over time (``people_tracker.*`` / ``people_filter.*``).
+Publishes the confirmed people on ``/humans_3d/poses``, ``/humans_3d/ids``, ``/humans_3d/std`` and
+``/humans_3d/markers`` (layout: ``ros.people_msgs``), and the longest-tracked person on
+``/human_pose_3d`` (+ markers, confidence) as rpsm_node does; with nobody tracked ``/human_pose_3d``
+carries J NaN joints (nothing placed), so every set is answered. Latched ``/humans_3d/status``.
+A stamp before the previous one (a looping bag) starts tracks and filters afresh (``restarts``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+from geometry_msgs.msg import PoseArray
+from sensor_msgs.msg import CameraInfo
+from std_msgs.msg import String
+
+from mvpose_ros.core.geometry.camera import CameraRig
+from mvpose_ros.core.people.estimator import PeopleEstimator
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
+from mvpose_ros.core.skeleton import H36M17
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.ros.camera_cache import CameraCache
+from mvpose_ros.ros.graph_params import rpsm_config
+from mvpose_ros.ros.markers import PosePublishers
+from mvpose_ros.ros.node_shell import spin_main
+from mvpose_ros.ros.people_msgs import (
+    HUMANS_TOPICS,
+    PEOPLE_2D_SETS,
+    PeoplePublishers,
+    people_2d_to_numpy,
+    people_2d_topics,
+)
+from mvpose_ros.ros.people_params import PEOPLE_PARAMS, SECTIONS, section_values
+from mvpose_ros.ros.qos import output_qos, status_qos
+from mvpose_ros.ros.set_node import SetNode
+
+__all__ = ["PeopleNode", "main"]
+_J = H36M17.num_joints
+
+
+class PeopleNode(SetNode):
+    """Thin rclpy shell around ``PeopleEstimator``; see the module docstring."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("people_node", PEOPLE_PARAMS, **kwargs)
+        p = self.p
+        try:
+            sections = {name: cls.from_mapping(section_values(p, name)) for name, cls in SECTIONS.items()}
+            priors = LimbPriors.load(p["limb_priors"]) if p["limb_priors"] else LimbPriors.default()
+            self.estimator = PeopleEstimator(p["method"], sections["people_tracker"], sections["people_filter"],
+                                             rpsm_config(p), priors, p["threshold_px"], p["min_views"],
+                                             p["min_confidence"], (p["heatmap_width"], p["heatmap_height"]),
+                                             p["sigma"])
+        except MvposeError as exc:
+            raise MvposeError(f"people_node: {exc}") from exc
+        self.assemble(("people", "info"), (), 1)
+        self.camera_cache = CameraCache()
+        for cam in self.cameras:
+            self.subscribe_part(PoseArray, cam, "people", people_2d_topics(cam)["people"], output_qos(10))
+            self.subscribe_part(CameraInfo, cam, "info", people_2d_topics(cam)["info"], output_qos(10))
+        self.subscribe_reports(PEOPLE_2D_SETS, output_qos(10))
+        self.people_pubs = PeoplePublishers(self, p["world_frame"], output_qos(10))
+        self.pose_pubs = PosePublishers(self, p["world_frame"], output_qos(10))
+        self.people_out = 0
+        self.status_pub = self.create_publisher(String, HUMANS_TOPICS["status"], status_qos())
+        self.create_timer(p["status_period"], self.publish_status)
+
+    def _people(self, cam: str, parts: dict) -> tuple[np.ndarray, np.ndarray]:
+        return people_2d_to_numpy(parts["people"], self.topics[cam]["people"], _J)
+
+    def on_set(self, entry) -> None:
+        views = self.views(entry, self.camera_cache, self._people)
+        if len(views) < self.p["min_views"]:
+            return self.count_drop("too_few_views")
+        rig = CameraRig(tuple(v.camera for v in views))
+        found = self.estimator(entry.stamp_ns * 1e-9, [v.value[0] for v in views], [v.value[1] for v in views], rig)
+        keep = found.confirmed
+        self.people_pubs.publish(found.ids[keep], found.joints[keep], found.std[keep], entry.stamp_ns)
+        if found.longest >= 0:
+            self.pose_pubs.publish(found.joints[found.longest], found.confidence[found.longest], entry.stamp_ns)
+        else:
+            self.pose_pubs.publish(np.full((_J, 3), np.nan), np.zeros(_J), entry.stamp_ns)
+        self.people_out += len(keep)
+        self.outputs += 1
+
+    def publish_status(self) -> None:
+        status = self.base_status() | {"sets_out": self.outputs, "people_out": self.people_out,
+                                       "method": self.p["method"], "restarts": self.estimator.restarts}
+        self.status_pub.publish(String(data=json.dumps(status)))
+        self.diagnostics.update(status)
+
+
+def main(args=None) -> int:
+    """Run people_node until Ctrl-C or shutdown; returns 2 on a parameter error."""
+    return spin_main(PeopleNode, args, "people_node")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
