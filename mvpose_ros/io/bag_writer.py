@@ -10,9 +10,8 @@ whole storage file compressed at close, both storages); ``storage`` (mcap's own
 chunk compression, mcap only, readable by any mcap tool).
 
 Images: JPEG ``CompressedImage`` on ``/cam_<i>/image_raw/compressed`` by default (``image_format``
-"jpeg", ``jpeg_quality`` 90: a 100-frame 4-camera 1080x1920 clip is about 85 MB instead of 2.4 GB,
+"jpeg", ``jpeg_quality`` 90: the shared 100-frame 4-camera 1080x1920 clip is 109 MB instead of 2.5 GB,
 bench/results/compressed_images.json), or raw rgb8 ``Image`` on ``/cam_<i>/image_raw`` ("raw").
-zstd on top of JPEG gains next to nothing.
 """
 
 from __future__ import annotations
