@@ -9,7 +9,8 @@ mvpose convert h36m --root RELEASE --out DIR [--subjects S9,S11] [--actions Walk
 
 Images are written as JPEG ``sensor_msgs/CompressedImage`` on ``/cam_<i>/image_raw/compressed``
 (image_transport's ``compressed`` transport; ``--jpeg-quality``, default 90), or as raw rgb8 ``Image`` on
-``/cam_<i>/image_raw`` with ``--raw-images`` (about 25 times larger).
+``/cam_<i>/image_raw`` with ``--raw-images`` (23 times larger than quality 90 on the shared clip,
+bench/results/compressed_images.json).
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """fusion_node: the 2D stage. Each synchronized set -> per-view heatmaps for the 3D stage.
 
-Subscribes ``<cam>/sync/image_raw`` + ``<cam>/sync/camera_info`` per camera, ``sync/sets`` (which
+Subscribes ``<cam>/sync/image_raw`` (or ``<cam>/sync/image_raw/compressed``: JPEG/PNG, decoded once in the
+stage) + ``<cam>/sync/camera_info`` per camera, ``sync/sets`` (which
 cameras a set holds) and, for ``source: ground_truth``, ``/human_pose_3d/ground_truth``, sampled at
 each camera's own capture time (``sync/sets`` gives it; cameras that are not hardware-synchronized see
 the person at slightly different times). The ground-truth source needs no pixels, so it does not
