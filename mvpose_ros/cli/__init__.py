@@ -30,6 +30,7 @@ SUBCOMMAND_MODULES = (
     "mvpose_ros.cli.run",
     "mvpose_ros.cli.train",
     "mvpose_ros.cli.harvest",
+    "mvpose_ros.cli.adapt",
     "mvpose_ros.cli.quality",
     "mvpose_ros.cli.detect",
 )

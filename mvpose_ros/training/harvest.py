@@ -136,15 +136,20 @@ def harvest_frames(frames: Iterable, rig: CameraRig, heatmap_fn: HeatmapFn, spec
 
 def harvest_bag(path: str | Path, heatmap_fn: HeatmapFn, spec: CropSpec | None = None, threshold_px: float = 20.0,
                 min_views: int = 2, boxes: str = "keypoints", max_frames: int | None = None,
-                min_peak: float = 0.0) -> HarvestResult:
-    """``harvest_frames`` over a bag in the mvpose layout (``BagReader``)."""
+                min_peak: float = 0.0, frame_stride: int = 1) -> HarvestResult:
+    """``harvest_frames`` over a bag in the mvpose layout (``BagReader``): every ``frame_stride``-th frame,
+    at most ``max_frames`` of them.
+    """
     from itertools import islice
 
     from mvpose_ros.io.bag_reader import BagReader
 
+    if frame_stride < 1:
+        raise MvposeError(f"harvest: 'frame_stride' must be >= 1, got {frame_stride}")
+    stop = None if max_frames is None else max_frames * frame_stride
     with BagReader(path) as reader:
-        return harvest_frames(islice(reader.frames(), max_frames), reader.rig, heatmap_fn, spec, threshold_px,
-                              min_views, boxes, min_peak)
+        return harvest_frames(islice(reader.frames(), 0, stop, frame_stride), reader.rig, heatmap_fn, spec,
+                              threshold_px, min_views, boxes, min_peak)
 
 
 def harvest_with_checkpoint(path: str | Path, checkpoint: str | Path, out: str | Path, input_size: int = 128,

@@ -1,0 +1,51 @@
+"""`mvpose adapt`: adapt the learned fusion layer to a new rig without labels (paper sec. 3.3).
+
+    mvpose adapt --bag RECORDING --out model.pt [--checkpoint MODEL.pt] [--frame-stride 5] [--max-frames N]
+                 [--steps 600] [--threshold-px 20] [--min-views 2] [--boxes full|keypoints] [--threads N]
+
+Harvests pseudo labels by multi-view agreement from the checkpoint's backbone (default: the shipped
+model), fits a dense fusion layer for the recording's rig on them (started from the epipolar Sum
+operator) and writes the adapted checkpoint, with the labels beside it (``model.labels.npz``). Steps
+and what they cost: ``mvpose_ros.training.adapt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``adapt``."""
+    parser = subparsers.add_parser("adapt", help="adapt the fusion layer to a new rig from pseudo labels",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--bag", required=True, help="recording in the mvpose bag layout (images + calibration)")
+    parser.add_argument("--out", required=True, help="adapted checkpoint to write")
+    parser.add_argument("--checkpoint", default=None, help="starting checkpoint (default: the shipped model)")
+    parser.add_argument("--frame-stride", type=int, default=5, help="label every N-th frame (5)")
+    parser.add_argument("--max-frames", type=int, default=None, help="label at most this many frames")
+    parser.add_argument("--steps", type=int, default=600, help="fusion training steps (600)")
+    parser.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (1e-4)")
+    parser.add_argument("--threshold-px", type=float, default=20.0, help="agreement threshold, image px (20)")
+    parser.add_argument("--min-views", type=int, default=2, help="agreeing views a joint needs (2)")
+    parser.add_argument("--min-peak", type=float, default=0.0, help="ignore detections with a lower heatmap peak")
+    parser.add_argument("--boxes", choices=("full", "keypoints"), default="full",
+                        help="person crops from a whole-image first pass (default) or the bag's 2D topics")
+    parser.add_argument("--input-size", type=int, default=128, help="network input side, px (128)")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Adapt and report."""
+    from mvpose_ros.training.adapt import adapt_rig
+
+    r = adapt_rig(args.bag, args.out, args.checkpoint, args.input_size, args.threshold_px, args.min_views,
+                  args.min_peak, args.boxes, args.frame_stride, args.max_frames, args.steps, args.lr,
+                  threads=args.threads)
+    print(f"labelled {r.frames_labelled} frames (rejected {100 * r.rejected_share:.1f}% of joint-views), trained "
+          f"the fusion {r.steps} steps on {r.frames_trained}; {r.seconds:.0f} s (harvest {r.harvest_s:.0f}, "
+          f"heatmaps {r.maps_s:.0f}, fit {r.fit_s:.0f}); wrote {r.out} and {r.labels}", file=sys.stderr)
+    return 0

@@ -1,0 +1,99 @@
+"""Label-free adaptation of the fusion layer to a new rig (Qiu et al. 2019, sec. 3.3): ``mvpose adapt``.
+
+1. Pseudo labels: the checkpoint's backbone on every ``frame_stride``-th frame of the recording,
+   robustly triangulated; a joint-view keeps the reprojection of its 3D point where the views agree
+   (``training.harvest``). Person crops come from a whole-image first pass (``boxes='full'``, nothing
+   but images and calibration) or, for rendered bags, from their 2D topics (``'keypoints'``).
+2. Crops of the labelled frames placed by the pseudo labels, through the frozen backbone once.
+3. The learned dense fusion layer for this rig, started from the epipolar Sum operator of its mean
+   crop cameras, fitted to the pseudo labels on the fixed heatmaps (``training.fusion_fit``).
+4. Checkpoint: the same backbone with the new fusion layer; the labels beside it (``*.labels.npz``).
+
+Cost on a CPU: decoding every frame of the bag, plus the backbone on 2 x V crops per labelled frame,
+plus ``steps`` fusion steps (independent of the recording's length).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from mvpose_ros.core.fusion.checkpoints import load_checkpoint, save_checkpoint
+from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion
+from mvpose_ros.core.fusion.inputs import CropSpec
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.training.dataset import MultiViewDataset
+from mvpose_ros.training.fusion_fit import backbone_maps, dataset_targets, fit_fusion
+from mvpose_ros.training.harvest import backbone_heatmaps, harvest_bag, save_labels
+from mvpose_ros.training.train import reference_cameras
+
+__all__ = ["SHIPPED_CHECKPOINT", "AdaptResult", "adapt_rig", "labels_path"]
+
+SHIPPED_CHECKPOINT = Path(__file__).resolve().parents[1] / "data" / "models" / "fusion_small_h36m.pt"
+
+
+@dataclass
+class AdaptResult:
+    """What ``adapt_rig`` did: output files, frames labelled and trained on, rejected share, seconds per phase."""
+
+    out: Path
+    labels: Path
+    frames_labelled: int
+    frames_trained: int
+    rejected_share: float
+    steps: int
+    harvest_s: float
+    maps_s: float
+    fit_s: float
+    final_loss: float
+
+    @property
+    def seconds(self) -> float:
+        return self.harvest_s + self.maps_s + self.fit_s
+
+
+def labels_path(out: str | Path) -> Path:
+    """Where ``adapt_rig`` writes the pseudo labels of a model written to ``out``."""
+    out = Path(out)
+    return out.with_name(out.stem + ".labels.npz")
+
+
+def adapt_rig(bag: str | Path, out: str | Path, checkpoint: str | Path | None = None, input_size: int = 128,
+              threshold_px: float = 20.0, min_views: int = 2, min_peak: float = 0.0, boxes: str = "full",
+              frame_stride: int = 5, max_frames: int | None = None, steps: int = 600, lr: float = 1e-4,
+              batch: int = 4, seed: int = 0, threads: int | None = None) -> AdaptResult:
+    """Pseudo-label ``bag``, fit a dense fusion layer for its rig, write the adapted checkpoint to ``out``."""
+    out = Path(out)
+    if not out.parent.is_dir():
+        raise MvposeError(f"adapt: output folder '{out.parent}' does not exist")
+    if frame_stride < 1:
+        raise MvposeError(f"adapt: 'frame_stride' must be >= 1, got {frame_stride}")
+    if threads:
+        torch.set_num_threads(int(threads))
+    torch.manual_seed(seed)
+    model = load_checkpoint(checkpoint or SHIPPED_CHECKPOINT)
+    spec = CropSpec(input_size, input_size // model.backbone.config.stride)
+    tick = time.perf_counter()
+    harvest = harvest_bag(bag, backbone_heatmaps(model), spec, threshold_px, min_views, boxes, max_frames, min_peak,
+                          frame_stride=frame_stride)
+    labels = save_labels(labels_path(out), harvest)
+    harvest_s = time.perf_counter() - tick
+    tick = time.perf_counter()
+    data = MultiViewDataset.from_bag(bag, spec, labels=labels)
+    maps = backbone_maps(model.backbone, data)
+    targets, weights = dataset_targets(data)
+    maps_s = time.perf_counter() - tick
+    if not (weights > 0).any():
+        raise MvposeError(f"adapt: bag '{bag}': no joint passed the multi-view agreement test "
+                          f"(threshold {threshold_px} px, {min_views} views); raise --threshold-px")
+    layer = CrossViewFusion.from_geometry(reference_cameras(data), "sum", combination="learned")
+    fit = fit_fusion(layer, maps, targets, weights, steps, lr, batch, seed=seed)
+    model.fusion = layer
+    save_checkpoint(out, model, {"adapted_from": str(Path(checkpoint or SHIPPED_CHECKPOINT).name),
+                                 "bag": str(bag), "labels": labels.name, "frames": len(data), "steps": steps,
+                                 "lr": lr, "threshold_px": threshold_px, "min_views": min_views})
+    return AdaptResult(out, labels, len(harvest.stamps_ns), len(data), harvest.rejected_share, steps, harvest_s,
+                       maps_s, fit.seconds, fit.losses[-1])
