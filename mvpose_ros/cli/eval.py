@@ -18,7 +18,8 @@ stage is rpsm_node's (same core calls).
 h36m: MPJPE per action in Table 1's columns (action names from ``/dataset/metadata``); totalcapture:
 W2, FS3, A3 for subjects 1-3 and 4-5 (subject/action from the metadata, else the bag name, e.g.
 ``s4_acting3``); generic: per action label. Every dataset also gets MPJPE after RPSM passes
-t = 0, 1, 3, 5, 10 and the 2D stage's JDR per joint group. --out writes report.md, report.json and
+t = 0, 1, 3, 5, 10 and the 2D stage's JDR per joint group. ``--split train|test`` keeps only the frames of
+the dataset's standard split (``core.evaluation.splits``). --out writes report.md, report.json and
 PNG plots; --json prints the summary as one JSON object.
 """
 
