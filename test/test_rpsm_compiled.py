@@ -85,6 +85,41 @@ def test_compiled_unary_equals_numpy(scene):
 
 
 @needs_numba
+@pytest.mark.parametrize("size, sigma", [(64, 2.0), (256, 1.0)])
+def test_compiled_peaks_equal_numpy(scene, size, sigma):
+    rig, poses, uv, _ = scene
+    lo, hi = uv.min(axis=2), uv.max(axis=2)
+    affine = crop_affine((lo + hi) / 2, 1.25 * np.max(hi - lo, axis=-1), (size, size))
+    maps = _noisy_maps(uv, affine, 6, size, sigma)[:4]
+    maps[:, 0, 3] = np.maximum(maps[:, 0, 3], 0.8 * maps[:, 0, 6])  # a second peak: the other ankle
+    maps[1, 2] = 0.0  # empty maps
+    fast, slow = find_peaks(maps, 2), find_peaks(maps, 2, compiled_ok=False)
+    np.testing.assert_allclose(fast.uv, slow.uv, atol=1e-12)
+    np.testing.assert_allclose(fast.height, slow.height, rtol=1e-12)
+    np.testing.assert_allclose(fast.width, slow.width, rtol=1e-12)
+    assert np.all(fast.height[:, 0, 3, 1] > 0) and np.all(fast.height[1, 2] == 0)
+
+
+@needs_numba
+def test_compiled_robust_start_equals_numpy(scene):
+    from mvpose_ros.core.pose3d.robust_start import robust_peaks
+
+    rig, poses, uv, affine = scene
+    maps = _noisy_maps(uv, affine, 5)
+    maps[2, 1] = 0.0  # a view without any detection in frame 2
+    peaks = find_peaks(maps, 2)
+    usable = (peaks.height[..., 0] > 0).astype(np.float32)
+    fast_views = HeatmapViews.from_rig(rig, affine)
+    slow_views = HeatmapViews(fast_views.rig, None, fast_views.image_to_heatmap, compiled=False)
+    frames = np.arange(len(poses))
+    fast = robust_peaks(fast_views, frames, peaks, usable, 64)
+    slow = robust_peaks(slow_views, frames, peaks, usable, 64)
+    np.testing.assert_array_equal(fast.inliers, slow.inliers)
+    np.testing.assert_allclose(fast.points, slow.points, atol=1e-9)
+    np.testing.assert_allclose(fast.noise, slow.noise, rtol=1e-9)
+
+
+@needs_numba
 def test_compiled_estimate_equals_the_numpy_reference(scene):
     rig, poses, uv, affine = scene
     maps = _noisy_maps(uv, affine, 2)

@@ -49,13 +49,17 @@ def _log_parabola(left: np.ndarray, centre: np.ndarray, right: np.ndarray) -> tu
     return offset, np.maximum(variance, MIN_WIDTH_PX ** 2), gain
 
 
-def find_peaks(maps: np.ndarray, k: int = 2, min_ratio: float = 0.3) -> MapPeaks:
+def find_peaks(maps: np.ndarray, k: int = 2, min_ratio: float = 0.3, compiled_ok: bool = True) -> MapPeaks:
     """Peaks of (B, V, J, H, W) float32 maps (finite, non-negative; NaN maps zeroed by the caller).
 
     Peak after peak: the map's argmax, then the argmax once a disk of 2 fitted widths (at least 2 px)
     around every earlier peak is masked; a later peak must be a local maximum (>= its 4 neighbours)
-    of at least ``min_ratio`` of the first.
+    of at least ``min_ratio`` of the first. ``compiled_ok``: use ``pose3d.compiled.find_peaks`` when ready.
     """
+    from mvpose_ros.core.pose3d import compiled  # the numba form, where it is ready (same results)
+
+    if compiled_ok and compiled.ready():
+        return MapPeaks(*compiled.find_peaks(maps, k, min_ratio, MIN_WIDTH_PX))
     B, V, J, H, W = maps.shape
     flat = np.ascontiguousarray(maps, dtype=np.float32).reshape(B * V * J, H * W)
     work = flat.copy() if k > 1 else flat
@@ -72,7 +76,7 @@ def find_peaks(maps: np.ndarray, k: int = 2, min_ratio: float = 0.3) -> MapPeaks
             taps.append(np.where(inside, tap, 0.0).astype(np.float64))
         du, var_u, gain_u = _log_parabola(taps[0], value, taps[1])
         dv, var_v, gain_v = _log_parabola(taps[2], value, taps[3])
-        found = value > 0
+        found = (value > 0) & (np.take_along_axis(work, index[:, None], axis=-1)[:, 0] > 0)
         if n:
             found &= (value >= min_ratio * height[0]) & (value >= np.max(taps, axis=0))
         value = value * np.exp(gain_u + gain_v)  # the Gaussian's own peak, between the samples

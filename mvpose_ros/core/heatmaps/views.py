@@ -95,6 +95,11 @@ class HeatmapViews:
             return uv
         return apply_affine(self._pick(self.image_to_heatmap, frames), uv)
 
+    @property
+    def compiled_rig(self) -> tuple | None:
+        """The rig's arrays for ``pose3d.compiled`` (None: no rig, numba missing, or ``compiled`` False)."""
+        return self._compiled_rig if self.rig is not None else None
+
     @cached_property
     def _compiled_rig(self) -> tuple | None:
         from mvpose_ros.core.pose3d import compiled

@@ -10,7 +10,10 @@ the calls, not the arithmetic. These loops do the same arithmetic in one call ea
 - ``project_rig``: ``CameraRig.project_planes`` (pinhole, plumb_bob and h36m distortion, the validity
   radius) followed by the heatmap affine, as ``heatmaps.views.HeatmapViews.project`` does it;
 - ``refine_passes``: all refinement passes of ``pictorial._refine`` in one call (candidates, the three
-  kernels above, the choice), for rig cameras and the peak unary.
+  kernels above, the choice), for rig cameras and the peak unary;
+- ``find_peaks``: ``heatmaps.peaks.find_peaks`` (peak after peak with a masked disk, log-parabola fits);
+- ``robust_points``: ``robust_start.robust_peaks``'s RANSAC over view pairs, inlier re-selection and
+  final normal-equation points (3x3 solves by LU with partial pivoting, as ``np.linalg.solve``).
 
 ``AVAILABLE`` is False when numba cannot be imported. Compiled with ``cache=True`` (numba's on-disk cache
 beside this file, or ``NUMBA_CACHE_DIR``). ``ready()`` starts compiling (or loading the cache) in a
@@ -35,7 +38,8 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
     _nb = None
     AVAILABLE = False
 
-__all__ = ["AVAILABLE", "ready", "wait", "peak_log_score", "refine_dp", "project_rig", "refine_passes"]
+__all__ = ["AVAILABLE", "ready", "wait", "peak_log_score", "refine_dp", "project_rig", "refine_passes",
+           "robust_points", "find_peaks"]
 
 
 def _c(array: np.ndarray, dtype: type = np.float64) -> np.ndarray:
@@ -286,6 +290,219 @@ def refine_passes(joints: np.ndarray, start: np.ndarray | None, keep_current: bo
                           _c(std), soft, int(root), _c(score))
 
 
+@_jit
+def _normal_add(M, ideal, P, b, view, j, w):  # pragma: no cover - compiled
+    """M (4, 4) += w A^T A of view's two unit-norm DLT rows for joint j (nothing where the point is NaN)."""
+    u, v = ideal[b, view, j, 0], ideal[b, view, j, 1]
+    if not (u == u and v == v):
+        return
+    for which in range(2):
+        x = u if which == 0 else v
+        row = np.empty(4)
+        norm = 0.0
+        for i in range(4):
+            row[i] = x * P[b, view, 2, i] - P[b, view, which, i]
+            norm += row[i] * row[i]
+        norm = max(np.sqrt(norm), 1e-12)
+        for i in range(4):
+            for m in range(4):
+                M[i, m] += w * (row[i] / norm) * (row[m] / norm)
+
+
+@_jit
+def _solve3(M, out):  # pragma: no cover - compiled
+    """Solve M[:3, :3] x = -M[:3, 3] into ``out`` (LU, partial pivoting); False if singular."""
+    A = np.empty((3, 4))
+    for i in range(3):
+        for m in range(3):
+            A[i, m] = M[i, m]
+        A[i, 3] = -M[i, 3]
+    for col in range(3):
+        pivot = col
+        for r in range(col + 1, 3):
+            if abs(A[r, col]) > abs(A[pivot, col]):
+                pivot = r
+        if A[pivot, col] == 0.0:
+            return False
+        if pivot != col:
+            for m in range(4):
+                A[col, m], A[pivot, m] = A[pivot, m], A[col, m]
+        for r in range(col + 1, 3):
+            f = A[r, col] / A[col, col]
+            for m in range(col, 4):
+                A[r, m] -= f * A[col, m]
+    for i in range(2, -1, -1):
+        acc = A[i, 3]
+        for m in range(i + 1, 3):
+            acc -= A[i, m] * out[m]
+        out[i] = acc / A[i, i]
+    return True
+
+
+@_jit
+def _view_errors(X, b, j, uv, weight, R, t, k, model, coeffs, radius2, undistorted, affine, identity, err):
+    """err[view] = heatmap-px distance of X's projection to the observation (inf: none)."""  # pragma: no cover
+    for view in range(uv.shape[1]):
+        err[view] = np.inf
+        if weight[b, view, j] <= 0 or not (X[0] == X[0]):
+            continue
+        x, y = _project_point(X[0], X[1], X[2], view, R, t, k, model, coeffs, radius2, undistorted)
+        if not identity:
+            a00, a01, a02 = affine[b, view, 0, 0], affine[b, view, 0, 1], affine[b, view, 0, 2]
+            a10, a11, a12 = affine[b, view, 1, 0], affine[b, view, 1, 1], affine[b, view, 1, 2]
+            x, y = a00 * x + a01 * y + a02, a10 * x + a11 * y + a12
+        e = np.hypot(x - uv[b, view, j, 0], y - uv[b, view, j, 1])
+        if e == e:
+            err[view] = e
+
+
+@_jit
+def _weighted_point(ideal, P, weight, inl, b, j, out):  # pragma: no cover - compiled
+    """Write the normal-equation point of the views with weight * inlier > 0 into ``out``; False if < 2 or singular."""
+    M = np.zeros((4, 4))
+    count = 0
+    for view in range(P.shape[1]):
+        w = weight[b, view, j] * (1.0 if inl[view] else 0.0)
+        if w > 0:
+            _normal_add(M, ideal, P, b, view, j, w)
+            count += 1
+    if count < 2 or not _solve3(M, out):
+        out[:] = np.nan
+        return False
+    return True
+
+
+@_jit
+def _robust_points(ideal, P, weight, uv, threshold, R, t, k, model, coeffs, radius2, undistorted, affine,
+                   identity):  # pragma: no cover - compiled
+    B, V, J = weight.shape
+    points = np.full((B, J, 3), np.nan)
+    inliers = np.zeros((B, V, J), np.bool_)
+    errors = np.full((B, V, J), np.inf)
+    X = np.empty(3)
+    err = np.empty(V)
+    inl = np.zeros(V, np.bool_)
+    again = np.zeros(V, np.bool_)
+    for b in range(B):
+        for j in range(J):
+            best_cost, found = np.inf, False
+            for a in range(V):
+                for c in range(a + 1, V):
+                    if weight[b, a, j] <= 0 or weight[b, c, j] <= 0:
+                        continue
+                    M = np.zeros((4, 4))
+                    _normal_add(M, ideal, P, b, a, j, 1.0)
+                    _normal_add(M, ideal, P, b, c, j, 1.0)
+                    if not _solve3(M, X):
+                        continue
+                    _view_errors(X, b, j, uv, weight, R, t, k, model, coeffs, radius2, undistorted, affine, identity,
+                                 err)
+                    cost = 0.0
+                    for view in range(V):
+                        e = min(err[view], threshold)
+                        cost += e * e
+                    if cost < best_cost:  # first minimum, as np.argmin
+                        best_cost, found = cost, True
+                        for view in range(V):
+                            inl[view] = err[view] < threshold
+            if not found:
+                continue
+            _weighted_point(ideal, P, weight, inl, b, j, X)
+            _view_errors(X, b, j, uv, weight, R, t, k, model, coeffs, radius2, undistorted, affine, identity, err)
+            n_inl, n_again = 0, 0
+            for view in range(V):
+                again[view] = weight[b, view, j] > 0 and err[view] < threshold
+                n_inl += inl[view]
+                n_again += again[view]
+            if n_again >= n_inl:
+                for view in range(V):
+                    inl[view] = again[view]
+            ok = _weighted_point(ideal, P, weight, inl, b, j, X)
+            _view_errors(X, b, j, uv, weight, R, t, k, model, coeffs, radius2, undistorted, affine, identity, err)
+            for view in range(V):
+                errors[b, view, j] = err[view]
+                inliers[b, view, j] = ok and inl[view] and err[view] < np.inf
+            if ok:
+                for a in range(3):
+                    points[b, j, a] = X[a]
+    return points, inliers, errors
+
+
+def robust_points(ideal: np.ndarray, P: np.ndarray, weight: np.ndarray, uv: np.ndarray, threshold: float,
+                  rig: tuple[np.ndarray, ...], affine: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    """(points (B, J, 3), inliers (B, V, J), errors (B, V, J) heatmap px) as ``robust_start`` computes them."""
+    identity = affine is None
+    affine = np.zeros((1, 1, 2, 3)) if identity else _c(affine)
+    return _robust_points(_c(ideal), _c(P), _c(weight), _c(uv), float(threshold), *rig, affine, identity)
+
+
+@_jit
+def _log_parabola(left, centre, right, min_var):  # pragma: no cover - compiled
+    """Offset, variance and log gain of a Gaussian through three samples (``heatmaps.peaks``)."""
+    if not (left > 0 and right > 0 and centre > 0):
+        return 0.0, min_var, 0.0
+    ll, lc, lr = np.log(left), np.log(centre), np.log(right)
+    curvature = ll - 2.0 * lc + lr
+    if not curvature < 0:
+        return 0.0, min_var, 0.0
+    offset = min(max(0.5 * (ll - lr) / curvature, -0.5), 0.5)
+    return offset, max(-1.0 / curvature, min_var), -0.5 * curvature * offset * offset
+
+
+@_jit
+def _find_peaks(flat, H, W, k, min_ratio, min_width):  # pragma: no cover - compiled
+    N = flat.shape[0]
+    uv = np.zeros((N, k, 2))
+    height = np.zeros((N, k))
+    width = np.zeros((N, k))
+    prow = np.zeros(k, np.int64)
+    pcol = np.zeros(k, np.int64)
+    prad2 = np.zeros(k)
+    min_var = min_width * min_width
+    for i in range(N):
+        for n in range(k):
+            best, index = -np.inf, 0
+            for r in range(H):  # row by row: no integer division per pixel
+                base = r * W
+                for c in range(W):
+                    value = np.float64(flat[i, base + c])
+                    if value > best:
+                        for m in range(n):  # inside an earlier peak's disk: masked (-1), as numpy's work map
+                            dr, dc = r - prow[m], c - pcol[m]
+                            if dr * dr + dc * dc <= prad2[m]:
+                                value = -1.0
+                                break
+                        if value > best:
+                            best, index = value, base + c
+            row, col = index // W, index % W
+            centre = np.float64(flat[i, index])
+            left = np.float64(flat[i, index - 1]) if col > 0 else 0.0
+            right = np.float64(flat[i, index + 1]) if col < W - 1 else 0.0
+            up = np.float64(flat[i, index - W]) if row > 0 else 0.0
+            down = np.float64(flat[i, index + W]) if row < H - 1 else 0.0
+            du, var_u, gain_u = _log_parabola(left, centre, right, min_var)
+            dv, var_v, gain_v = _log_parabola(up, centre, down, min_var)
+            found = centre > 0 and best > 0
+            if n > 0:
+                found = found and centre >= min_ratio * height[i, 0] and centre >= max(max(left, right), max(up, down))
+            sigma = np.sqrt(0.5 * (var_u + var_v))
+            width[i, n] = sigma
+            if found:
+                uv[i, n, 0], uv[i, n, 1] = col + du, row + dv
+                height[i, n] = centre * np.exp(gain_u + gain_v)
+            radius = min(max(2.0 * sigma, 2.0), max(H, W))
+            prow[n], pcol[n], prad2[n] = row, col, radius * radius
+    return uv, height, width
+
+
+def find_peaks(maps: np.ndarray, k: int, min_ratio: float, min_width: float) -> tuple[np.ndarray, ...]:
+    """(uv (B, V, J, K, 2), height, width) of (B, V, J, H, W) float32 maps, as ``heatmaps.peaks.find_peaks``."""
+    B, V, J, H, W = maps.shape
+    flat = _c(maps, np.float32).reshape(B * V * J, H * W)
+    uv, height, width = _find_peaks(flat, H, W, int(k), float(min_ratio), float(min_width))
+    return uv.reshape(B, V, J, k, 2), height.reshape(B, V, J, k), width.reshape(B, V, J, k)
+
+
 _warmed = threading.Event()
 _start_lock = threading.Lock()
 _thread: threading.Thread | None = None
@@ -317,6 +534,9 @@ def _warm() -> None:
         class _Tree:
             parents, children, lo2, hi2, length = tree
 
+        find_peaks(np.zeros((1, 1, 1, 3, 3), np.float32), 2, 0.3, 0.4)
+        robust_points(np.zeros((1, 2, 1, 2)), np.zeros((1, 2, 3, 4)), np.zeros((1, 2, 1)), np.zeros((1, 2, 1, 2)),
+                      1.0, rig, None)
         for std in (None, np.zeros(0)):
             for affine in (None, np.zeros((1, 1, 2, 3))):
                 refine_passes(points, None, False, np.zeros((1, 3)), np.ones(1, f8), np.zeros((1, 1, 1)), _Unary,

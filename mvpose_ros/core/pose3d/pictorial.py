@@ -265,7 +265,7 @@ def _refine(p: _Problem, unary, frames: np.ndarray, joints: np.ndarray, score: n
 def _fused_refine(p: _Problem, unary, frames: np.ndarray, joints: np.ndarray, score: np.ndarray, scale: np.ndarray,
                   start: np.ndarray | None, limb_std: np.ndarray | None) -> tuple[list[np.ndarray], np.ndarray] | None:
     """``_refine`` as one compiled call (``compiled.refine_passes``) where it applies, else None."""
-    rig = getattr(p.views, "_compiled_rig", None) if p.views.rig is not None else None
+    rig = p.views.compiled_rig
     if not (isinstance(unary, PeakUnary) and unary.compiled and rig is not None and compiled.ready()):
         return None
     config = p.config
@@ -352,7 +352,7 @@ def _estimate_frames(p: _Problem, maps: np.ndarray, frames: np.ndarray, out: Psm
         chunk[~np.isfinite(chunk)] = 0.0
     if config.unary == "mean":  # sampled maps: denormal tails would slow every sample down
         flush_tiny(chunk)
-    peaks = find_peaks(chunk, config.peaks)
+    peaks = find_peaks(chunk, config.peaks, compiled_ok=config.compiled)
     usable *= (peaks.height[..., 0] > 0).astype(np.float32)  # a map with nothing in it is no evidence
     start = robust_peaks(p.views, frames, peaks, usable, max(chunk.shape[-2:]))
     out.support[frames] = start.support

@@ -19,6 +19,7 @@ import numpy as np
 
 from mvpose_ros.core.heatmaps.peaks import MapPeaks
 from mvpose_ros.core.heatmaps.views import HeatmapViews
+from mvpose_ros.core.pose3d import compiled
 from mvpose_ros.core.pose3d.limb_online import row_nanmedian
 
 __all__ = ["RobustStart", "robust_peaks", "pixels_per_metre"]
@@ -110,6 +111,11 @@ def robust_peaks(views: HeatmapViews, frames: np.ndarray, peaks: MapPeaks, usabl
     threshold = threshold_share * size
     ideal = views.ideal_image_points(uv, frames)
     P = views.projection_matrices(frames)
+    rig = views.compiled_rig
+    if rig is not None and compiled.ready():
+        affine = None if views.identity else views.affines(frames)
+        points, inliers, err = compiled.robust_points(ideal, P, weight, np.nan_to_num(uv), threshold, rig, affine)
+        return _start(points, inliers, err)
     pairs = np.array(list(combinations(range(V), 2)), dtype=np.intp).reshape(-1, 2)  # (H, 2)
     hypotheses = _pair_hypotheses(ideal, P, weight, pairs)  # (B, H, J, 3)
     err = _errors(views, frames, hypotheses.reshape(B, -1, 3), np.tile(uv, (1, 1, len(pairs), 1)))
@@ -126,6 +132,12 @@ def robust_peaks(views: HeatmapViews, frames: np.ndarray, peaks: MapPeaks, usabl
     points = _normal_points(ideal, P, weight * inliers)
     err = _errors(views, frames, points, uv)
     inliers &= np.all(np.isfinite(points), axis=-1)[:, None, :] & np.isfinite(err)
+    return _start(points, inliers, err)
+
+
+def _start(points: np.ndarray, inliers: np.ndarray, err: np.ndarray) -> RobustStart:
+    """The ``RobustStart`` of triangulated points, their inliers and their residuals (B, V, J) heatmap px."""
+    B = points.shape[0]
     support = np.count_nonzero(inliers, axis=1)
     # Robust scale: a 2D residual is sigma^2 chi^2_2 (median 2 ln 2), shrunk by the 3 fitted coordinates.
     counted = inliers & (support >= 2)[:, None, :]
