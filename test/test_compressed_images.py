@@ -249,3 +249,19 @@ def test_real_clip_fits_the_size_target(tmp_path):
         for a, b in zip(jpeg.frames(), raw.frames()):
             for x, y in zip(a.images, b.images):
                 assert x.shape == y.shape and np.abs(x.astype(int) - y).mean() < 1.5
+
+
+def test_graph_finds_the_cameras_and_frame_topic_of_either_transport():
+    pytest.importorskip("rclpy")
+    from mvpose_ros.ros.bag_play import camera_image_topic
+    from mvpose_ros.ros.graph import bag_cameras, output_topics
+
+    jpeg = {"/cam_1/image_raw/compressed", "/cam_0/image_raw/compressed", "/cam_10/image_raw/compressed", "/x"}
+    assert bag_cameras(jpeg) == ["cam_0", "cam_1", "cam_10"]
+    assert bag_cameras(jpeg | {"/cam_0/image_raw"}) == ["cam_0", "cam_1", "cam_10"]
+    assert camera_image_topic(jpeg) == "/cam_0/image_raw/compressed"
+    assert camera_image_topic(jpeg | {"/cam_0/image_raw"}) == "/cam_0/image_raw"
+    assert camera_image_topic({"/cam_1/image_raw"}, "cam_1") == "/cam_1/image_raw"
+    recorded = {t for t, _, _ in output_topics(["cam_0"], images=False)}
+    assert "/cam_0/heatmaps" in recorded and not {t for t in recorded if "image_raw" in t}
+    assert {"/cam_0/sync/image_raw", "/cam_0/sync/image_raw/compressed"} <= {t for t, _, _ in output_topics(["cam_0"])}

@@ -30,16 +30,17 @@ from test_sync_node import REPO, open_free_domain, stop  # noqa: E402
 CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
 
 
-def write_bag(path, frames, cut=None):
-    """Synthetic bag at 10 fps (stride 5 of the 50 fps clip), images scaled 0.25; ``cut`` = (camera, frame):
-    that camera's messages stop from that frame on (the bag is copied without them)."""
+def write_bag(path, frames, cut=None, image_format="jpeg"):
+    """Synthetic bag at 10 fps (stride 5 of the 50 fps clip), images scaled 0.25 (JPEG, or ``image_format``
+    "raw"); ``cut`` = (camera, frame): that camera's messages stop from that frame on (the bag is copied
+    without them)."""
     from rosbags.rosbag2 import Reader, Writer
 
     from mvpose_ros.io.synthetic import SyntheticScene, load_motion, resolve_rig, write_synthetic_bag
 
     scene = SyntheticScene(resolve_rig("h36m:S9").scaled(0.25), load_motion())
     full = path if cut is None else path.with_name(path.name + "_full")
-    write_synthetic_bag(full, scene, num_frames=frames, stride=5)
+    write_synthetic_bag(full, scene, num_frames=frames, stride=5, image_format=image_format)
     if cut is None:
         return
     cam, frame = cut

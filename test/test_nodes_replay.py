@@ -30,7 +30,7 @@ def test_replay_node_plays_with_original_stamps_clock_remap_and_latching(tmp_pat
     from mvpose_ros.ros.sync import stamp_ns
 
     bag = tmp_path / "scene"
-    write_bag(bag, 10)  # 10 fps: stamps 0.0 .. 0.9 s
+    write_bag(bag, 10, image_format="raw")  # 10 fps: stamps 0.0 .. 0.9 s; raw Image (the test remaps it)
     did, context, node, executor = open_free_domain("replay_node")
     env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
