@@ -48,6 +48,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _ms(value: float | None) -> str:
+    """Milliseconds for the table; '-' when the graph returned no pose to time."""
+    return "-" if value is None else f"{value:.0f}"
+
+
 def _table(report: dict, note: str, file=sys.stdout) -> None:
     print(note, file=file)
     print_table(report, file)
@@ -59,7 +64,7 @@ def _table(report: dict, note: str, file=sys.stdout) -> None:
             heatmaps = f"{'corrupted' if graph['corrupted'] else 'clean'} ground-truth"
         print(f"graph ({graph['method']}, {heatmaps} heatmaps): "
               f"{graph['poses_out']}/{graph['frames_in']} poses, MPJPE {mp} mm, {graph['poses_per_s']:.1f} poses/s, "
-              f"latency median {graph['latency_ms_median']:.0f} ms, p95 {graph['latency_ms_p95']:.0f} ms", file=file)
+              f"latency median {_ms(graph['latency_ms_median'])} ms, p95 {_ms(graph['latency_ms_p95'])} ms", file=file)
 
 
 def run(args: argparse.Namespace) -> int:
