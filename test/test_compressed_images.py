@@ -265,3 +265,20 @@ def test_graph_finds_the_cameras_and_frame_topic_of_either_transport():
     recorded = {t for t, _, _ in output_topics(["cam_0"], images=False)}
     assert "/cam_0/heatmaps" in recorded and not {t for t in recorded if "image_raw" in t}
     assert {"/cam_0/sync/image_raw", "/cam_0/sync/image_raw/compressed"} <= {t for t, _, _ in output_topics(["cam_0"])}
+
+
+def test_a_jpeg_whose_size_disagrees_with_its_camera_info_leaves_the_set(rendered):
+    """sync_node's size check reads a CompressedImage's size from its JPEG header, as a raw Image's from its fields."""
+    serialization = pytest.importorskip("rclpy.serialization")
+    from sensor_msgs.msg import CameraInfo, CompressedImage
+
+    from mvpose_ros.ros.image_cdr import parse_compressed
+    from mvpose_ros.ros.sync import SyncSet, without_size_mismatches
+
+    h, w = rendered[0].shape[:2]
+    raw = serialization.serialize_message(CompressedImage(format=JPEG_FORMAT, data=encode_jpeg(rendered[0])))
+    image = parse_compressed(raw, "/cam_0/image_raw/compressed")
+    good, wrong = CameraInfo(width=w, height=h), CameraInfo(width=w // 2, height=h // 2)
+    kept, left_out = without_size_mismatches(SyncSet(5, (5, 6), ((image, good), (image, wrong))), ("cam_0", "cam_1"))
+    assert kept.stamps_ns == (5, None) and list(left_out) == ["cam_1"]
+    assert left_out["cam_1"] == f"image is {w}x{h} but its camera_info says {w // 2}x{h // 2}"

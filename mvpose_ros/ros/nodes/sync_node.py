@@ -102,7 +102,7 @@ class SyncNode(Node):
         """A set without the cameras whose Image size disagrees with its CameraInfo (counted invalid)."""
         sized, left_out = without_size_mismatches(sync_set, self.cameras)
         for cam, why in left_out.items():
-            self._invalid(cam, f"skipping camera of set: {self.topics[cam]['image']}: {why}")
+            self._invalid(cam, f"skipping camera of set: {self.transport.get(cam, self.topics[cam]['image'])}: {why}")
         self.size_drops += sized is None
         if sized is not None:
             self.set_pubs.publish(sized)
