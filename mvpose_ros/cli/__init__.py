@@ -28,6 +28,7 @@ SUBCOMMAND_MODULES = (
     "mvpose_ros.cli.eval",
     "mvpose_ros.cli.demo",
     "mvpose_ros.cli.run",
+    "mvpose_ros.cli.live",
     "mvpose_ros.cli.train",
     "mvpose_ros.cli.harvest",
     "mvpose_ros.cli.adapt",

@@ -108,11 +108,14 @@ class CameraStream:
     """One OpenCV capture of ``spec``; ``open`` (False on failure), ``read`` (a Frame, None at its end), ``close``.
 
     ``real_rate``: a file's frames are paced to its frame rate (else as fast as read). ``fps`` of a
-    file without one in its header: ``fallback_fps``.
+    file without one in its header: ``fallback_fps``. ``start_ns``: the wall time (ns) of a file's first
+    frame, so several files stand in for one synchronized rig (0: the moment it opens).
     """
 
-    def __init__(self, spec: str, real_rate: bool = True, fallback_fps: float = 25.0, timeout: float = 5.0) -> None:
+    def __init__(self, spec: str, real_rate: bool = True, fallback_fps: float = 25.0, timeout: float = 5.0,
+                 start_ns: int = 0) -> None:
         self.spec, self.kind = str(spec).strip(), source_kind(spec)
+        self.start_ns = int(start_ns)  # a file's first frame is captured at this wall time (0: when opened)
         self.real_rate, self.fallback_fps, self.timeout_ms = real_rate, fallback_fps, max(1, round(timeout * 1000))
         self.capture: cv2.VideoCapture | None = None
         self.fps = 0.0
@@ -141,7 +144,9 @@ class CameraStream:
         now = time.time_ns()
         if self.last_stamp_ns is not None:  # a reopened stream goes on at least one period after its last frame
             now = max(now, self.last_stamp_ns + round(1e9 / self.fps))
-        self._origin_ns, self._origin_mono = now, time.monotonic()
+        elif self.kind == "file" and self.start_ns:  # files standing in for one rig start together
+            now = self.start_ns
+        self._origin_ns, self._origin_mono = now, time.monotonic() + (now - time.time_ns()) * 1e-9
         return True
 
     def read(self) -> Frame | None:
@@ -195,6 +200,7 @@ class CaptureLoop:
         self.counts = {"frames": 0, "opens": 0, "reconnects": 0, "stalls": 0, "open_failures": 0}
         self.state = "starting"
         self.last_frame = time.monotonic()
+        self.stopped_at: float | None = None  # monotonic time the capture thread ended
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"capture {stream.spec}", daemon=True)
 
@@ -261,5 +267,5 @@ class CaptureLoop:
                 self._stop.wait(delay)
         finally:
             self.stream.close()
-            self.state = "stopped"
+            self.state, self.stopped_at = "stopped", time.monotonic()
             self.on_event("stopped", f"capture of '{self.stream.spec}' stopped")

@@ -33,6 +33,8 @@ CAMERA_PARAMS = (
     ParamSpec("rig_camera", "str", "", "the rig camera's name or index (empty: the <i> of a cam_<i> namespace)"),
     ParamSpec("jpeg_quality", "int", DEFAULT_JPEG_QUALITY, "JPEG quality of the published images", 1, 100),
     ParamSpec("real_rate", "bool", True, "a video file is played at its own frame rate (else as fast as read)"),
+    ParamSpec("start_ns", "int", 0, "a video file's first frame is captured at this wall time, ns since the epoch "
+              "(files of one rig start together); 0 = when opened", 0),
     ParamSpec("at_end", "str", "reopen", "a stream that drops or a file that ends: reopen (back-off) or stop",
               choices=("reopen", "stop")),
     ParamSpec("reconnect_min", "float", 0.1, "first reconnection delay (s), doubling per failure", 0.001, 60.0),

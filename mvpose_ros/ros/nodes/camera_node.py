@@ -55,7 +55,7 @@ class CameraNode(Node):
         self.counts = {"published": 0, "refused": 0}
         self.last_stamp_ns: int | None = None
         # a stalled stream is reported after stall_timeout, its read given up (and the stream reopened) at twice that
-        stream = CameraStream(p["source"], p["real_rate"], timeout=2 * p["stall_timeout"])
+        stream = CameraStream(p["source"], p["real_rate"], timeout=2 * p["stall_timeout"], start_ns=p["start_ns"])
         self.loop = CaptureLoop(stream, self._on_frame, self._on_event, Backoff(p["reconnect_min"],
                                 p["reconnect_max"]), p["stall_timeout"], p["at_end"])
         self.create_timer(min(0.5, p["stall_timeout"] / 2), lambda: self.loop.check_stall())
