@@ -165,6 +165,15 @@ EXPERIMENTS: dict[str, dict] = {
     "joint_none_control": {"layer": "joint", "fusion": {"kind": "none"}, "steps": 1200, "lr": 1e-4, "batch": 2,
                            "loss_before": 1.0, "loss_after": 0.0,
                            "note": "control: the backbone alone, same steps (Sum/Max of it are the baselines)"},
+    "adapt_pose2sim": {"layer": "adapt", "clip": "h36m_S1_posing_1", "frames": 120, "frame_stride": 1,
+                       "boxes": "full", "steps": 600, "lr": 1e-4, "batch": 4,
+                       "note": "mvpose adapt on a rendered Pose2Sim-rig recording; unseen-rig held-out score"},
+    "region_sum_init_0": {"layer": "region", "grid": 32, "combination": "learned", "steps": 0, "lr": 1e-4,
+                          "batch": 4, "loss": "mse", "note": "Sum operator on fixed region grids, untrained"},
+    "region_sum_softmax": {"layer": "region", "grid": 32, "combination": "learned", "steps": 600, "lr": 1e-4,
+                           "batch": 4, "loss": "softmax"},
+    "region_sum_mse": {"layer": "region", "grid": 32, "combination": "learned", "steps": 600, "lr": 1e-4,
+                       "batch": 4, "loss": "mse"},
     "sparse_band2_sum_init": {"layer": "sparse", "band_px": 2.0, "init": "sum", "combination": "learned",
                               "steps": 600, "lr": 1e-4, "batch": 4, "loss": "mse"},
 }
@@ -172,6 +181,8 @@ EXPERIMENTS: dict[str, dict] = {
 
 def run_experiment(name: str, work: Path) -> dict:
     cfg = {"layer": "dense", "occluders": 4, **EXPERIMENTS[name]}
+    if cfg["layer"] == "adapt":
+        return adapt_experiment(name, cfg, work)
     t0 = time.perf_counter()
     model = load_checkpoint(CHECKPOINT)
     train = train_groups(work, cfg["occluders"])
@@ -189,15 +200,26 @@ def run_experiment(name: str, work: Path) -> dict:
     prep_s = time.perf_counter() - t0
     if cfg["layer"] == "joint":
         return joint_experiment(name, cfg, work, train, test, baselines, t0)
-    if cfg["layer"] == "dense":
+    affines = None
+    if cfg["layer"] == "region":
+        from mvpose_ros.core.fusion.region_fusion import RegionCrossViewFusion, region_affines_from_crops
+
+        regions = region_affines_from_crops(train.heatmap_affines, SPEC.heatmap_size, cfg["grid"])
+        layer = RegionCrossViewFusion.from_geometry(list(train.rigs[0]), regions, SPEC.heatmap_size, cfg["grid"],
+                                                    combination=cfg["combination"])
+        affines = train.heatmap_affines
+    elif cfg["layer"] == "dense":
         layer = dense_layer(train, cfg["init"], cfg["combination"])
     else:
         layer = sparse_layer(train, cfg["band_px"], cfg["init"], cfg["combination"])
     fit = None
     if cfg["steps"] > 0:
-        fit = fit_fusion(layer, train_maps, targets, weights, cfg["steps"], cfg["lr"], cfg["batch"], cfg["loss"])
+        fit = fit_fusion(layer, train_maps, targets, weights, cfg["steps"], cfg["lr"], cfg["batch"], cfg["loss"],
+                         affines=affines)
     with torch.no_grad():
-        learned = scores(test, torch.cat([layer(test_maps[k:k + 16]) for k in range(0, len(test_maps), 16)]))
+        parts = [layer(test_maps[k:k + 16]) if affines is None else
+                 layer(test_maps[k:k + 16], test.heatmap_affines[k:k + 16]) for k in range(0, len(test_maps), 16)]
+        learned = scores(test, torch.cat(parts))
     record = {"name": name, "config": cfg, "train_groups": len(train), "test_groups": len(test),
               "train_s": round(fit.seconds, 1) if fit else 0.0, "prep_s": round(prep_s, 1),
               "losses": [round(v, 6) for v in fit.losses][::max(1, len(fit.losses) // 8)] if fit else [],
@@ -240,6 +262,61 @@ def joint_experiment(name: str, cfg: dict, work: Path, train: MultiViewDataset, 
               "final_loss": result.final_loss, "learned": learned, "baselines": baselines,
               "baselines_on_trained_backbone": new, **environment()}
     print(f"{name}: learned {learned} | new backbone {new} | shipped {baselines} ({record['train_s']} s)", flush=True)
+    return record
+
+
+def unseen_groups(work: Path, groups: int = 120) -> MultiViewDataset:
+    """The unseen-rig groups of ``bench/eval_fusion_jdr.py`` (Pose2Sim rig, held-out clip walked in place)."""
+    from eval_fusion_jdr import in_place, rig_centre
+
+    rig = load_shipped_rig("pose2sim_single")
+
+    def build() -> MultiViewDataset:
+        walk = in_place(load_motion(SHARED / f"{HELD_OUT}.npz"), rig_centre(rig))
+        scene = SyntheticScene(rig, walk, place_occluders(4, walk, rig, seed=101))
+        stride = max(1, walk.num_frames // groups)
+        return MultiViewDataset.from_scene(scene, scene.frame_indices(groups, stride), SPEC)
+
+    return _cached(work / "unseen.npz", rig, build)
+
+
+def adapt_experiment(name: str, cfg: dict, work: Path) -> dict:
+    """``mvpose adapt`` on a rendered recording of the unseen rig (a training clip), scored on the held-out clip."""
+    from eval_fusion_jdr import in_place, rig_centre
+
+    from mvpose_ros.io.synthetic import write_synthetic_bag
+    from mvpose_ros.training.adapt import adapt_rig
+
+    rig = load_shipped_rig("pose2sim_single")
+    bag = work / f"recording_{cfg['clip']}_{cfg['frames']}.bag"
+    tick = time.perf_counter()
+    if not bag.exists():
+        clip = in_place(load_motion(SHARED / f"{cfg['clip']}.npz"), rig_centre(rig))
+        scene = SyntheticScene(rig, clip, place_occluders(4, clip, rig, seed=7))
+        write_synthetic_bag(bag, scene, num_frames=cfg["frames"], stride=max(1, clip.num_frames // cfg["frames"]))
+    render_s = time.perf_counter() - tick
+    result = adapt_rig(bag, work / f"{name}.pt", CHECKPOINT, boxes=cfg["boxes"], frame_stride=cfg["frame_stride"],
+                       steps=cfg["steps"], lr=cfg["lr"], batch=cfg["batch"], threads=1)
+    model = load_checkpoint(work / f"{name}.pt")
+    test = unseen_groups(work)
+    maps = cached_maps(work, "unseen", model.backbone, test)
+    baselines = {"Single": scores(test, maps)}
+    for reduce in ("sum", "max"):
+        path = work / f"unseen_{reduce}.pt"
+        if not path.is_file():
+            torch.save(per_group_fusion(test, maps, reduce), path)
+        baselines[reduce.capitalize()] = scores(test, torch.load(path, weights_only=True))
+    with torch.no_grad():
+        learned = scores(test, torch.cat([model.fusion(maps[k:k + 16]) for k in range(0, len(maps), 16)]))
+    labels = np.load(result.labels)
+    record = {"name": name, "config": cfg, "rig": "pose2sim_single", "test_groups": len(test),
+              "render_s": round(render_s, 1), "harvest_s": round(result.harvest_s, 1),
+              "maps_s": round(result.maps_s, 1), "train_s": round(result.fit_s, 1),
+              "frames_labelled": result.frames_labelled, "rejected_share": round(result.rejected_share, 3),
+              "label_weights_mean": float(labels["weights"].mean()), "learned": learned, "baselines": baselines,
+              **environment()}
+    print(f"{name}: adapted all {learned['all']:.3f} occ {learned['occluded']:.3f} | {baselines} "
+          f"(harvest {result.harvest_s:.0f} s, maps {result.maps_s:.0f} s, fit {result.fit_s:.0f} s)", flush=True)
     return record
 
 

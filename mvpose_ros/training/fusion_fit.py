@@ -75,10 +75,15 @@ class FitResult:
     losses: list[float] = field(default_factory=list)
 
 
-def fit_fusion(layer: PairFusion, maps: torch.Tensor, targets: torch.Tensor, weights: torch.Tensor,
+def fit_fusion(layer: PairFusion | torch.nn.Module, maps: torch.Tensor, targets: torch.Tensor, weights: torch.Tensor,
                steps: int, lr: float, batch: int = 8, loss: str = "mse", seed: int = 0,
-               log_every: int = 50, groups: Sequence[int] | None = None, temperature: float = 0.05) -> FitResult:
-    """Adam on ``layer``'s parameters against targets, from fixed heatmaps ``maps`` (N, V, J, h, w)."""
+               log_every: int = 50, groups: Sequence[int] | None = None, temperature: float = 0.05,
+               affines: np.ndarray | None = None) -> FitResult:
+    """Adam on ``layer``'s parameters against targets, from fixed heatmaps ``maps`` (N, V, J, h, w).
+
+    affines: (N, V, 2, 3) image -> crop-heatmap affines, passed to layers that need each group's crops
+    (``RegionCrossViewFusion``).
+    """
     if loss not in LOSSES:
         raise MvposeError(f"fusion fit: 'loss' must be one of {LOSSES}, got '{loss}'")
     if steps < 1 or batch < 1 or not lr > 0:
@@ -93,7 +98,7 @@ def fit_fusion(layer: PairFusion, maps: torch.Tensor, targets: torch.Tensor, wei
     result, tick = FitResult(0, 0.0), time.perf_counter()
     for step in range(steps):
         pick = pool[torch.randint(len(pool), (batch,), generator=generator)]
-        fused = layer(maps[pick])
+        fused = layer(maps[pick]) if affines is None else layer(maps[pick], affines[pick.numpy()])
         if loss == "mse":
             value = joints_mse_loss(fused, targets[pick], weights[pick])
         else:
