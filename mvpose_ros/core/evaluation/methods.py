@@ -30,6 +30,7 @@ from mvpose_ros.core.heatmaps.corruption import Corruption, render_corrupted, re
 from mvpose_ros.core.heatmaps.grid import heatmap_camera
 from mvpose_ros.core.heatmaps.maps import argmax_subpixel
 from mvpose_ros.core.pose3d.estimate import estimate_pose
+from mvpose_ros.core.pose3d.limb_online import LimbTracker
 from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
@@ -168,6 +169,8 @@ class _Accumulator:
             self.grids = [heatmap_camera(camera, w, h) for camera in rig]
         self.parts: dict[str, list[np.ndarray]] = {}
         self.seconds = dict.fromkeys(("heatmaps",) + tuple(options.methods), 0.0)
+        # One person's limb lengths, online over the frames in order, as rpsm_node keeps them (same numbers).
+        self.limbs = {m: LimbTracker(priors, skeleton) for m in options.methods if m != "triangulation"}
 
     def _keep(self, name: str, value: np.ndarray) -> None:
         self.parts.setdefault(name, []).append(value)
@@ -222,7 +225,7 @@ class _Accumulator:
                                    for m in maps])
             else:
                 config = replace(o.config, passes=0) if method == "psm" else o.config
-                result = estimate_psm(maps, self.grids, self.priors, config, self.skeleton)
+                result = estimate_psm(maps, self.grids, self.priors, config, self.skeleton, tracker=self.limbs[method])
                 joints = result.joints
                 if method == "rpsm":
                     self._keep("history", np.moveaxis(result.history, 1, 0))  # (B, T + 1, J, 3)

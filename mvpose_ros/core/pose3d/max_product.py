@@ -207,28 +207,34 @@ class _RefineTree:
     length: np.ndarray
 
 
-@lru_cache(maxsize=64)
-def _refine_tree(skeleton: Skeleton, lengths: tuple[float, ...], epsilon: float) -> _RefineTree:
+@lru_cache(maxsize=16)
+def _tree_structure(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
+    """(order, parents, children, levels) of the skeleton's edges sorted deepest first (cached per skeleton)."""
     depth = np.zeros(skeleton.num_joints, dtype=np.int64)
     for j in skeleton.topological_order[1:]:
         depth[j] = depth[skeleton.parents[j]] + 1
     edges = np.array(skeleton.edges, dtype=np.int64).reshape(-1, 2)
     order = np.argsort(-depth[edges[:, 1]], kind="stable")
-    edges, length = edges[order], np.asarray(lengths, dtype=np.float64)[order]
+    edges = edges[order]
     levels, start = [], 0
     for d in range(int(depth.max()), 0, -1):
         stop = start + int(np.count_nonzero(depth[edges[:, 1]] == d))
         parents = edges[start:stop, 0]
         levels.append((start, stop, edges[start:stop, 1], parents, len(set(parents.tolist())) == len(parents)))
         start = stop
+    return order, np.ascontiguousarray(edges[:, 0]), np.ascontiguousarray(edges[:, 1]), tuple(levels)
+
+
+def _refine_tree(skeleton: Skeleton, lengths: tuple[float, ...], epsilon: float) -> _RefineTree:
+    order, parents, children, levels = _tree_structure(skeleton)
+    length = np.asarray(lengths, dtype=np.float64)[order]
     lo = np.maximum(length - epsilon, 0.0)[:, None, None]
     hi = (length + epsilon)[:, None, None]
-    return _RefineTree(np.ascontiguousarray(edges[:, 0]), np.ascontiguousarray(edges[:, 1]), tuple(levels),
-                       lo * lo, hi * hi, order, length)
+    return _RefineTree(parents, children, levels, lo * lo, hi * hi, order, length)
 
 
 def refine_tree(skeleton: Skeleton, lengths: np.ndarray, epsilon: float) -> _RefineTree:
-    """The skeleton's edges sorted deepest first with their length bounds (cached per lengths)."""
+    """The skeleton's edges sorted deepest first (cached per skeleton) with these lengths' bounds."""
     return _refine_tree(skeleton, tuple(np.asarray(lengths, dtype=np.float64).tolist()), float(epsilon))
 
 

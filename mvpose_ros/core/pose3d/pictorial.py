@@ -301,8 +301,9 @@ def estimate_psm(
     already for the heatmap grid (``Camera.scaled`` / ``with_affine``); per-frame views need F == their
     frame count. priors : ``LimbPriors`` (lengths and spread) or (E,) limb lengths in metres
     (``skeleton.edges`` order). tracker : a ``LimbTracker`` of this person, kept across calls (e.g. by a
-    node): each batch's confident triangulations update it first, and its lengths and tolerances replace
-    the priors'; None: a fresh one over this call's frames (with ``soft_limbs``). solver : the t = 0
+    node): each frame's confident triangulations update it first, and its lengths and tolerances replace
+    the priors' (frames are then solved one at a time, so a batch equals single-frame calls in order); None:
+    a fresh one over this call's frames (with ``soft_limbs``). solver : the t = 0
     solver, default the fast exact ``max_product_grid``; the dense
     reference ``dense_reference.max_product_dense_grid`` plugs in here.
     Returns a ``PsmResult`` (metres). Raises MvposeError on inconsistent shapes or parameters.
@@ -333,9 +334,12 @@ def estimate_psm(
     history = np.full((config.passes + 1, F, J, 3), np.nan)
     out = PsmResult(history[-1], np.zeros((F, J), np.float32), np.full(F, -np.inf), np.full((F, 3), np.nan), history,
                     np.full((F, J), np.nan), np.zeros((F, J), np.int64))
+    # With a tracker, frame by frame: each frame's limbs join the estimate before that frame is solved, so a
+    # batch gives exactly what the same frames one call at a time (a node) give with the same tracker.
+    step = 1 if tracker is not None else config.batch_size
     with torch_threads(config.torch_threads):
-        for start in range(0, F, config.batch_size):
-            _estimate_frames(problem, maps, np.arange(start, min(F, start + config.batch_size)), out)
+        for start in range(0, F, step):
+            _estimate_frames(problem, maps, np.arange(start, min(F, start + step)), out)
     out = PsmResult(history[-1], out.scores, out.log_score, out.root, history, out.std, out.support)
     if single:
         out = PsmResult(out.joints[0], out.scores[0], out.log_score[0], out.root[0], history[:, 0], out.std[0],
@@ -389,7 +393,7 @@ def _estimate_frames(p: _Problem, maps: np.ndarray, frames: np.ndarray, out: Psm
     steps, score = _refine(p, unary, solved, joints, score, scale, points if config.unary == "peaks" else None,
                            limb_std)
     seen = np.any(usable > 0, axis=1)[:, :, None]  # (b, J, 1): a joint no view saw stays NaN
-    history = np.stack([np.where(seen, h, np.nan) for h in [joints, *steps]])
+    history = np.where(seen[None], np.stack([joints, *steps]), np.nan)
     out.history[:, solved], out.log_score[solved] = history, score
     final = np.nan_to_num(history[-1])
     uv = p.views.project(final, solved)[:, :, :, None, :]  # (b, V, J, 1, 2)
