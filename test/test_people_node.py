@@ -1,0 +1,128 @@
+"""people_node as a real process over real DDS: per-camera 2D people in, tracked 3D people out; bad input.
+
+The test publishes what people_2d_node would (each view's people of two real walks seen by the real H36M
+S9 rig, shuffled, 1 px noise), with one malformed message, one set where nobody is seen, and a second run
+of the same stamps (a bag played again).
+"""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy", reason="rclpy is not installed")
+
+from mvpose_ros.ros.qos import use_shm_profile  # noqa: E402
+
+use_shm_profile()
+
+from geometry_msgs.msg import PoseArray  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from sensor_msgs.msg import CameraInfo  # noqa: E402
+from std_msgs.msg import Float32MultiArray, Int32MultiArray, String  # noqa: E402
+from test_sync_node import REPO, domain_id, open_free_domain, stop  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
+
+CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
+
+
+def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path):
+    from mvpose_ros.core.calibration import load_shipped_rig
+    from mvpose_ros.core.people.simulated_detections import on_path, view_detections
+    from mvpose_ros.io.synthetic import load_motion
+    from mvpose_ros.ros.convert import camera_to_camera_info
+    from mvpose_ros.ros.markers import pose_array_to_numpy
+    from mvpose_ros.ros.people_msgs import multiarray_stamp_ns, people_2d_message
+    from mvpose_ros.ros.qos import shm_profile_path
+    from mvpose_ros.ros.sync import ns_to_stamp, stamp_ns
+
+    rig = load_shipped_rig("h36m_S9")
+    clip = load_motion().joints
+    people = np.stack([on_path(clip[0:40:5], (-0.6, -0.5), (-0.6, 0.5)),
+                       on_path(clip[200:240:5], (0.6, 0.5), (0.6, -0.5))], axis=1)  # (8, 2, J, 3)
+    did, context, node, executor = open_free_domain("people_node")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    got = {"poses": [], "ids": [], "std": [], "one": [], "markers": [], "status": []}
+    node.create_subscription(PoseArray, "/humans_3d/poses", lambda m: got["poses"].append(
+        (stamp_ns(m), pose_array_to_numpy(m))), qos)
+    node.create_subscription(Int32MultiArray, "/humans_3d/ids", lambda m: got["ids"].append(
+        (multiarray_stamp_ns(m), list(m.data))), qos)
+    node.create_subscription(Float32MultiArray, "/humans_3d/std", lambda m: got["std"].append(np.array(m.data)), qos)
+    node.create_subscription(PoseArray, "/human_pose_3d", lambda m: got["one"].append(pose_array_to_numpy(m)), qos)
+    node.create_subscription(MarkerArray, "/humans_3d/markers", lambda m: got["markers"].append(m), qos)
+    node.create_subscription(String, "/humans_3d/status", lambda m: got["status"].append(json.loads(m.data)), latched)
+    pubs = {c: (node.create_publisher(PoseArray, f"/{c}/people_2d", qos),
+                node.create_publisher(CameraInfo, f"/{c}/people_2d/camera_info", qos)) for c in CAMS}
+    log = open(tmp_path / "people.log", "w+")
+    proc = subprocess.Popen([sys.executable, "-m", "mvpose_ros.ros.nodes.people_node", "--ros-args", "-p",
+                             "rig_file:=h36m_S9", "-p", "status_period:=0.1", "-p", "set_timeout:=0.3",
+                             "-p", "method:=triangulation"], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    rng = np.random.default_rng(0)
+    start = 3 * 10**9
+    plan = [(start + k * 10**8, people[k]) for k in range(8)]
+    plan[4] = (plan[4][0], people[4, :0])  # nobody seen
+    plan += [(10**9 + k * 10**8, people[k]) for k in range(3)]  # stamps 2 s back: the bag played again
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not (node.count_publishers("/humans_3d/ids") and all(
+                p.get_subscription_count() for pair in pubs.values() for p in pair)):
+            executor.spin_once(timeout_sec=0.05)
+            assert proc.poll() is None, (tmp_path / "people.log").read_text()
+        for k, (ns, persons) in enumerate(plan):
+            stamp = ns_to_stamp(ns)
+            found = view_detections(rig, persons, rng, noise_px=1.0, missed_joint=0.0)
+            for v, cam in enumerate(CAMS):
+                msg = people_2d_message(found.points[v], found.confidences[v], stamp, rig[v].frame_id)
+                if k == 2 and cam == "cam_1":
+                    msg.poses.pop()  # not a whole number of people: this camera is left out of the set
+                pubs[cam][0].publish(msg)
+                pubs[cam][1].publish(camera_to_camera_info(rig[v], stamp))
+            end = time.monotonic() + 0.2
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.01)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and not (got["status"] and got["status"][-1]["sets_out"] == len(plan)):
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        stop(proc)
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()
+    text = (tmp_path / "people.log").read_text()
+    assert proc.returncode == 0, text
+    assert len(got["ids"]) == len(plan) and [s for s, _ in got["ids"]] == [s for s, _ in got["poses"]], text
+    ids = [sorted(i) for _, i in got["ids"]]
+    assert ids[0] == [] and ids[1:4] == [[0, 1]] * 3  # the first set: tentative, not published
+    assert ids[4] == [] and got["poses"][4][1].shape == (0, 3)  # nobody seen
+    assert np.isnan(got["one"][4]).all() and np.isfinite(got["one"][3]).all()  # /human_pose_3d: NaN for nobody
+    assert ids[5:8] == [[0, 1]] * 3  # a set with nobody does not lose the ids
+    assert ids[8] == [] and ids[9:] == [[0, 1]] * 2  # played again: new tracks, ids from 0
+    for (stamp, order), (_, poses) in zip(got["ids"][1:4], got["poses"][1:4]):
+        k = (stamp - start) // 10**8
+        blocks = poses.reshape(-1, 17, 3)
+        truth = people[k]
+        err = [np.linalg.norm(blocks[j] - truth, axis=-1).mean(axis=-1).min() for j in range(len(order))]
+        assert max(err) < 0.05, err
+    assert got["std"][2].shape == (34,) and np.isfinite(got["std"][2]).all()
+    status = got["status"][-1]
+    assert status["invalid"] == {"cam_0": 0, "cam_1": 1, "cam_2": 0, "cam_3": 0} and status["restarts"] == 1
+    assert "/cam_1/people_2d: 33 poses is not a whole number" in text
+
+
+@pytest.mark.parametrize("module,param,message", [
+    ("people_node", "people_filter.method:=magic", "people_filter: 'method' must be one of"),
+    ("people_node", "people_tracker.min_hits:=0", "tracker parameter 'min_hits' must be an integer >= 1"),
+    ("people_2d_node", "source:=magic", "people_2d_node: parameter 'source': 'magic' is not one of"),
+])
+def test_people_nodes_exit_2_naming_a_bad_parameter(module, param, message):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id(module)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    result = subprocess.run([sys.executable, "-m", f"mvpose_ros.ros.nodes.{module}", "--ros-args", "-p", param],
+                            env=env, capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert result.returncode == 2 and message in result.stderr, result.stderr
