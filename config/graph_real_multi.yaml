@@ -1,0 +1,30 @@
+# The people graph on real video: BlazePose's own models, several people per image -> association,
+# per-person RPSM, tracking, filter. For a bag from `mvpose convert video`, e.g.
+#   mvpose convert video --calibration mvpose_ros/data/rigs/pose2sim_single.yaml \
+#       --videos ../shared/data/video/pose2sim_single/cam0{1,2,3,4}.mp4 --out clip_bag
+#   mvpose run --config config/graph_real_multi.yaml --bag clip_bag --record clip_out --json
+# Sections not given here take their defaults (mvpose_ros/ros/people_params.py); `mvpose run` sets the
+# cameras from the bag. Needs the blazepose extra (mediapipe's models, ai-edge-litert).
+sync_node:
+  ros__parameters:
+    camera_timeout: 10.0   # s: the in-process graph is one thread; a set's 2D work stalls the others
+
+people_2d_node:
+  ros__parameters:
+    source: blazepose_multi
+    detect_every: 10       # frames between detector runs while everyone is tracked
+    max_people: 6
+    tile_every: 2          # one tile of the frame every 2 frames: finds small people (the clip's bystander)
+    set_timeout: 5.0
+    camera_timeout: 10.0
+
+people_node:
+  ros__parameters:
+    method: rpsm
+    threshold_px: 48.0     # association gate: 25 px per 1000 px, for 1080x1920 images
+    min_confidence: 0.5    # BlazePose visibility below this: the joint is not used
+    heatmap_width: 108     # rendered maps of each person's keypoints: 10 image px per cell
+    heatmap_height: 192
+    sigma: 2.0
+    set_timeout: 5.0
+    camera_timeout: 10.0
