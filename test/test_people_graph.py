@@ -187,3 +187,44 @@ def test_people_nodes_as_processes_keep_ids_over_dds(tmp_path):
              [(sorted(got["ids"])[-1], later[-1])] for i in (0, 1)}
     for i in (0, 1):  # each id stays on its own person: the pelvis moves less than to the other person
         assert np.linalg.norm(final[i] - first[i]) < np.linalg.norm(final[i] - first[1 - i])
+
+
+CLIP = REPO.parent / "shared" / "data" / "video" / "pose2sim_single"
+
+
+def test_blazepose_multi_people_graph_on_the_real_clip(tmp_path, monkeypatch, capsys):
+    """The real 4-camera clip (a performer and a bystander): BlazePose's own models per camera -> people_node."""
+    import importlib.util
+
+    from rosbags.rosbag2 import Reader
+
+    from mvpose_ros.core.skeleton import H36M17
+    from mvpose_ros.io.bag_schema import typestore
+
+    if not CLIP.is_dir():
+        pytest.skip(f"the real clip is not at {CLIP} (../shared missing)")
+    if not all(importlib.util.find_spec(m) for m in ("mediapipe", "ai_edge_litert")):
+        pytest.skip("mediapipe (holds the .tflite models) or ai-edge-litert is not installed: pip install .[blazepose]")
+    bag, record = tmp_path / "clip", tmp_path / "out"
+    assert main(["convert", "video", "--calibration", str(REPO / "mvpose_ros" / "data" / "rigs" /
+                                                         "pose2sim_single.yaml"),
+                 "--videos", *[str(CLIP / f"cam0{i}.mp4") for i in range(1, 5)], "--max-frames", "8",
+                 "--out", str(bag), "--quiet"]) == 0
+    capsys.readouterr()
+    free_domain(monkeypatch, "people_real_clip")
+    assert main(["run", "--config", str(REPO / "config" / "graph_real_multi.yaml"), "--bag", str(bag), "--record",
+                 str(record), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["poses_out"] == 8 and summary["people_2d_source"] == "blazepose_multi"
+    assert set(summary["people"]["track_ids"]) <= {0, 1}  # a performer and a bystander: no third id
+    with Reader(record) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        ids = [list(typestore().deserialize_cdr(raw, conns["/humans_3d/ids"].msgtype).data)
+               for _, _, raw in reader.messages([conns["/humans_3d/ids"]])]
+        poses = [typestore().deserialize_cdr(raw, conns["/humans_3d/poses"].msgtype)
+                 for _, _, raw in reader.messages([conns["/humans_3d/poses"]])]
+    assert all(0 in i for i in ids[1:]), ids  # the performer: one id from the second set on
+    performer = np.stack([np.array([[p.position.x, p.position.y, p.position.z] for p in msg.poses]).reshape(-1, 17, 3)
+                          [i.index(0)] for msg, i in zip(poses[1:], ids[1:])])
+    bones = H36M17.bone_lengths(performer)  # (F, E) m
+    assert np.nanmedian(np.nanstd(bones, axis=0)) < 0.03 and 0.3 < np.nanmedian(bones.sum(axis=1)) < 8.0

@@ -73,12 +73,13 @@ class People2dNode(SetNode):
         if not views:
             return self.count_drop("no_cameras")
         tic = time.perf_counter()
-        try:
-            images = [HeatmapStage.decode(v.parts["image"], self.topics[v.cam]["image"])
-                      for v in views] if self.source.needs_images else None
-        except MvposeError as exc:
-            self.invalid_input(views[0].cam, exc)
-            return self.count_drop("bad_image")
+        images = [] if self.source.needs_images else None
+        for view in views if images is not None else ():
+            try:
+                images.append(HeatmapStage.decode(view.parts["image"], self.topics[view.cam]["image"]))
+            except MvposeError as exc:
+                self.invalid_input(view.cam, exc)  # the camera whose image failed
+                return self.count_drop("bad_image")
         gt = entry.globals.get("gt")  # {cam: everyone (P*J, 3) at its capture time}
         people = None if gt is None else [gt[v.cam].reshape(-1, _J, 3) for v in views]
         found = self.source([v.camera for v in views], images, people, entry.stamp_ns)
