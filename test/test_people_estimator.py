@@ -106,3 +106,40 @@ def test_place_people_keeps_the_first_and_everyone_apart_and_in_view():
     assert np.array_equal(frame.joints_3d, walk.joints[0])
     with pytest.raises(MvposeError, match="no place"):
         place_people([walk, other], RIG, gap_m=5.0)
+
+
+def test_two_people_hugging_stay_two_with_their_ids():
+    clip = load_motion().joints
+    people = np.stack([on_path(clip[0:60:2], (-0.15, -0.5), (-0.15, 0.5)),
+                       on_path(clip[250:310:2], (0.15, -0.5), (0.15, 0.5))], axis=1)  # pelvises 0.3 m apart
+    summary, _ = run(PeopleEstimator("triangulation"), people, noise_px=3.0, missed_joint=0.05)
+    assert summary["id_switches"] == 0 and summary["false_person_frames"] == 0
+    assert summary["missed_person_frames"] <= 2 and max(summary["persons_mpjpe_mm"]) < 30.0
+
+
+def test_a_person_leaving_the_views_is_published_while_two_views_see_them():
+    person = on_path(load_motion().joints[0:100:2], (0.0, 0.0), (4.0, 0.0))[:, None]  # walks out to the side
+    est, rng = PeopleEstimator("triangulation"), np.random.default_rng(0)
+    for f, pp in enumerate(person):
+        found = view_detections(RIG, pp, rng, noise_px=3.0)
+        out = est(f / 25.0, found.points, found.confidences, RIG)
+        views = sum(len(p) for p in found.points)
+        if views < 2:
+            assert len(out.ids) == 0  # one view cannot place anybody
+        elif f > 1:
+            assert list(out.ids) == [0]
+
+
+def test_a_camera_that_sees_nobody_for_half_a_minute_changes_no_id():
+    clip = load_motion().joints
+    frames = 300  # 30 s at 10 Hz, the clip played forth and back
+    walk = np.concatenate([clip, clip[::-1]])[np.arange(frames) * 5 % 1000]
+    people = np.stack([on_path(walk, (-0.6, -0.3), (-0.6, 0.3)), on_path(walk[::-1], (0.6, 0.3), (0.6, -0.3))],
+                      axis=1)
+    est, rng, seen = PeopleEstimator("triangulation"), np.random.default_rng(3), set()
+    for f, pp in enumerate(people):
+        found = view_detections(RIG, pp, rng, noise_px=2.0)
+        found.points[2], found.confidences[2] = np.zeros((0, 17, 2)), np.zeros((0, 17))  # camera 2: nobody
+        out = est(f / 10.0, found.points, found.confidences, RIG)
+        seen |= set(out.ids.tolist())
+    assert seen <= {-1, 0, 1} and sorted(out.ids.tolist()) == [0, 1] and not out.views[:, 2].any()
