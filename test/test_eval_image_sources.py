@@ -134,3 +134,21 @@ def test_blazepose_source_on_the_rendered_images(tmp_path, capsys):
     # The rendered figure is a capsule body, not a photo: BlazePose finds most joints (75 % here), not all.
     assert 40.0 < s["jdr_percent"]["Average"] < 100.0
     assert 10.0 < s["methods"]["triangulation"]["mpjpe_mm"] < 400.0
+
+
+def test_a_backbone_only_checkpoint_runs_per_view(bags, tmp_path, capsys):
+    """--checkpoint with the shipped model's trained backbone and no fusion layer: per-view heatmaps."""
+    from mvpose_ros.core.fusion.checkpoints import load_checkpoint, save_checkpoint
+    from mvpose_ros.core.fusion.model import build_model
+
+    shipped = load_checkpoint(SHIPPED_CHECKPOINT)
+    model = build_model({"backbone": shipped.config()["backbone"], "fusion": None})
+    model.backbone.load_state_dict(shipped.backbone.state_dict())
+    path = tmp_path / "backbone_only.pt"
+    save_checkpoint(path, model)
+    assert checkpoint_input_size(path) == 256  # no fusion layer to size the input by
+    s = _eval(bags["jpeg"], capsys, "--source", "network", "--checkpoint", str(path), "--input-size", "128",
+              "--method", "triangulation")
+    assert s["options"]["checkpoint"] == str(path) and s["options"]["input_size"] == [128, 128]
+    assert 50.0 < s["jdr_percent"]["Average"] < 100.0
+    assert 10.0 < s["methods"]["triangulation"]["mpjpe_mm"] < 300.0
