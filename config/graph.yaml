@@ -7,6 +7,8 @@ sync_node:
     # camera namespaces: inputs /<cam>/image_raw + /<cam>/camera_info, outputs /<cam>/sync/...
     cameras: ["cam_0", "cam_1", "cam_2", "cam_3"]
     slop: 0.010            # s, largest spread of capture stamps in one set (a third of a 30 Hz period)
+    slop_periods: 0.0      # > 0: slop = max(slop, this x the measured frame period); 0.5 for cameras that are
+                           # not hardware-synchronized (README "Loosely synchronized rigs")
     queue_size: 10         # messages kept per input while waiting for partners
     min_cameras: 0         # 0 = every camera; e.g. 3 keeps sets flowing when one of 4 goes silent
     camera_timeout: 1.0    # s without messages before a camera is reported 'degraded'
@@ -33,6 +35,7 @@ fusion_node:
     epipolar: none         # none | sum | max | mean: training-free epipolar fusion on top of the source
     min_cameras: 1         # fewest cameras of a set flushed after set_timeout
     publish_preview: true  # <cam>/heatmaps/preview (rgb8)
+    motion_compensation: false  # true: each view's heatmaps moved to the set's time along its own joint tracks
     set_timeout: 0.5       # s before an unfinished set is flushed
     camera_timeout: 1.0    # s of silence before a camera is 'degraded' and not waited for
     status_period: 1.0     # s between JSON reports on /heatmaps/status
@@ -84,3 +87,74 @@ eval_node:
     ground_truth_topic: /human_pose_3d/ground_truth
     metadata_topic: /dataset/metadata
     status_period: 1.0
+
+# The people graph (mvpose_ros/ros/people_params.py): people_2d_node and people_node take fusion_node's and
+# rpsm_node's places. `mvpose run` takes it for a file with a people_node section and no fusion_node or rpsm_node
+# section (config/graph_keypoints.yaml, config/graph_real_multi.yaml); these are the defaults.
+people_2d_node:
+  ros__parameters:
+    cameras: ["cam_0", "cam_1", "cam_2", "cam_3"]
+    rig_file: ""
+    source: keypoints      # keypoints: everyone's ground truth as a detector reports it | blazepose_multi
+    ground_truth_topic: /humans_3d/ground_truth   # keypoints: every person, blocks of 17 joints
+    noise_px: 0.0          # keypoints: Gaussian pixel noise per joint and axis
+    missed_joint: 0.0      # keypoints: chance a joint is missed
+    spurious: 0.0          # keypoints: mean spurious people per view and set
+    seed: 0
+    detect_every: 10       # blazepose_multi: frames between detector runs while everyone is tracked
+    max_people: 6
+    tile_every: 0          # blazepose_multi: one tile of the frame every N frames (small people; 0: never)
+    min_detection_score: 0.5
+    min_pose_score: 0.5
+    min_height: 0.1        # blazepose_multi: a new person's share of the image height
+    min_cameras: 1
+    set_timeout: 0.5
+    camera_timeout: 1.0
+    status_period: 1.0     # s between JSON reports on /people_2d/status
+
+people_node:
+  ros__parameters:
+    cameras: ["cam_0", "cam_1", "cam_2", "cam_3"]
+    rig_file: ""
+    method: rpsm           # per person: triangulation | psm | rpsm (on Gaussian maps of that person's keypoints)
+    threshold_px: 25.0     # association gate, image px (25 for 1000 px images; scale with the image size)
+    min_views: 2
+    min_confidence: 0.3
+    heatmap_width: 64      # psm / rpsm: grid of the rendered maps
+    heatmap_height: 64
+    sigma: 2.0
+    world_frame: world
+    limb_priors: ""        # psm / rpsm, as rpsm_node
+    bins: 16
+    cube_size: 2.0
+    epsilon: 0.15
+    passes: 10
+    refine_grid: 3
+    outside_policy: zero
+    unary_floor: 1.0e-6
+    peak_method: gaussian
+    interpolation: bilinear
+    refine_interpolation: bicubic
+    people_tracker:        # core/people/tracking.py TrackerConfig (m, s)
+      gate_m: 0.5          # farthest mean joint distance from a track's prediction for a match
+      gate_growth_mps: 1.0 # the gate widens this much per second unseen
+      max_unseen_s: 2.0    # a confirmed id is kept this long unseen
+      tentative_unseen_s: 0.25
+      min_hits: 2          # measurements before a track gets its public id
+      max_prediction_s: 0.5
+      velocity_blend: 0.5
+    people_filter:         # core/people/filtering.py FilterConfig
+      method: kalman       # kalman | one_euro | none
+      acceleration_noise: 2.0
+      measurement_std_m: 0.02
+      initial_speed_std_mps: 1.0
+      gate_sigma: 4.0
+      max_gap_s: 0.25
+      bone_lengths: false
+      forget_s: 2.0
+      min_cutoff_hz: 0.1   # one_euro (MediaPipe's world-landmark defaults: 0.1, 40, 1)
+      beta_s_per_m: 40.0
+      derivative_cutoff_hz: 1.0
+    set_timeout: 0.5
+    camera_timeout: 1.0
+    status_period: 1.0     # s between JSON reports on /humans_3d/status

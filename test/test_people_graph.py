@@ -228,3 +228,20 @@ def test_blazepose_multi_people_graph_on_the_real_clip(tmp_path, monkeypatch, ca
                           [i.index(0)] for msg, i in zip(poses[1:], ids[1:])])
     bones = H36M17.bone_lengths(performer)  # (F, E) m
     assert np.nanmedian(np.nanstd(bones, axis=0)) < 0.03 and 0.3 < np.nanmedian(bones.sum(axis=1)) < 8.0
+
+
+def test_graph_yaml_people_sections_are_complete_and_choose_the_graph():
+    from mvpose_ros.ros.graph import _flatten, node_overrides, people_graph
+    from mvpose_ros.ros.params import load_params_file, validate_all
+    from mvpose_ros.ros.people_params import PEOPLE_2D_PARAMS, PEOPLE_PARAMS
+
+    graph = REPO / "config" / "graph.yaml"
+    for node, specs in (("people_2d_node", PEOPLE_2D_PARAMS), ("people_node", PEOPLE_PARAMS)):
+        values = _flatten(load_params_file(graph, node))
+        assert set(values) == {s.name for s in specs}
+        assert validate_all(specs, values, node) == {s.name: s.default for s in specs}  # documents the defaults
+    assert not people_graph(graph)  # it holds fusion_node and rpsm_node too: the one-person graph
+    assert people_graph(REPO / "config" / "graph_keypoints.yaml") and people_graph(REPO / "config" /
+                                                                                   "graph_real_multi.yaml")
+    with pytest.raises(MvposeError, match="people_node: parameter 'people_tracker.gate_m': expected float"):
+        node_overrides(graph, "people_node", {"people_tracker.gate_m": "far"})

@@ -10,7 +10,8 @@ file (``config/graph.yaml``); the cameras come from the bag (``/cam_<i>/image_ra
 ``/tf_static`` and its small topics (2D / 3D ground truth, metadata), so ``mvpose quality`` needs
 nothing else.
 
-A parameter file with a ``people_node`` section runs the people graph instead: people_2d_node and
+A parameter file with a ``people_node`` section and none for fusion_node or rpsm_node (e.g.
+``config/graph_keypoints.yaml``) runs the people graph instead: people_2d_node and
 people_node take fusion_node's and rpsm_node's places (``fusion_*`` / ``rpsm_*`` counters of the
 summary are then theirs), and a bag with ground truth is scored per person (``ros.people_eval``:
 ``persons_gt``, ``persons_mpjpe_mm``, ``id_switches``, ``missed_person_frames``, ``false_person_frames``;
@@ -65,8 +66,12 @@ def _flatten(values: dict, prefix: str = "") -> dict:
 
 
 def people_graph(config: str | Path | None) -> bool:
-    """Whether the parameter file runs the people graph (it has a ``people_node`` section)."""
-    return bool(config) and bool(load_params_file(config, "people_node"))
+    """Whether the parameter file runs the people graph: a ``people_node`` section and none for fusion_node or
+    rpsm_node (``config/graph.yaml`` holds all of them and runs the one-person graph).
+    """
+    if not config or not load_params_file(config, "people_node"):
+        return False
+    return not (load_params_file(config, "fusion_node") or load_params_file(config, "rpsm_node"))
 
 
 def node_overrides(config: str | Path | None, node: str, extra: dict) -> list[Parameter]:
