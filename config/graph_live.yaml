@@ -39,6 +39,8 @@ fusion_node:
     heatmap_height: 128       # (15 px cells; e.g. 160 x 120 for a 640 x 480 webcam)
     sigma: 2.0
     epipolar: none
+    motion_compensation: false  # true: each view's heatmaps moved to the set's time along its joint tracks
+                              # (measured on rendered heatmaps only: bench/results/loose_sync.json)
     set_timeout: 5.0
     camera_timeout: 10.0
     publish_preview: true

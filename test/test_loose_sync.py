@@ -121,6 +121,30 @@ def test_poses_match_the_ground_truth_at_their_stamp():
     assert matches.matched[0][3] == "walk"
 
 
+def test_views_move_to_the_set_time_along_their_own_tracks():
+    from mvpose_ros.core.heatmaps.maps import argmax_subpixel, render_gaussians
+    from mvpose_ros.core.timing.motion_compensation import ViewMotion
+
+    def view(t):  # 3 joints moving at (20, -10), (0, 0) and (5, 5) px/s on a 48 x 48 grid
+        uv = np.array([[10.0, 30.0], [24.0, 24.0], [30.0, 12.0]]) + t * np.array([[20.0, -10.0], [0, 0], [5, 5]])
+        return render_gaussians(uv[None], 48, 48, 2.0)[0], uv
+
+    motion = ViewMotion(max_gap=0.5, max_shift=2.0)
+    first, _ = view(0.0)
+    assert np.array_equal(motion(["a"], first[None], [0], -40 * MS)[0], first)  # no track yet: as captured
+    now, _ = view(0.1)
+    moved = motion(["a"], now[None], [100 * MS], 60 * MS)[0]  # captured 40 ms after the set's time
+    _, want = view(0.06)
+    np.testing.assert_allclose(argmax_subpixel(moved)[0], want, atol=0.05)
+    assert motion.shifted == 2  # the still joint is not warped
+    jump, _ = view(0.2)
+    jump[0] = np.roll(jump[0], 20, axis=1)  # a peak that jumped 20 px (a swap): not motion, left alone
+    kept = motion(["a"], jump[None], [200 * MS], 160 * MS)[0]
+    assert np.array_equal(kept[0], jump[0])
+    with pytest.raises(MvposeError, match="max_shift"):
+        ViewMotion(max_shift=0)
+
+
 # -- the whole graph on a bag whose cameras are off each other's clock ---------------------------------------
 
 
@@ -148,6 +172,8 @@ def bags(tmp_path_factory):
                 writer.write(conns[conn.id], stamp, raw)
     follow = folder / "follow.yaml"
     follow.write_text("sync_node:\n  ros__parameters:\n    slop_periods: 0.5\n")
+    (folder / "compensate.yaml").write_text(follow.read_text() + "fusion_node:\n  ros__parameters:\n"
+                                            "    motion_compensation: true\n")
     with pytest.raises(MvposeError, match="already exists"):
         retime_cameras(folder / "sync", folder / "loose", [0.0] * 4)
     return folder
@@ -179,6 +205,8 @@ def test_offsets_and_jitter_inside_the_slop_lose_no_pose(bags, monkeypatch):
 def test_views_half_a_period_apart_with_a_lost_frame(bags, monkeypatch):
     wide = run(bags / "wide", bags / "follow.yaml", monkeypatch, "loose_c")
     assert wide["poses_out"] == 20 and wide["sync"]["slop_s"] == pytest.approx(0.05, abs=0.004)
+    compensated = run(bags / "wide", bags / "compensate.yaml", monkeypatch, "loose_e")
+    assert compensated["poses_out"] == 20 and compensated["mpjpe_mm"] < 0.5 * wide["mpjpe_mm"]  # views moved
     lost = run(bags / "wide_lost", bags / "follow.yaml", monkeypatch, "loose_d")
     assert lost["poses_out"] == 19 and lost["sync"]["sets_dropped"] == {"no_match": 1}
     assert lost["eval"]["unmatched"] == {"pose": 0, "gt": 0}

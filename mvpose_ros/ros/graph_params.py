@@ -52,6 +52,8 @@ FUSION_PARAMS = (
               choices=EPIPOLAR_REDUCTIONS),
     ParamSpec("min_cameras", "int", 1, "fewest cameras of a set flushed after set_timeout", 1, 1024),
     ParamSpec("publish_preview", "bool", True, "publish <cam>/heatmaps/preview (rgb8)"),
+    ParamSpec("motion_compensation", "bool", False, "move each view's heatmaps to the set's time along its own "
+              "joint tracks (cameras not hardware-synchronized; core.timing.motion_compensation)"),
 ) + _SET_PARAMS
 
 RPSM_PARAMS = (

@@ -30,6 +30,7 @@ from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import String
 
+from mvpose_ros.core.timing.motion_compensation import ViewMotion
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.graph_params import FUSION_PARAMS
@@ -51,6 +52,7 @@ class FusionNode(SetNode):
         super().__init__("fusion_node", FUSION_PARAMS, **kwargs)
         p = self.p
         self.stage = HeatmapStage(p)
+        self.motion = ViewMotion() if p["motion_compensation"] else None
         images = self.stage.needs_images
         self.assemble(("image", "info") if images else ("info",), (), p["min_cameras"], () if images else ("gt",))
         self.camera_cache = CameraCache(self.stage.grid_view)
@@ -80,6 +82,8 @@ class FusionNode(SetNode):
         except MvposeError as exc:
             self.invalid_input(cams[getattr(exc, "view", 0)], exc)  # the camera whose image failed
             return self.count_drop("bad_image")
+        if self.motion is not None:  # views captured at their own times -> the set's time
+            maps = self.motion(cams, maps, [entry.captured(c) for c in cams], entry.stamp_ns)
         self.outputs_pub.publish(entry.stamp_ns, cams, grids, infos, maps, self.p["publish_preview"])
         self.outputs += 1
 
