@@ -7,6 +7,8 @@ sync_node:
     # camera namespaces: inputs /<cam>/image_raw + /<cam>/camera_info, outputs /<cam>/sync/...
     cameras: ["cam_0", "cam_1", "cam_2", "cam_3"]
     slop: 0.010            # s, largest spread of capture stamps in one set (a third of a 30 Hz period)
+    slop_periods: 0.0      # > 0: slop = max(slop, this x the measured frame period); 0.5 for cameras that are
+                           # not hardware-synchronized (README "Loosely synchronized rigs")
     queue_size: 10         # messages kept per input while waiting for partners
     min_cameras: 0         # 0 = every camera; e.g. 3 keeps sets flowing when one of 4 goes silent
     camera_timeout: 1.0    # s without messages before a camera is reported 'degraded'
@@ -33,6 +35,7 @@ fusion_node:
     epipolar: none         # none | sum | max | mean: training-free epipolar fusion on top of the source
     min_cameras: 1         # fewest cameras of a set flushed after set_timeout
     publish_preview: true  # <cam>/heatmaps/preview (rgb8)
+    motion_compensation: false  # true: each view's heatmaps moved to the set's time along its own joint tracks
     set_timeout: 0.5       # s before an unfinished set is flushed
     camera_timeout: 1.0    # s of silence before a camera is 'degraded' and not waited for
     status_period: 1.0     # s between JSON reports on /heatmaps/status
