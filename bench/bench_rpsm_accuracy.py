@@ -265,7 +265,10 @@ ABLATIONS = {
     "floor_2": {"floor": 2.0}, "floor_8": {"floor": 8.0}, "blur_0.25": {"blur": 0.25}, "blur_1": {"blur": 1.0},
     "one_peak_per_map": {"peaks": 1}, "grid_always": {"skip_grid": False}, "refine_grid_2": {"refine_grid": 2},
     "passes_5": {"passes": 5}, "mean_unary_acb2ad8": {"unary": "mean"},
+    "tracker_prior_floor_0.02": {"prior_floor": 0.02}, "tracker_prior_floor_0.1": {"prior_floor": 0.1},
+    "tracker_rigid_std_0.004": {"rigid_std": 0.004}, "tracker_rigid_std_0.016": {"rigid_std": 0.016},
 }
+_TRACKER_OPTIONS = ("prior_floor", "rigid_std")
 
 
 def ablation_suite(args: argparse.Namespace) -> None:
@@ -283,11 +286,12 @@ def ablation_suite(args: argparse.Namespace) -> None:
         maps = scene.render_detections(det, to_heatmap, size, sigma)
         table[row] = {}
         for name, change in ABLATIONS.items():
-            config = RpsmConfig(**change)
+            config = RpsmConfig(**{k: v for k, v in change.items() if k not in _TRACKER_OPTIONS})
+            limbs = {k: v for k, v in change.items() if k in _TRACKER_OPTIONS}
             est = np.full(poses.shape, np.nan)
             for first, end in zip(bounds[:-1], bounds[1:]):
                 est[first:end] = estimate_psm(maps[first:end], HeatmapViews.from_rig(rig, to_heatmap[first:end]),
-                                              priors, config, tracker=LimbTracker(priors)).joints
+                                              priors, config, tracker=LimbTracker(priors, **limbs)).joints
             table[row][name] = round(1000 * mpjpe(est, poses), 2)
         print(row, table[row], flush=True)
     report = {**scene.machine(), "benchmark": "rpsm_accuracy_ablation", "frames": int(len(poses)),

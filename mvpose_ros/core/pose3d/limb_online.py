@@ -2,7 +2,8 @@
 
 ``LimbTracker`` keeps, per limb, the last ``window`` lengths measured between two joints that were each
 triangulated from at least ``min_views`` agreeing views (robust triangulation, no ground truth). Its
-estimate combines the training priors (mean, and a spread of at least ``prior_floor``) with the median
+estimate combines the training priors (mean, and a spread of at least ``prior_floor``: 6 cm, a person's
+limbs and a skeleton's joint definitions differ from the training mean by several cm) with the median
 of those measurements (its standard error shrinking as 1 / sqrt(n)) as two Gaussians; the tolerance
 handed to the pairwise term is that posterior spread plus ``rigid_std`` (joint centres are not fixed
 points on a real body). With few or no confident frames the estimate is the priors.
@@ -50,7 +51,7 @@ class LimbTracker:
     """
 
     def __init__(self, priors: object, skeleton: Skeleton = H36M17, min_views: int = 3, window: int = 1000,
-                 prior_floor: float = 0.02, rigid_std: float = 0.008) -> None:
+                 prior_floor: float = 0.06, rigid_std: float = 0.008) -> None:
         lengths = np.asarray(getattr(priors, "lengths", priors), dtype=np.float64)
         E = len(skeleton.edges)
         if lengths.shape != (E,) or not np.all(np.isfinite(lengths)) or np.any(lengths <= 0):
