@@ -7,8 +7,10 @@ stage draws each view at its own capture time, eval compares each pose with the 
 interpolated at its stamp (the set's earliest capture). Rows: synchronized (baseline, same process),
 offsets 0/3/5/7 ms +-2 ms (inside the default 10 ms slop), offsets 0/15/30/40 ms +-3 ms with the slop
 following the frame rate (``slop_periods: 0.5`` = 50 ms), the same with one camera's frame lost; each
-with clean and with the seeded 'realistic' heatmap corruption. The MPJPE left over is the motion
-between views captured up to ~45 ms apart, which the 3D stage does not compensate.
+with clean and with the seeded 'realistic' heatmap corruption, and each retimed bag with and without
+fusion_node's ``motion_compensation`` (each view's heatmaps moved to the set's time along its own joint
+tracks, ``core.timing.motion_compensation``). Without it, the MPJPE left over is the motion between
+views captured up to ~45 ms apart.
 
 Run: ``.venv/bin/python bench/bench_loose_sync.py [--frames 60]``. Writes ``bench/results/loose_sync.json``.
 """
@@ -74,21 +76,29 @@ def main() -> None:
                             drop_frame(bag, folder / f"lost_{k}", "/cam_2/", 10)
                         bag = folder / f"lost_{k}"
                 follow = offsets is not None and max(offsets) > 0.010
-                config = folder / f"config_{corruption}_{follow}.yaml"
-                config.write_text(f"fusion_node:\n  ros__parameters:\n    corruption: {corruption}\n"
-                                  + ("sync_node:\n  ros__parameters:\n    slop_periods: 0.5\n" if follow else ""))
-                tic = time.monotonic()
-                summary = run_graph(config, bag, domain_id=97)
-                rows.append({"row": name, "corruption": corruption, "slop_periods": 0.5 if follow else 0.0,
-                             "frames_in": summary["frames_in"], "poses_out": summary["poses_out"],
-                             "mpjpe_mm": summary.get("mpjpe_mm"), "eval_frames": summary["eval"]["frames"],
-                             "eval_unmatched": summary["eval"]["unmatched"], "sync_slop_s": summary["sync"]["slop_s"],
-                             "sync_sets_dropped": summary["sync"]["sets_dropped"],
-                             "last_skew_ms": None if summary["sync"]["last_skew_s"] is None
-                             else summary["sync"]["last_skew_s"] * 1000, "wall_s": time.monotonic() - tic})
-                print(rows[-1], flush=True)
+                for compensate in (False, True) if offsets is not None else (False,):
+                    config = folder / f"config_{corruption}_{follow}_{compensate}.yaml"
+                    config.write_text(f"fusion_node:\n  ros__parameters:\n    corruption: {corruption}\n"
+                                      f"    motion_compensation: {str(compensate).lower()}\n"
+                                      + ("sync_node:\n  ros__parameters:\n    slop_periods: 0.5\n" if follow else ""))
+                    rows.append(run_row(run_graph, config, bag, name, corruption, follow, compensate))
+                    print(rows[-1], flush=True)
     write_result(Path(args.out), {"benchmark": "loose_sync", "frames": args.frames, "fps": 10.0,
                                   "rig": "h36m:S9 scaled 0.25", "motion": "shipped S11 walking", "rows": rows})
+
+
+def run_row(run_graph, config: Path, bag: Path, name: str, corruption: str, follow: bool, compensate: bool) -> dict:
+    """One ``mvpose run`` of ``bag`` under ``config``: poses, MPJPE, what sync and eval dropped."""
+    tic = time.monotonic()
+    summary = run_graph(config, bag, domain_id=97)
+    return {"row": name, "corruption": corruption, "slop_periods": 0.5 if follow else 0.0,
+            "motion_compensation": compensate,
+            "frames_in": summary["frames_in"], "poses_out": summary["poses_out"],
+            "mpjpe_mm": summary.get("mpjpe_mm"), "eval_frames": summary["eval"]["frames"],
+            "eval_unmatched": summary["eval"]["unmatched"], "sync_slop_s": summary["sync"]["slop_s"],
+            "sync_sets_dropped": summary["sync"]["sets_dropped"],
+            "last_skew_ms": None if summary["sync"]["last_skew_s"] is None else summary["sync"]["last_skew_s"] * 1000,
+            "wall_s": time.monotonic() - tic}
 
 
 if __name__ == "__main__":
