@@ -15,6 +15,7 @@ sync_node:
     jump_back: 1.0         # s a stamp may go back before the queues reset (looping bag)
     status_period: 1.0     # s between JSON reports on /sync/status
     input_qos: sensor_data # or 'reliable'
+    image_transport: auto  # raw <cam>/image_raw | compressed <cam>/image_raw/compressed | auto: the first to come
 
 # 2D stage (mvpose_ros/ros/graph_params.py FUSION_PARAMS): per set, heatmaps per view.
 fusion_node:

@@ -85,7 +85,8 @@ def test_sync_node_forwards_jpeg_bytes_and_names_a_corrupt_one(tmp_path):
     node.create_subscription(String, "/sync/status", lambda m: got["status"].append(json.loads(m.data)),
                              QoSProfile(depth=200, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got["diagnostics"].extend(m.status), qos)
-    params = {"cameras": cams, "slop": 0.005, "camera_timeout": 5.0, "input_qos": "reliable", "status_period": 0.1}
+    params = {"cameras": cams, "slop": 0.005, "camera_timeout": 5.0, "input_qos": "reliable", "status_period": 0.1,
+              "image_transport": "compressed"}
     args = [sys.executable, "-m", "mvpose_ros.ros.nodes.sync_node", "--ros-args"]
     args += [a for k, v in params.items() for a in ("-p", f"{k}:={json.dumps(v)}")]
     log = open(tmp_path / "sync.log", "w+")
@@ -185,6 +186,11 @@ def test_a_recording_is_self_contained_for_quality(tmp_path, monkeypatch, capsys
     assert counts["/rig/calibration"] == 1 and latched == ["TRANSIENT_LOCAL"]
     assert counts["/human_pose_3d"] == 8 and counts["/cam_3/keypoints_2d_gt"] == 8
     assert counts["/human_pose_3d/ground_truth"] == 8
+    try:  # /tf_static too where rclpy has its type (tf2_msgs is not on PyPI): else it is listed as skipped
+        import tf2_msgs.msg  # noqa: F401
+        assert counts["/tf_static"] == 1
+    except ImportError:
+        assert summary["recorded"]["skipped_topics"] == ["/tf_static"]
     assert main(["quality", str(tmp_path / "rec"), "--json"]) == 0
     alone = json.loads(capsys.readouterr().out)
     assert alone["frames"] == 8 and alone["detections"] == "bag" and alone["pose_rate"] == 1.0

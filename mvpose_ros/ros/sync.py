@@ -21,9 +21,12 @@ from mvpose_ros.ros.image_cdr import restamp
 from mvpose_ros.ros.params import ParamSpec
 from mvpose_ros.ros.qos import QOS_CHOICES
 
-__all__ = ["CameraSynchronizer", "SyncSet", "SYNC_PARAMS", "stamp_ns", "ns_to_stamp", "camera_topics",
-           "check_camera_info", "set_report", "without_size_mismatches", "sync_status", "SyncPublishers"]
+__all__ = ["CameraSynchronizer", "SyncSet", "SYNC_PARAMS", "IMAGE_TRANSPORTS", "stamp_ns", "ns_to_stamp",
+           "camera_topics", "check_camera_info", "set_report", "without_size_mismatches", "sync_status",
+           "SyncPublishers"]
 
+#: Values of sync_node's ``image_transport`` parameter (image_transport's names, plus auto).
+IMAGE_TRANSPORTS = ("auto", "raw", "compressed")
 #: Parameters of sync_node (see config/graph.yaml).
 SYNC_PARAMS = (
     ParamSpec("cameras", "str_list", ["cam_0", "cam_1", "cam_2", "cam_3"],
@@ -40,6 +43,9 @@ SYNC_PARAMS = (
               0.001, 1e9),
     ParamSpec("status_period", "float", 1.0, "period of the JSON status on sync/status (s)", 0.01, 3600.0),
     ParamSpec("input_qos", "str", "sensor_data", "QoS of the camera subscriptions", choices=QOS_CHOICES),
+    ParamSpec("image_transport", "str", "auto", "camera images: raw <cam>/image_raw, compressed "
+              "<cam>/image_raw/compressed, or auto (both subscribed; the first to deliver is the camera's)",
+              choices=IMAGE_TRANSPORTS),
 )
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")

@@ -12,7 +12,9 @@ out of its set (counted invalid). Images travel as serialized bytes (``ros.image
 fields are read and checked, only the stamp is rewritten, the pixels are never deserialized, and an
 image nobody subscribes to is not re-published (as image_transport publishers do). A camera may send
 raw ``<cam>/image_raw`` or JPEG/PNG ``<cam>/image_raw/compressed`` (out on ``<cam>/sync/image_raw/compressed``,
-never decoded here): the first of the two that delivers is the camera's, the other is then ignored.
+never decoded here). ``image_transport`` ``auto`` subscribes both and takes, per camera, the first that
+delivers (the other is then ignored); ``raw`` or ``compressed`` subscribes that one only, so a driver
+that publishes through image_transport encodes only what is used.
 """
 
 from __future__ import annotations
@@ -64,6 +66,8 @@ class SyncNode(Node):
         qos_in = input_qos(p["input_qos"], p["queue_size"])
         for cam, names in self.topics.items():
             for kind, part in ((Image, "image"), (CompressedImage, "compressed"), (CameraInfo, "info")):
+                if p["image_transport"] == {"image": "compressed", "compressed": "raw"}.get(part):
+                    continue
                 self.create_subscription(kind, names[part], partial(self._on_msg, cam, names[part]), qos_in,
                                          raw=kind is not CameraInfo)
         self.parsers = {names["image"]: parse_image for names in self.topics.values()}
