@@ -172,8 +172,16 @@ EXPERIMENTS: dict[str, dict] = {
                           "batch": 4, "loss": "mse", "note": "Sum operator on fixed region grids, untrained"},
     "region_sum_softmax": {"layer": "region", "grid": 32, "combination": "learned", "steps": 600, "lr": 1e-4,
                            "batch": 4, "loss": "softmax"},
+    "region_sparse48_init_0": {"layer": "region", "grid": 48, "band_px": 2.0, "combination": "learned",
+                               "steps": 0, "lr": 1e-4, "batch": 4, "loss": "mse"},
+    "region_sparse48_softmax": {"layer": "region", "grid": 48, "band_px": 2.0, "combination": "learned",
+                                "steps": 600, "lr": 1e-4, "batch": 4, "loss": "softmax"},
     "region_sum_mse": {"layer": "region", "grid": 32, "combination": "learned", "steps": 600, "lr": 1e-4,
                        "batch": 4, "loss": "mse"},
+    "adapt_pose2sim_kpboxes": {"layer": "adapt", "clip": "h36m_S1_posing_1", "frames": 120, "frame_stride": 1,
+                               "boxes": "keypoints", "steps": 600, "lr": 1e-4, "batch": 4,
+                               "note": "as adapt_pose2sim, person crops from the bag's 2D topics (a stand-in "
+                                       "for a person detector); labels still from multi-view agreement only"},
     "sparse_band2_sum_init": {"layer": "sparse", "band_px": 2.0, "init": "sum", "combination": "learned",
                               "steps": 600, "lr": 1e-4, "batch": 4, "loss": "mse"},
 }
@@ -206,7 +214,7 @@ def run_experiment(name: str, work: Path) -> dict:
 
         regions = region_affines_from_crops(train.heatmap_affines, SPEC.heatmap_size, cfg["grid"])
         layer = RegionCrossViewFusion.from_geometry(list(train.rigs[0]), regions, SPEC.heatmap_size, cfg["grid"],
-                                                    combination=cfg["combination"])
+                                                    cfg.get("band_px"), combination=cfg["combination"])
         affines = train.heatmap_affines
     elif cfg["layer"] == "dense":
         layer = dense_layer(train, cfg["init"], cfg["combination"])

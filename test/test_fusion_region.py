@@ -62,3 +62,25 @@ def test_gradients_reach_the_region_matrices_and_errors_name_the_shape(rig):
         layer(x, regions)
     with pytest.raises(MvposeError, match="region affines"):
         RegionCrossViewFusion(layer.inner, regions[:2], H)
+
+
+@pytest.mark.parametrize("band_px", [None, 1.5])
+def test_checkpoint_roundtrip_dense_and_sparse(tmp_path, rig, band_px):
+    from mvpose_ros.core.fusion.backbone import BackboneConfig, PoseResNet
+    from mvpose_ros.core.fusion.checkpoints import load_checkpoint, save_checkpoint
+    from mvpose_ros.core.fusion.model import MultiViewPoseNet
+
+    regions = crop_affine(_centres(rig), 600.0, (H, H))
+    fusion = RegionCrossViewFusion.from_geometry(list(rig), regions, H, H, band_px, combination="learned")
+    with torch.no_grad():
+        fusion.inner.combination.mix.mul_(1.5)
+    backbone = PoseResNet(BackboneConfig(depth=18, base_width=8, deconv_filters=8, num_joints=2, deconv_layers=2))
+    model = MultiViewPoseNet(backbone, fusion).eval()
+    save_checkpoint(tmp_path / "m.pt", model)
+    back = load_checkpoint(tmp_path / "m.pt").eval()
+    images = torch.rand(1, 4, 3, 8 * H, 8 * H)
+    affines = regions[None]
+    with torch.no_grad():
+        assert torch.allclose(model(images, affines)[1], back(images, affines)[1], atol=1e-6)
+    with pytest.raises(MvposeError, match="heatmap affine"):
+        back(images)

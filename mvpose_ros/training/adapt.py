@@ -4,13 +4,15 @@
    robustly triangulated; a joint-view keeps the reprojection of its 3D point where the views agree
    (``training.harvest``). Person crops come from a whole-image first pass (``boxes='full'``, nothing
    but images and calibration) or, for rendered bags, from their 2D topics (``'keypoints'``).
-2. Crops of the labelled frames placed by the pseudo labels, through the frozen backbone once.
+2. The crops the labels were detected on and the backbone's heatmaps of them, kept from step 1 (the
+   recording is read once).
 3. The learned dense fusion layer for this rig, started from the epipolar Sum operator of its mean
    crop cameras, fitted to the pseudo labels on the fixed heatmaps (``training.fusion_fit``).
 4. Checkpoint: the same backbone with the new fusion layer; the labels beside it (``*.labels.npz``).
 
-Cost on a CPU: decoding every frame of the bag, plus the backbone on 2 x V crops per labelled frame,
-plus ``steps`` fusion steps (independent of the recording's length).
+Cost on a CPU: decoding every frame of the bag once (the reader decodes skipped frames too), the
+backbone on V crops per labelled frame (2 V with ``boxes='full'``), plus ``steps`` fusion steps
+(independent of the recording's length).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from mvpose_ros.core.fusion.checkpoints import load_checkpoint, save_checkpoint
@@ -26,8 +29,8 @@ from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion
 from mvpose_ros.core.fusion.inputs import CropSpec
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.training.dataset import MultiViewDataset
-from mvpose_ros.training.fusion_fit import backbone_maps, dataset_targets, fit_fusion
-from mvpose_ros.training.harvest import backbone_heatmaps, harvest_bag, save_labels
+from mvpose_ros.training.fusion_fit import dataset_targets, fit_fusion
+from mvpose_ros.training.harvest import HarvestResult, backbone_heatmaps, harvest_bag, save_labels
 from mvpose_ros.training.train import reference_cameras
 
 __all__ = ["SHIPPED_CHECKPOINT", "AdaptResult", "adapt_rig", "labels_path"]
@@ -61,6 +64,27 @@ def labels_path(out: str | Path) -> Path:
     return out.with_name(out.stem + ".labels.npz")
 
 
+def _bag_rig(bag: str | Path):
+    from mvpose_ros.io.bag_reader import BagReader
+
+    with BagReader(bag) as reader:
+        return reader.rig
+
+
+def labelled_crops(harvest: HarvestResult, rig, spec: CropSpec) -> tuple[MultiViewDataset, torch.Tensor]:
+    """The harvested crops as a training set (pseudo labels, their weights) and the backbone's heatmaps of them.
+
+    The crops are those the labels were detected on (no second pass over the recording).
+    """
+    c = harvest.crops
+    if c is None:
+        raise MvposeError("adapt: the harvest kept no crops (keep_crops=False)")
+    kept = harvest.weights > 0
+    keypoints = np.where(kept[..., None], harvest.keypoints_2d, np.nan)
+    data = MultiViewDataset(c.images, c.crop_affines, c.heatmap_affines, keypoints, harvest.weights, kept, rig, spec)
+    return data, torch.from_numpy(c.heatmaps)
+
+
 def adapt_rig(bag: str | Path, out: str | Path, checkpoint: str | Path | None = None, input_size: int = 128,
               threshold_px: float = 20.0, min_views: int = 2, min_peak: float = 0.0, boxes: str = "full",
               frame_stride: int = 5, max_frames: int | None = None, steps: int = 600, lr: float = 1e-4,
@@ -78,12 +102,11 @@ def adapt_rig(bag: str | Path, out: str | Path, checkpoint: str | Path | None = 
     spec = CropSpec(input_size, input_size // model.backbone.config.stride)
     tick = time.perf_counter()
     harvest = harvest_bag(bag, backbone_heatmaps(model), spec, threshold_px, min_views, boxes, max_frames, min_peak,
-                          frame_stride=frame_stride)
+                          frame_stride=frame_stride, keep_crops=True)
     labels = save_labels(labels_path(out), harvest)
     harvest_s = time.perf_counter() - tick
     tick = time.perf_counter()
-    data = MultiViewDataset.from_bag(bag, spec, labels=labels)
-    maps = backbone_maps(model.backbone, data)
+    data, maps = labelled_crops(harvest, _bag_rig(bag), spec)
     targets, weights = dataset_targets(data)
     maps_s = time.perf_counter() - tick
     if not (weights > 0).any():

@@ -78,11 +78,12 @@ class FitResult:
 def fit_fusion(layer: PairFusion | torch.nn.Module, maps: torch.Tensor, targets: torch.Tensor, weights: torch.Tensor,
                steps: int, lr: float, batch: int = 8, loss: str = "mse", seed: int = 0,
                log_every: int = 50, groups: Sequence[int] | None = None, temperature: float = 0.05,
-               affines: np.ndarray | None = None) -> FitResult:
+               affines: np.ndarray | None = None, device: str | torch.device = "cpu") -> FitResult:
     """Adam on ``layer``'s parameters against targets, from fixed heatmaps ``maps`` (N, V, J, h, w).
 
     affines: (N, V, 2, 3) image -> crop-heatmap affines, passed to layers that need each group's crops
-    (``RegionCrossViewFusion``).
+    (``RegionCrossViewFusion``). device: where the layer and each batch go (e.g. 'cuda'); the fixed
+    heatmaps stay in host memory. The layer is moved back to the CPU at the end.
     """
     if loss not in LOSSES:
         raise MvposeError(f"fusion fit: 'loss' must be one of {LOSSES}, got '{loss}'")
@@ -93,21 +94,23 @@ def fit_fusion(layer: PairFusion | torch.nn.Module, maps: torch.Tensor, targets:
         raise MvposeError("fusion fit: the layer has no trainable parameters")
     pool = torch.as_tensor(list(range(len(maps))) if groups is None else list(groups))
     generator = torch.Generator().manual_seed(seed)
+    layer.to(device)
     optimizer = torch.optim.Adam(params, lr=lr)
     layer.train()
     result, tick = FitResult(0, 0.0), time.perf_counter()
     for step in range(steps):
         pick = pool[torch.randint(len(pool), (batch,), generator=generator)]
-        fused = layer(maps[pick]) if affines is None else layer(maps[pick], affines[pick.numpy()])
+        x, t, w = (a[pick].to(device) for a in (maps, targets, weights))
+        fused = layer(x) if affines is None else layer(x, affines[pick.numpy()])
         if loss == "mse":
-            value = joints_mse_loss(fused, targets[pick], weights[pick])
+            value = joints_mse_loss(fused, t, w)
         else:
-            value = softmax_heatmap_loss(fused, targets[pick], weights[pick], temperature)
+            value = softmax_heatmap_loss(fused, t, w, temperature)
         optimizer.zero_grad(set_to_none=True)
         value.backward()
         optimizer.step()
         if step % log_every == 0 or step == steps - 1:
             result.losses.append(float(value.detach()))
-    layer.eval()
+    layer.eval().to("cpu")
     result.steps, result.seconds = steps, time.perf_counter() - tick
     return result

@@ -36,7 +36,7 @@ from mvpose_ros.core.heatmaps.maps import apply_affine, argmax_subpixel, invert_
 from mvpose_ros.core.safe_load import load_npz
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["HeatmapFn", "HarvestResult", "backbone_heatmaps", "harvest_frames", "harvest_bag",
+__all__ = ["HeatmapFn", "HarvestResult", "CropBatch", "backbone_heatmaps", "harvest_frames", "harvest_bag",
            "harvest_with_checkpoint", "save_labels", "load_labels", "LABEL_FIELDS"]
 
 #: images (N, 3, S, S) normalized float -> heatmaps (N, J, h, w).
@@ -66,6 +66,7 @@ class HarvestResult:
     detections_2d: np.ndarray
     joints_3d: np.ndarray
     threshold_px: float
+    crops: CropBatch | None = None
 
     @property
     def rejected_share(self) -> float:
@@ -74,8 +75,8 @@ class HarvestResult:
 
 
 def _detect(images: list[np.ndarray], centers: np.ndarray, sides: np.ndarray, spec: CropSpec,
-            heatmap_fn: HeatmapFn) -> tuple[np.ndarray, np.ndarray]:
-    """(peaks (V, J, 2) in image px, peak values (V, J)) of each view's crop box."""
+            heatmap_fn: HeatmapFn) -> tuple[np.ndarray, np.ndarray, CropBatch]:
+    """(peaks (V, J, 2) in image px, peak values (V, J), the crops and their heatmaps) of each view's box."""
     crops, heat = spec.affines(centers, sides)
     S = spec.input_size
     batch = np.stack([cv2.warpAffine(img, A, (S, S), flags=cv2.INTER_LINEAR) for img, A in zip(images, crops)])
@@ -84,15 +85,29 @@ def _detect(images: list[np.ndarray], centers: np.ndarray, sides: np.ndarray, sp
         raise MvposeError(f"harvest: the model gives {maps.shape[-2:]} heatmaps, the crop spec expects "
                           f"{spec.heatmap_size} px (set --input-size to the model's input)")
     uv, peak = argmax_subpixel(maps)
-    return apply_affine(invert_affine(heat), uv), peak
+    return apply_affine(invert_affine(heat), uv), peak, CropBatch(batch, crops, heat, maps)
+
+
+@dataclass
+class CropBatch:
+    """The labelled crops of harvested frames: images (F, V, S, S, 3) uint8, crop and heatmap affines
+    (F, V, 2, 3) from image px, and the model's heatmaps of them (F, V, J, h, w) float32.
+    """
+
+    images: np.ndarray
+    crop_affines: np.ndarray
+    heatmap_affines: np.ndarray
+    heatmaps: np.ndarray
 
 
 def harvest_frames(frames: Iterable, rig: CameraRig, heatmap_fn: HeatmapFn, spec: CropSpec | None = None,
                    threshold_px: float = 20.0, min_views: int = 2, boxes: str = "keypoints",
-                   min_peak: float = 0.0) -> HarvestResult:
+                   min_peak: float = 0.0, keep_crops: bool = False) -> HarvestResult:
     """Pseudo labels for ``frames`` (objects with ``stamp_ns``, ``images`` (V of (H, W, 3)), ``keypoints_2d``).
 
     min_peak: detections whose heatmap maximum is below it take no part (weight 0 in triangulation).
+    keep_crops: also return the crops and the model's heatmaps of them (``HarvestResult.crops``), so a
+    caller can train on them without reading the frames again.
 
     Raises MvposeError for a bad ``boxes`` or threshold, or frames without 2D keypoints when boxes
     come from them.
@@ -102,7 +117,7 @@ def harvest_frames(frames: Iterable, rig: CameraRig, heatmap_fn: HeatmapFn, spec
     if not np.isfinite(threshold_px) or threshold_px <= 0:
         raise MvposeError(f"harvest: 'threshold_px' must be positive, got {threshold_px!r}")
     spec = spec or CropSpec()
-    stamps, detections, peaks = [], [], []
+    stamps, detections, peaks, kept = [], [], [], []
     for frame in frames:
         if boxes == "keypoints":
             if frame.keypoints_2d is None:
@@ -110,16 +125,18 @@ def harvest_frames(frames: Iterable, rig: CameraRig, heatmap_fn: HeatmapFn, spec
             centers, sides = person_boxes(frame.keypoints_2d, spec.margin, spec.min_box_px)
         else:
             sizes = np.array([[img.shape[1], img.shape[0]] for img in frame.images], dtype=np.float64)
-            first, _ = _detect(list(frame.images), sizes / 2 - 0.5, sizes.max(axis=1), spec, heatmap_fn)
+            first, _, _ = _detect(list(frame.images), sizes / 2 - 0.5, sizes.max(axis=1), spec, heatmap_fn)
             points, _ = triangulate_robust(first, rig, threshold_px=4 * threshold_px, min_views=min_views)
             reproj = rig.project(points)
             if not np.isfinite(reproj).all(-1).any(-1).all():
                 continue  # the whole-image pass found no consistent person
             centers, sides = person_boxes(reproj, spec.margin, spec.min_box_px)
         stamps.append(int(frame.stamp_ns))
-        uv, peak = _detect(list(frame.images), centers, sides, spec, heatmap_fn)
+        uv, peak, batch = _detect(list(frame.images), centers, sides, spec, heatmap_fn)
         detections.append(uv)
         peaks.append(peak)
+        if keep_crops:
+            kept.append(batch)
     if not detections:
         raise MvposeError("harvest: no frame to label")
     det = np.stack(detections)  # (F, V, J, 2)
@@ -130,13 +147,15 @@ def harvest_frames(frames: Iterable, rig: CameraRig, heatmap_fn: HeatmapFn, spec
     error = np.linalg.norm(reproj - det, axis=-1)
     with np.errstate(invalid="ignore"):
         keep = inliers & supported[:, None, :] & (error < threshold_px) & (confident > 0)
+    crops = CropBatch(*(np.stack([getattr(b, k) for b in kept]) for k in
+                        ("images", "crop_affines", "heatmap_affines", "heatmaps"))) if keep_crops else None
     return HarvestResult(np.array(stamps, dtype=np.int64), reproj, keep.astype(np.float32), det, points,
-                         float(threshold_px))
+                         float(threshold_px), crops)
 
 
 def harvest_bag(path: str | Path, heatmap_fn: HeatmapFn, spec: CropSpec | None = None, threshold_px: float = 20.0,
                 min_views: int = 2, boxes: str = "keypoints", max_frames: int | None = None,
-                min_peak: float = 0.0, frame_stride: int = 1) -> HarvestResult:
+                min_peak: float = 0.0, frame_stride: int = 1, keep_crops: bool = False) -> HarvestResult:
     """``harvest_frames`` over a bag in the mvpose layout (``BagReader``): every ``frame_stride``-th frame,
     at most ``max_frames`` of them.
     """
@@ -149,7 +168,7 @@ def harvest_bag(path: str | Path, heatmap_fn: HeatmapFn, spec: CropSpec | None =
     stop = None if max_frames is None else max_frames * frame_stride
     with BagReader(path) as reader:
         return harvest_frames(islice(reader.frames(), 0, stop, frame_stride), reader.rig, heatmap_fn, spec,
-                              threshold_px, min_views, boxes, min_peak)
+                              threshold_px, min_views, boxes, min_peak, keep_crops)
 
 
 def harvest_with_checkpoint(path: str | Path, checkpoint: str | Path, out: str | Path, input_size: int = 128,

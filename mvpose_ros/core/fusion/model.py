@@ -8,12 +8,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
+import numpy as np
 import torch
 from torch import nn
 
 from mvpose_ros.core.fusion.backbone import BackboneConfig, PoseResNet
 from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion, PairFusion, SparseCrossViewFusion
 from mvpose_ros.core.fusion.geometric import EpipolarBandFusion, EpipolarFusion
+from mvpose_ros.core.fusion.region_fusion import RegionCrossViewFusion
 from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.errors import MvposeError
 
@@ -48,12 +50,17 @@ class MultiViewPoseNet(nn.Module):
         self.backbone = backbone
         self.fusion = fusion
 
-    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, images: torch.Tensor, heatmap_affines=None) -> tuple[torch.Tensor, torch.Tensor]:
+        """heatmap_affines (B, V, 2, 3) image -> heatmap: needed by a region fusion (moving crops)."""
         if images.ndim != 5 or images.shape[2] != 3:
             raise MvposeError(f"multi-view model: images must be (B, V, 3, H, W), got {tuple(images.shape)}")
         B, V = images.shape[:2]
         heatmaps = self.backbone(images.flatten(0, 1))
         before = heatmaps.reshape(B, V, *heatmaps.shape[1:])
+        if isinstance(self.fusion, RegionCrossViewFusion):
+            if heatmap_affines is None:
+                raise MvposeError("multi-view model: its region fusion needs each view's heatmap affine")
+            return before, self.fusion(before, heatmap_affines)
         after = before if self.fusion is None else self.fusion(before)
         return before, after
 
@@ -64,10 +71,17 @@ class MultiViewPoseNet(nn.Module):
 
 
 def build_fusion(config: Mapping | None, cameras: Sequence[Camera] | None = None,
-                 source: str = "fusion config") -> PairFusion | None:
+                 source: str = "fusion config") -> PairFusion | RegionCrossViewFusion | None:
     """Fusion layer from its config; geometric kinds take ``cameras`` now or via ``set_cameras`` later."""
     if config is None:
         return None
+    if isinstance(config, Mapping) and config.get("kind") == "region":
+        try:
+            inner = build_fusion(config["inner"], None, source)
+            return RegionCrossViewFusion(inner, np.asarray(config["region_affines"], dtype=np.float64),
+                                         int(config["heatmap_size"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise MvposeError(f"{source}: bad region fusion config ({type(exc).__name__}: {exc})") from exc
     if not isinstance(config, Mapping) or config.get("kind") not in FUSION_KINDS:
         kind = config.get("kind") if isinstance(config, Mapping) else config
         raise MvposeError(f"{source}: fusion 'kind' must be one of {list(FUSION_KINDS)}, got {kind!r}")

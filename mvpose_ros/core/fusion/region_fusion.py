@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion, check_heatmaps
+from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion, PairFusion, SparseCrossViewFusion, check_heatmaps
 from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.core.heatmaps.maps import apply_affine, compose_affine, crop_affine, invert_affine
 from mvpose_ros.errors import MvposeError
@@ -57,11 +57,12 @@ class RegionCrossViewFusion(nn.Module):
     """Dense learned fusion on fixed per-camera region grids (see the module docstring).
 
     forward(heatmaps (B, V, J, h, h), heatmap_affines (B, V, 2, 3) image -> crop heatmap) -> fused
-    (B, V, J, h, h). ``inner`` is a ``CrossViewFusion`` of the region grids; its ``combination`` mixes
-    the own crop heatmap with the warped maps brought back to the crop.
+    (B, V, J, h, h). ``inner`` is a ``CrossViewFusion`` (dense) or ``SparseCrossViewFusion`` (the
+    epipolar band only: far fewer weights, so finer region grids) of the region grids; its
+    ``combination`` mixes the own crop heatmap with the warped maps brought back to the crop.
     """
 
-    def __init__(self, inner: CrossViewFusion, region_affines: np.ndarray, heatmap_size: int):
+    def __init__(self, inner: PairFusion, region_affines: np.ndarray, heatmap_size: int):
         super().__init__()
         self.inner = inner
         self.heatmap_size = int(heatmap_size)
@@ -72,11 +73,16 @@ class RegionCrossViewFusion(nn.Module):
 
     @classmethod
     def from_geometry(cls, cameras: Sequence[Camera], region_affines: np.ndarray, heatmap_size: int,
-                      grid: int, **kwargs) -> RegionCrossViewFusion:
-        """Matrices set to the epipolar Sum operator of the region-grid cameras (image cameras in)."""
+                      grid: int, band_px: float | None = None, **kwargs) -> RegionCrossViewFusion:
+        """Matrices set to the epipolar Sum operator of the region-grid cameras (image cameras in).
+
+        band_px: None for dense matrices, else sparse ones holding the band of that width (grid px).
+        """
         regions = np.asarray(region_affines, dtype=np.float64)
         grid_cams = [cam.with_affine(A, grid, grid) for cam, A in zip(cameras, regions)]
-        return cls(CrossViewFusion.from_geometry(grid_cams, "sum", **kwargs), regions, heatmap_size)
+        inner = (CrossViewFusion.from_geometry(grid_cams, "sum", **kwargs) if band_px is None else
+                 SparseCrossViewFusion.from_geometry(grid_cams, band_px=band_px, **kwargs))
+        return cls(inner, regions, heatmap_size)
 
     @property
     def grid(self) -> int:
@@ -106,5 +112,6 @@ class RegionCrossViewFusion(nn.Module):
         return self.inner.combination(heatmaps, back.reshape(B, V, V - 1, J, h, h))
 
     def config(self) -> dict:
-        return {"kind": "region_dense", "grid": self.grid, "heatmap_size": self.heatmap_size,
-                "region_affines": self.region_affines.tolist(), **self.inner.config()}
+        """``{"kind": "region", "heatmap_size", "region_affines", "inner": inner layer's config}``."""
+        return {"kind": "region", "heatmap_size": self.heatmap_size, "region_affines": self.region_affines.tolist(),
+                "inner": self.inner.config()}
