@@ -152,3 +152,12 @@ def test_a_backbone_only_checkpoint_runs_per_view(bags, tmp_path, capsys):
     assert s["options"]["checkpoint"] == str(path) and s["options"]["input_size"] == [128, 128]
     assert 50.0 < s["jdr_percent"]["Average"] < 100.0
     assert 10.0 < s["methods"]["triangulation"]["mpjpe_mm"] < 300.0
+
+
+def test_demo_graph_runs_fusion_nodes_network_source(tmp_path, capsys):
+    pytest.importorskip("rclpy")
+    assert main(["demo", "--frames", "2", "--source", "network", "--json", "--quiet", "--out", str(tmp_path)]) == 0
+    graph = json.loads(capsys.readouterr().out)["graph"]
+    assert graph["source"] == "network" and not graph["corrupted"]
+    assert graph["poses_out"] == graph["frames_in"] == 2 and graph["sets_dropped"] == 0  # slow sets are waited for
+    assert graph["mpjpe_mm"] is not None and graph["mpjpe_mm"] > 0
