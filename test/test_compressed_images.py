@@ -149,14 +149,31 @@ def corrupt_jpeg(raw: bytes) -> bytes:
 
 
 def test_a_corrupt_jpeg_in_a_bag_is_named(tmp_path, rig):
+    """A JPEG cut short (its header fine) raises, naming the topic, where its pixels are used; one that is no
+    JPEG at all is refused as its frame is read. Images are decoded on first access only."""
     bag, _ = _scene_bag(tmp_path, rig)
-    _rewrite(bag, tmp_path / "bad", lambda t, k, raw: corrupt_jpeg(raw) if (t, k) == ("/cam_3/image_raw/compressed",
-                                                                                       1) else raw)
+
+    def not_jpeg(raw):
+        msg = schema.typestore().deserialize_cdr(raw, schema.COMPRESSED_IMAGE_TYPE)
+        msg.data = np.frombuffer(b"GIF89a" + bytes(msg.data[6:]), dtype=np.uint8)
+        return schema.typestore().serialize_cdr(msg, schema.COMPRESSED_IMAGE_TYPE)
+
+    bad = {("/cam_3/image_raw/compressed", 1): corrupt_jpeg, ("/cam_0/image_raw/compressed", 2): not_jpeg}
+    _rewrite(bag, tmp_path / "bad", lambda t, k, raw: bad[(t, k)](raw) if (t, k) in bad else raw)
     with BagReader(tmp_path / "bad") as reader:
         frames = reader.frames()
-        next(frames)
+        first = next(frames)
+        assert repr(first.images) == "LazyImages(4 images, 0 decoded)"
+        assert first.images[1].shape == (rig[1].height, rig[1].width, 3)
+        assert repr(first.images) == "LazyImages(4 images, 1 decoded)" and first.images[1] is first.images[1]
+        assert len(first.images[:2]) == 2 and len(list(first.images)) == 4
+        second = next(frames)
+        assert second.images[2].shape == (rig[2].height, rig[2].width, 3)  # the others of its frame still read
         with pytest.raises(MvposeError, match=r"bag '.*bad' topic /cam_3/image_raw/compressed: JPEG of \d+ bytes is "
                                               r"truncated"):
+            second.images[3]
+        with pytest.raises(MvposeError, match=r"bag '.*bad' topic /cam_0/image_raw/compressed: compressed image of "
+                                              r"\d+ bytes is neither JPEG nor PNG"):
             next(frames)
         # the small topics alone still read
         assert len(list(reader.frames(images=False))) == 3

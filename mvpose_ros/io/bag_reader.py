@@ -4,8 +4,11 @@ Streams: one frame's messages are held at a time, so memory is flat in the
 sequence length. Frames are the capture stamps at which every camera has an
 image; a stamp some camera misses is skipped and counted in
 ``BagReader.incomplete_frames``. Images come from each camera's ``/cam_<i>/image_raw`` (raw Image) or,
-when a bag has none, ``/cam_<i>/image_raw/compressed`` (JPEG or PNG, decoded here to RGB);
-``frames(images=False)`` skips decoding for readers that need only the small topics.
+when a bag has none, ``/cam_<i>/image_raw/compressed`` (JPEG or PNG, decoded here to RGB). A compressed
+image's header (format, JPEG/PNG size against the rig) is checked as its frame is read, its pixels
+are decoded when first used (``LazyImages``: a 1080x1920 JPEG costs about 8 ms), so a reader of the
+small topics never pays for them and a JPEG corrupt inside raises where it is used; raw images are
+views of their message, read at once. ``frames(images=False)`` does not even keep the image messages.
 
 Anything wrong with the bag (missing or truncated files, corrupt storage,
 undecodable messages, images that disagree with the rig) raises MvposeError
@@ -18,7 +21,7 @@ import json
 import sqlite3
 import struct
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,14 +37,14 @@ from mvpose_ros.core.calibration.rig_yaml import rig_from_dict
 from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io import bag_schema as schema
-from mvpose_ros.io.image_codec import decode_compressed
+from mvpose_ros.io.image_codec import check_format, compressed_size, decode_compressed
 
 if sys.version_info >= (3, 14):
     from compression.zstd import ZstdError
 else:
     from backports.zstd import ZstdError
 
-__all__ = ["BagReader", "BagFrame", "read_rig"]
+__all__ = ["BagReader", "BagFrame", "LazyImages", "read_rig"]
 
 #: What a damaged bag makes rosbags, sqlite, zstd or the CDR decoder raise.
 _DAMAGE = (
@@ -51,19 +54,40 @@ _DAMAGE = (
 )
 
 
+class LazyImages(Sequence):
+    """A frame's V images, each decoded on first access and then kept (indexing, iteration, ``len``)."""
+
+    def __init__(self, decode: Callable[[int], np.ndarray], ready: Sequence[np.ndarray | None]) -> None:
+        self._decode = decode
+        self._images: list[np.ndarray | None] = list(ready)  # None: not decoded yet
+
+    def __len__(self) -> int:
+        return len(self._images)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return tuple(self[i] for i in range(*index.indices(len(self))))
+        if self._images[index] is None:
+            self._images[index] = self._decode(index % len(self))
+        return self._images[index]
+
+    def __repr__(self) -> str:
+        return f"LazyImages({len(self)} images, {sum(i is not None for i in self._images)} decoded)"
+
+
 @dataclass
 class BagFrame:
     """One synchronized capture.
 
-    stamp_ns: capture time, ns. images: V arrays (H, W, 3) uint8 RGB in rig order (empty when the
-    reader was asked for no images).
+    stamp_ns: capture time, ns. images: V arrays (H, W, 3) uint8 RGB in rig order, decoded on first
+    access (``LazyImages``; empty when the reader was asked for no images).
     camera_infos: V dicts of CameraInfo fields (width, height, distortion_model, d, k, r, p, frame_id).
     joints_3d: (J, 3) world metres or None. keypoints_2d: (V, J, 2) pixels or None;
     visibility: (V, J) or None. metadata: the latest ``/dataset/metadata`` (dict, may be empty).
     """
 
     stamp_ns: int
-    images: tuple[np.ndarray, ...]
+    images: Sequence[np.ndarray]
     camera_infos: tuple[dict, ...]
     joints_3d: np.ndarray | None = None
     keypoints_2d: np.ndarray | None = None
@@ -222,7 +246,7 @@ class BagReader:
         if any(("image", i) not in pending for i in range(n_views)):
             self.incomplete_frames += 1
             return None
-        images = tuple(self._image(pending[("image", i)], i) for i in range(n_views)) if decode else ()
+        images = self._lazy_images([pending[("image", i)] for i in range(n_views)]) if decode else ()
         infos = tuple(self._info(pending.get(("info", i)), i) for i in range(n_views))
         gt = pending.get(("gt3d", 0))
         joints_3d = _positions(gt) if gt is not None else None
@@ -231,6 +255,26 @@ class BagReader:
             stacked = np.stack([_positions(pending[("kp2d", i)]) for i in range(n_views)])
             keypoints_2d, visibility = stacked[..., :2], stacked[..., 2]
         return BagFrame(stamp, images, infos, joints_3d, keypoints_2d, visibility, dict(metadata))
+
+    def _lazy_images(self, messages: list) -> LazyImages:
+        """Raw images now (views), compressed ones header-checked now and decoded on first access."""
+        ready = []
+        for index, msg in enumerate(messages):
+            if hasattr(msg, "format"):
+                self._check_compressed(msg, index)
+                ready.append(None)
+            else:
+                ready.append(self._image(msg, index))
+        return LazyImages(lambda i: self._image(messages[i], i), ready)
+
+    def _check_compressed(self, msg: object, index: int) -> None:
+        camera, topic = self.rig[index], self.image_topics[index]
+        where = f"bag '{self.path}' topic {topic}"
+        check_format(msg.format, where)
+        w, h = compressed_size(memoryview(np.asarray(msg.data, dtype=np.uint8)), where)
+        if (w, h) != (camera.width, camera.height):
+            raise MvposeError(f"{where}: image is {w}x{h} but the rig's camera '{camera.name}' is "
+                              f"{camera.width}x{camera.height}")
 
     def _image(self, msg: object, index: int) -> np.ndarray:
         camera = self.rig[index]
