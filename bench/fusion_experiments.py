@@ -122,6 +122,15 @@ def scores(data: MultiViewDataset, maps: torch.Tensor) -> dict:
             "occluded_entries": int(hidden.sum())}
 
 
+def fuse_all(layer: torch.nn.Module, maps: torch.Tensor, affines: np.ndarray, batch: int = 16) -> torch.Tensor:
+    """A fusion layer over every group (a region layer also takes each group's heatmap affines)."""
+    from mvpose_ros.core.fusion.region_fusion import RegionCrossViewFusion
+
+    with torch.no_grad():
+        return torch.cat([layer(maps[k:k + batch], affines[k:k + batch]) if isinstance(layer, RegionCrossViewFusion)
+                          else layer(maps[k:k + batch]) for k in range(0, len(maps), batch)])
+
+
 # ----------------------------------------------------------------------------- experiments
 def dense_layer(train: MultiViewDataset, init: str, combination: str) -> CrossViewFusion:
     cams = reference_cameras(train)
@@ -166,7 +175,7 @@ EXPERIMENTS: dict[str, dict] = {
                            "loss_before": 1.0, "loss_after": 0.0,
                            "note": "control: the backbone alone, same steps (Sum/Max of it are the baselines)"},
     "adapt_pose2sim": {"layer": "adapt", "clip": "h36m_S1_posing_1", "frames": 120, "frame_stride": 1,
-                       "boxes": "full", "steps": 600, "lr": 1e-4, "batch": 4,
+                       "boxes": "full", "steps": 600, "lr": 1e-4, "batch": 4, "fusion_layer": "dense", "loss": "mse",
                        "note": "mvpose adapt on a rendered Pose2Sim-rig recording; unseen-rig held-out score"},
     "region_sum_init_0": {"layer": "region", "grid": 32, "combination": "learned", "steps": 0, "lr": 1e-4,
                           "batch": 4, "loss": "mse", "note": "Sum operator on fixed region grids, untrained"},
@@ -180,6 +189,7 @@ EXPERIMENTS: dict[str, dict] = {
                        "batch": 4, "loss": "mse"},
     "adapt_pose2sim_kpboxes": {"layer": "adapt", "clip": "h36m_S1_posing_1", "frames": 120, "frame_stride": 1,
                                "boxes": "keypoints", "steps": 600, "lr": 1e-4, "batch": 4,
+                               "fusion_layer": "region", "grid": 48, "band_px": 2.0, "loss": "softmax",
                                "note": "as adapt_pose2sim, person crops from the bag's 2D topics (a stand-in "
                                        "for a person detector); labels still from multi-view agreement only"},
     "sparse_band2_sum_init": {"layer": "sparse", "band_px": 2.0, "init": "sum", "combination": "learned",
@@ -224,10 +234,7 @@ def run_experiment(name: str, work: Path) -> dict:
     if cfg["steps"] > 0:
         fit = fit_fusion(layer, train_maps, targets, weights, cfg["steps"], cfg["lr"], cfg["batch"], cfg["loss"],
                          affines=affines)
-    with torch.no_grad():
-        parts = [layer(test_maps[k:k + 16]) if affines is None else
-                 layer(test_maps[k:k + 16], test.heatmap_affines[k:k + 16]) for k in range(0, len(test_maps), 16)]
-        learned = scores(test, torch.cat(parts))
+    learned = scores(test, fuse_all(layer, test_maps, test.heatmap_affines))
     record = {"name": name, "config": cfg, "train_groups": len(train), "test_groups": len(test),
               "train_s": round(fit.seconds, 1) if fit else 0.0, "prep_s": round(prep_s, 1),
               "losses": [round(v, 6) for v in fit.losses][::max(1, len(fit.losses) // 8)] if fit else [],
@@ -304,7 +311,8 @@ def adapt_experiment(name: str, cfg: dict, work: Path) -> dict:
         write_synthetic_bag(bag, scene, num_frames=cfg["frames"], stride=max(1, clip.num_frames // cfg["frames"]))
     render_s = time.perf_counter() - tick
     result = adapt_rig(bag, work / f"{name}.pt", CHECKPOINT, boxes=cfg["boxes"], frame_stride=cfg["frame_stride"],
-                       steps=cfg["steps"], lr=cfg["lr"], batch=cfg["batch"], threads=1)
+                       steps=cfg["steps"], lr=cfg["lr"], batch=cfg["batch"], threads=1, layer=cfg["fusion_layer"],
+                       grid=cfg.get("grid", 48), band_px=cfg.get("band_px", 2.0), loss=cfg["loss"])
     model = load_checkpoint(work / f"{name}.pt")
     test = unseen_groups(work)
     maps = cached_maps(work, "unseen", model.backbone, test)
@@ -315,7 +323,7 @@ def adapt_experiment(name: str, cfg: dict, work: Path) -> dict:
             torch.save(per_group_fusion(test, maps, reduce), path)
         baselines[reduce.capitalize()] = scores(test, torch.load(path, weights_only=True))
     with torch.no_grad():
-        learned = scores(test, torch.cat([model.fusion(maps[k:k + 16]) for k in range(0, len(maps), 16)]))
+        learned = scores(test, fuse_all(model.fusion, maps, test.heatmap_affines))
     labels = np.load(result.labels)
     record = {"name": name, "config": cfg, "rig": "pose2sim_single", "test_groups": len(test),
               "render_s": round(render_s, 1), "harvest_s": round(result.harvest_s, 1),

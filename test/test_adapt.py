@@ -11,7 +11,8 @@ import torch
 from mvpose_ros.cli import main
 from mvpose_ros.core.calibration import load_shipped_rig
 from mvpose_ros.core.fusion.checkpoints import load_checkpoint
-from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion
+from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion, SparseCrossViewFusion
+from mvpose_ros.core.fusion.region_fusion import RegionCrossViewFusion
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.synthetic import SyntheticScene, load_motion, place_occluders, write_synthetic_bag
 from mvpose_ros.training.adapt import adapt_rig, labels_path
@@ -32,20 +33,27 @@ def bag(tmp_path_factory):
     return path
 
 
-def test_adapt_writes_a_dense_fusion_fitted_to_the_pseudo_labels(tmp_path, bag):
+@pytest.mark.parametrize("layer", ["region", "dense"])
+def test_adapt_writes_a_fusion_fitted_to_the_pseudo_labels(tmp_path, bag, layer):
     torch.set_num_threads(1)
     out = tmp_path / "adapted.pt"
-    result = adapt_rig(bag, out, CHECKPOINT, boxes="keypoints", frame_stride=2, steps=30, batch=2, lr=1e-4)
+    result = adapt_rig(bag, out, CHECKPOINT, boxes="keypoints", frame_stride=2, steps=30, batch=2, lr=1e-3,
+                       layer=layer, grid=24)
     assert result.frames_labelled == 3 and result.frames_trained == 3 and np.isfinite(result.final_loss)
     labels = load_labels(labels_path(out))
     assert labels["weights"].shape == (3, 4, 17) and 0 < labels["weights"].mean() <= 1
     model = load_checkpoint(out)
-    assert isinstance(model.fusion, CrossViewFusion) and model.fusion.weight.shape == (12, 1024, 1024)
+    if layer == "dense":
+        assert isinstance(model.fusion, CrossViewFusion) and model.fusion.weight.shape == (12, 1024, 1024)
+        mix = model.fusion.combination.mix.detach()
+    else:
+        assert isinstance(model.fusion, RegionCrossViewFusion) and isinstance(model.fusion.inner, SparseCrossViewFusion)
+        assert model.fusion.inner.heatmap_size == (24, 24)
+        mix = model.fusion.inner.combination.mix.detach()
     # The backbone is the starting one; the fusion moved away from its Sum start.
     start = load_checkpoint(CHECKPOINT)
     for name, value in start.backbone.state_dict().items():
         assert torch.equal(value.float(), model.backbone.state_dict()[name].float()), name
-    mix = model.fusion.combination.mix.detach()
     assert not torch.allclose(mix, torch.tensor([[0.4, 0.2, 0.2, 0.2]] * 4))
 
 

@@ -6,8 +6,10 @@
    but images and calibration) or, for rendered bags, from their 2D topics (``'keypoints'``).
 2. The crops the labels were detected on and the backbone's heatmaps of them, kept from step 1 (the
    recording is read once).
-3. The learned dense fusion layer for this rig, started from the epipolar Sum operator of its mean
-   crop cameras, fitted to the pseudo labels on the fixed heatmaps (``training.fusion_fit``).
+3. The learned fusion layer for this rig, started from the epipolar Sum operator, fitted to the pseudo
+   labels on the fixed heatmaps (``training.fusion_fit``): by default on fixed region grids with the
+   epipolar band only (``RegionCrossViewFusion``, exact for every crop), or (``layer='dense'``) the
+   paper's dense layer on the mean crop's grid.
 4. Checkpoint: the same backbone with the new fusion layer; the labels beside it (``*.labels.npz``).
 
 Cost on a CPU: decoding every frame of the bag once (the reader decodes skipped frames too), the
@@ -27,6 +29,7 @@ import torch
 from mvpose_ros.core.fusion.checkpoints import load_checkpoint, save_checkpoint
 from mvpose_ros.core.fusion.fusion_layer import CrossViewFusion
 from mvpose_ros.core.fusion.inputs import CropSpec
+from mvpose_ros.core.fusion.region_fusion import RegionCrossViewFusion, region_affines_from_crops
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.training.dataset import MultiViewDataset
 from mvpose_ros.training.fusion_fit import dataset_targets, fit_fusion
@@ -85,10 +88,23 @@ def labelled_crops(harvest: HarvestResult, rig, spec: CropSpec) -> tuple[MultiVi
     return data, torch.from_numpy(c.heatmaps)
 
 
+def _fusion_layer(kind: str, data: MultiViewDataset, grid: int, band_px: float):
+    """(layer started at the Sum operator, per-group affines it needs or None) for the recording's rig."""
+    if kind == "dense":
+        return CrossViewFusion.from_geometry(reference_cameras(data), "sum", combination="learned"), None
+    if kind != "region":
+        raise MvposeError(f"adapt: 'layer' must be 'region' or 'dense', got {kind!r}")
+    regions = region_affines_from_crops(data.heatmap_affines, data.spec.heatmap_size, grid)
+    layer = RegionCrossViewFusion.from_geometry(list(data.rigs[0]), regions, data.spec.heatmap_size, grid, band_px,
+                                                combination="learned")
+    return layer, data.heatmap_affines
+
+
 def adapt_rig(bag: str | Path, out: str | Path, checkpoint: str | Path | None = None, input_size: int = 128,
               threshold_px: float = 20.0, min_views: int = 2, min_peak: float = 0.0, boxes: str = "full",
               frame_stride: int = 5, max_frames: int | None = None, steps: int = 600, lr: float = 1e-4,
-              batch: int = 4, seed: int = 0, threads: int | None = None) -> AdaptResult:
+              batch: int = 4, seed: int = 0, threads: int | None = None, layer: str = "region", grid: int = 48,
+              band_px: float = 2.0, loss: str = "softmax") -> AdaptResult:
     """Pseudo-label ``bag``, fit a dense fusion layer for its rig, write the adapted checkpoint to ``out``."""
     out = Path(out)
     if not out.parent.is_dir():
@@ -112,11 +128,12 @@ def adapt_rig(bag: str | Path, out: str | Path, checkpoint: str | Path | None = 
     if not (weights > 0).any():
         raise MvposeError(f"adapt: bag '{bag}': no joint passed the multi-view agreement test "
                           f"(threshold {threshold_px} px, {min_views} views); raise --threshold-px")
-    layer = CrossViewFusion.from_geometry(reference_cameras(data), "sum", combination="learned")
-    fit = fit_fusion(layer, maps, targets, weights, steps, lr, batch, seed=seed)
-    model.fusion = layer
+    fusion, affines = _fusion_layer(layer, data, grid, band_px)
+    fit = fit_fusion(fusion, maps, targets, weights, steps, lr, batch, loss, seed=seed, affines=affines)
+    model.fusion = fusion
     save_checkpoint(out, model, {"adapted_from": str(Path(checkpoint or SHIPPED_CHECKPOINT).name),
                                  "bag": str(bag), "labels": labels.name, "frames": len(data), "steps": steps,
-                                 "lr": lr, "threshold_px": threshold_px, "min_views": min_views})
+                                 "lr": lr, "loss": loss, "layer": layer, "threshold_px": threshold_px,
+                                 "min_views": min_views})
     return AdaptResult(out, labels, len(harvest.stamps_ns), len(data), harvest.rejected_share, steps, harvest_s,
                        maps_s, fit.seconds, fit.losses[-1])
