@@ -3,14 +3,19 @@
 The 3D people stage of the graph (people_node) in pure Python. Per set it takes every view's 2D
 people (keypoints in image pixels with confidences, any order, no identities):
 
-1. ``associate`` groups them into persons across views (a detection that fits nobody is left out);
-2. each person's 3D pose comes from the views that saw them only: ``triangulation`` keeps the
+1. ``associate`` groups them into persons across views (a detection that fits nobody is left out)
+   and triangulates each from its views;
+2. ``Tracker`` gives those poses stable ids (-1 while tentative);
+3. each person's 3D pose comes from the views that saw them only: ``triangulation`` keeps the
    association's confidence-weighted triangulation; ``psm`` / ``rpsm`` render that person's
    keypoints as Gaussian heatmaps (amplitude = confidence) on each such view's heatmap grid and run
-   the 3D stage (``core.pose3d.estimate_pose``), so another person in the same image never enters
-   its unary;
-3. ``Tracker`` gives stable ids (-1 while tentative), ``PeopleFilter`` smooths confirmed people per
-   joint (causal) and gives each joint's std (m).
+   the 3D stage (``core.pose3d.estimate_pose_std``), so another person in the same image never
+   enters its unary; a confirmed id keeps its own ``LimbTracker`` (that person's limb lengths,
+   online: 13.2 / 10.2 mm against 14.4 / 11.2 without, two people in ``bench_people_graph``'s scene);
+4. ``PeopleFilter`` smooths confirmed people per joint (causal) and gives each joint's std (m). The
+   3D stage's own per-joint std (``pose3d.uncertainty``) is not used to weight it: on maps rendered
+   from keypoints it follows the map width, not the detector's noise, and made the filtered error
+   0.4-0.6 mm worse in the same scene.
 
 A stamp earlier than the last one (a bag played again, a restarted source) starts tracker and
 filter afresh; ``restarts`` counts it.
@@ -29,7 +34,8 @@ from mvpose_ros.core.heatmaps.grid import heatmap_camera
 from mvpose_ros.core.people.association import Person, associate
 from mvpose_ros.core.people.filtering import FilterConfig, PeopleFilter
 from mvpose_ros.core.people.tracking import Tracker, TrackerConfig
-from mvpose_ros.core.pose3d.estimate import POSE_METHODS, estimate_pose
+from mvpose_ros.core.pose3d.estimate import POSE_METHODS, estimate_pose_std
+from mvpose_ros.core.pose3d.limb_online import LimbTracker
 from mvpose_ros.core.pose3d.pictorial import RpsmConfig
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
@@ -102,17 +108,22 @@ class PeopleEstimator:
     def reset(self) -> None:
         """Forget every track and filter (new ids from 0)."""
         self.tracker = Tracker(self.tracker_config)
+        self.limbs: dict[int, LimbTracker] = {}
         self._last_stamp = -np.inf
         self.filter = PeopleFilter(self.skeleton.num_joints, self.filter_config, self.skeleton.parents)
 
-    def _pose(self, person: Person, points, confidences, rig: CameraRig) -> tuple[np.ndarray, np.ndarray]:
-        """(J, 3) joints and (J,) confidence of one associated person."""
+    def _pose(self, person: Person, track: int, points, confidences, rig: CameraRig) -> tuple[np.ndarray, ...]:
+        """(J, 3) joints and (J,) confidence of one associated person (``track``: its id, -1 tentative)."""
         if self.method == "triangulation":
             conf = np.stack([np.nan_to_num(confidences[v][i]) for v, i in enumerate(person.views) if i >= 0])
             return person.joints, np.where(np.isfinite(person.joints).all(-1), conf.mean(axis=0), 0.0)
         maps, grids = person_heatmaps(person, points, confidences, rig, self.grid_size, self.sigma,
                                       self.min_confidence)
-        return estimate_pose(maps, grids, self.method, self.rpsm, self.priors, self.skeleton)
+        if track >= 0 and track not in self.limbs:
+            self.limbs[track] = LimbTracker(self.priors, self.skeleton)
+        limbs = self.limbs.get(track) if track >= 0 else None
+        found = estimate_pose_std(maps, grids, self.method, self.rpsm, self.priors, self.skeleton, tracker=limbs)
+        return found.joints, found.confidence
 
     def __call__(self, stamp_s: float, points: Sequence[np.ndarray], confidences: Sequence[np.ndarray],
                  rig: CameraRig) -> PeopleSet:
@@ -121,15 +132,16 @@ class PeopleEstimator:
         """
         J = self.skeleton.num_joints
         persons = associate(points, confidences, rig, self.threshold_px, self.min_views, self.min_confidence)
-        poses = [self._pose(p, points, confidences, rig) for p in persons]
-        joints = np.stack([j for j, _ in poses]) if poses else np.zeros((0, J, 3))
-        confidence = np.stack([c for _, c in poses]).astype(np.float64) if poses else np.zeros((0, J))
         if stamp_s < self._last_stamp:  # back in time: a new run of the same scene
             self.restarts += 1
             self.reset()
-        ids = self.tracker.update(stamp_s, joints)
+        ids = self.tracker.update(stamp_s, np.stack([p.joints for p in persons]) if persons else np.zeros((0, J, 3)))
         self._last_stamp = float(stamp_s)
+        poses = [self._pose(p, int(i), points, confidences, rig) for p, i in zip(persons, ids)]
+        joints = np.stack([j for j, _ in poses]) if poses else np.zeros((0, J, 3))
+        confidence = np.stack([c for _, c in poses]).astype(np.float64) if poses else np.zeros((0, J))
         filtered, std = self.filter.update(stamp_s, ids, joints)
+        self.limbs = {k: v for k, v in self.limbs.items() if k in self.filter.ids}  # forgotten people
         longest = np.flatnonzero((ids == self.tracker.longest()) & (ids >= 0))
         views = np.array([[i >= 0 for i in p.views] for p in persons], dtype=bool).reshape(len(persons), len(rig))
         return PeopleSet(np.asarray(ids, dtype=int), filtered, std, confidence, views,
