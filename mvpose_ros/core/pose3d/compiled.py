@@ -97,22 +97,29 @@ def _refine_dp(cand, unary, parents, children, lo2, hi2, length, std, soft, root
     score = np.empty(B)
     totals = np.empty((J, C))
     best = np.zeros((E, C), np.int64)
+    child = np.empty((C, 3))
+    child_total = np.empty(C)
     for b in range(B):
         for j in range(J):
             for c in range(C):
                 totals[j, c] = unary[b, j, c]
         for e in range(E):  # deepest first: a child's total is final before its edge is used
             p, ch = parents[e], children[e]
+            low, high = lo2[e], hi2[e]
+            for c in range(C):  # the child's candidates and totals, contiguous for the inner loop
+                child[c, 0], child[c, 1], child[c, 2] = cand[b, ch, c, 0], cand[b, ch, c, 1], cand[b, ch, c, 2]
+                child_total[c] = totals[ch, c]
             for a in range(C):
                 top, arg = -np.inf, 0
+                ax, ay, az = cand[b, p, a, 0], cand[b, p, a, 1], cand[b, p, a, 2]
                 for c in range(C):
-                    dx = cand[b, p, a, 0] - cand[b, ch, c, 0]
-                    dy = cand[b, p, a, 1] - cand[b, ch, c, 1]
-                    dz = cand[b, p, a, 2] - cand[b, ch, c, 2]
+                    dx = ax - child[c, 0]
+                    dy = ay - child[c, 1]
+                    dz = az - child[c, 2]
                     d2 = dx * dx + dy * dy + dz * dz
-                    if d2 < lo2[e] or d2 > hi2[e]:
+                    if d2 < low or d2 > high:
                         continue
-                    value = totals[ch, c]
+                    value = child_total[c]
                     if soft:
                         q = (np.sqrt(d2) - length[e]) / std[e]
                         value = -0.5 * (q * q) + value
