@@ -287,3 +287,20 @@ def test_camera_node_process_survives_a_stalled_http_stream(tmp_path):
     assert np.all(np.diff(stamps) > 0)
     assert listener.status[-1]["reconnects"] >= 1 and listener.status[-1]["state"] == "streaming"
     assert "no frame from" in log and "reopening" in log
+
+
+@pytest.mark.parametrize("params, named", [({"source": "missing.mp4"}, "missing.mp4"),
+                                           ({"rig_camera": "nope"}, "rig_camera"),
+                                           ({"camera": "9bad"}, "9bad")])
+def test_camera_node_bad_parameters_exit_2_with_one_line(tmp_path, rig_file, params, named):
+    pytest.importorskip("rclpy", reason="rclpy is not installed")
+    from test_sync_node import REPO
+
+    video = write_video(tmp_path / "v.avi", 2, (100, 100))
+    values = {"source": str(video), "rig_file": str(rig_file[0])} | params
+    args = [a for k, v in values.items() for a in ("-p", f"{k}:={v}")]
+    result = subprocess.run([sys.executable, "-m", "mvpose_ros.ros.nodes.camera_node", "--ros-args", *args],
+                            cwd=tmp_path, capture_output=True, text=True, timeout=60,
+                            env=dict(os.environ, PYTHONPATH=str(REPO)))
+    assert result.returncode == 2 and named in result.stderr
+    assert result.stderr.strip().count("\n") == 0, result.stderr

@@ -32,6 +32,9 @@ def test_a_track_blends_the_two_samples_around_a_stamp_and_never_across_a_gap():
     assert track.at(420 * MS, hold=0.05)[:2].tolist() == [4.0, 8.0]
     assert track.edge_interval(-1) == pytest.approx(0.1) and track.edge_interval(500 * MS) == pytest.approx(0.2)
     assert track.add(500 * MS, np.zeros(3)) == [0] and track.oldest == 100 * MS  # bounded: the oldest goes
+    assert track.add(300 * MS, np.ones(3)) == [100 * MS] and track.stamps[1] == 300 * MS  # out of order: in place
+    assert track.add(-5 * 10**9, np.ones(3)) == [200 * MS, 300 * MS, 400 * MS, 500 * MS]  # 5 s back: a restart
+    assert track.stamps == [-5 * 10**9]
     assert interpolate(5, 0, np.zeros(2), 10, np.ones(3)).shape == (2,)  # shapes differ: the nearer sample
     with pytest.raises(MvposeError, match="max_gap"):
         SampleTrack(max_gap=0)

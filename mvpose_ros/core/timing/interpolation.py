@@ -46,16 +46,18 @@ class SampleTrack:
     """The newest ``max_samples`` samples of one stream, kept in stamp order (ns), each with its value.
 
     ``max_gap`` (s): two samples further apart than this are not interpolated between (the stamp lies in
-    a gap of the stream). Samples may arrive out of order; a stamp seen twice keeps the newer value.
-    Raises MvposeError for a bad setting.
+    a gap of the stream). Samples may arrive out of order; a stamp seen twice keeps the newer value; one
+    more than ``jump_back`` s older than the newest means the source restarted (a bag played again): the
+    track starts over from it. Raises MvposeError for a bad setting.
     """
 
-    def __init__(self, max_samples: int = 256, max_gap: float = 1.0) -> None:
+    def __init__(self, max_samples: int = 256, max_gap: float = 1.0, jump_back: float = 1.0) -> None:
         if max_samples < 2:
             raise MvposeError(f"a sample track needs room for >= 2 samples, got {max_samples}")
         if not max_gap > 0:
             raise MvposeError(f"a sample track's max_gap must be > 0 s, got {max_gap}")
         self.max_samples, self.max_gap_ns = int(max_samples), round(max_gap * 1e9)
+        self.jump_back_ns = round(jump_back * 1e9)
         self.stamps: list[int] = []
         self.values: dict[int, object] = {}
 
@@ -71,12 +73,21 @@ class SampleTrack:
         return self.stamps[0] if self.stamps else None
 
     def add(self, stamp_ns: int, value: object) -> list[int]:
-        """Keep ``value`` at ``stamp_ns``; beyond ``max_samples`` the oldest samples go (their stamps returned)."""
+        """Keep ``value`` at ``stamp_ns``; returns the stamps of the samples let go.
+
+        Those are the oldest beyond ``max_samples``, or all after a restart.
+        """
         stamp_ns = int(stamp_ns)
+        gone = []
+        if self.stamps and self.stamps[-1] - stamp_ns > self.jump_back_ns:  # a restarted source
+            gone, self.stamps = self.stamps, []
+            self.values.clear()
         if stamp_ns not in self.values:
             insort(self.stamps, stamp_ns)
         self.values[stamp_ns] = value
-        return self.forget_before(self.stamps[-self.max_samples]) if len(self.stamps) > self.max_samples else []
+        if len(self.stamps) > self.max_samples:
+            gone += self.forget_before(self.stamps[-self.max_samples])
+        return gone
 
     def clear(self) -> None:
         self.stamps.clear()
