@@ -11,11 +11,11 @@ people (keypoints in image pixels with confidences, any order, no identities):
    keypoints as Gaussian heatmaps (amplitude = confidence) on each such view's heatmap grid and run
    the 3D stage (``core.pose3d.estimate_pose_std``), so another person in the same image never
    enters its unary; a confirmed id keeps its own ``LimbTracker`` (that person's limb lengths,
-   online: 13.2 / 10.2 mm against 14.4 / 11.2 without, two people in ``bench_people_graph``'s scene);
+   online; it lowered the error of both people of ``bench_people_graph``'s scene by about 1 mm);
 4. ``PeopleFilter`` smooths confirmed people per joint (causal) and gives each joint's std (m). The
    3D stage's own per-joint std (``pose3d.uncertainty``) is not used to weight it: on maps rendered
    from keypoints it follows the map width, not the detector's noise, and made the filtered error
-   0.4-0.6 mm worse in the same scene.
+   about 0.5 mm worse in the same scene.
 
 A stamp earlier than the last one (a bag played again, a restarted source) starts tracker and
 filter afresh; ``restarts`` counts it.
