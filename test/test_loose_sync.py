@@ -200,6 +200,7 @@ def test_offsets_and_jitter_inside_the_slop_lose_no_pose(bags, monkeypatch):
     loose = run(bags / "loose", REPO / "config" / "graph.yaml", monkeypatch, "loose_b")
     assert synced["poses_out"] == loose["poses_out"] == 20 and loose["eval"]["frames"] == 20
     assert loose["eval"]["unmatched"] == {"pose": 0, "gt": 0}
+    assert 0 < loose["latency_ms_median"] <= loose["latency_ms_p95"]  # each pose timed from its frame's play time
     assert loose["sync"]["last_skew_s"] > 0.004 and synced["sync"]["last_skew_s"] == 0
     # the 3D stage fuses views up to ~9 ms apart: a few mm more than the synchronized rig, not lost poses
     assert synced["mpjpe_mm"] < 1.0 and loose["mpjpe_mm"] < synced["mpjpe_mm"] + 5.0
@@ -213,3 +214,12 @@ def test_views_half_a_period_apart_with_a_lost_frame(bags, monkeypatch):
     lost = run(bags / "wide_lost", bags / "follow.yaml", monkeypatch, "loose_d")
     assert lost["poses_out"] == 19 and lost["sync"]["sets_dropped"] == {"no_match": 1}
     assert lost["eval"]["unmatched"] == {"pose": 0, "gt": 0}
+
+
+def test_latency_is_timed_from_the_frame_of_each_pose():
+    pytest.importorskip("rclpy", reason="rclpy is not installed")
+    from mvpose_ros.ros.graph import frame_latencies_ms
+
+    sent = {1000 * MS: 10.0, 1100 * MS: 10.1, 1200 * MS: 10.2}  # the frame topic's stamps, played at these times
+    received = {1000 * MS: 10.05, 1097 * MS: 10.2, 1300 * MS: 11.0}  # a pose stamped 3 ms before its frame's
+    assert frame_latencies_ms(received, sent, within_ns=50 * MS) == pytest.approx([50.0, 100.0])

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import re
 import time
+from bisect import bisect_left
 from pathlib import Path
 
 import numpy as np
@@ -122,6 +123,21 @@ def recorded_inputs(topics: dict[str, tuple[str, list]]) -> list[tuple[str, str,
             if _KEPT_INPUT.match(topic)]
 
 
+def frame_latencies_ms(received: dict[int, float], sent: dict[int, float], within_ns: int = 500_000_000) -> list[float]:
+    """Per pose, its receipt minus the play time of its frame: the first frame stamp at or after the pose's.
+
+    A set is stamped with its earliest capture, which for cameras off each other's clock may come before the
+    frame topic's stamp of that set (by less than half a frame period: ``within_ns`` bounds the search).
+    """
+    stamps = sorted(sent)
+    out = []
+    for stamp, when in received.items():
+        k = bisect_left(stamps, stamp)
+        if k < len(stamps) and stamps[k] - stamp <= within_ns:
+            out.append((when - sent[stamps[k]]) * 1000)
+    return out
+
+
 def _percentile(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
@@ -209,7 +225,7 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
                     executor.spin_once(timeout_sec=0.01)
                 break
         wall = time.monotonic() - started
-        latencies = [(received[s] - replay.window.sent[s]) * 1000 for s in received if s in replay.window.sent]
+        latencies = frame_latencies_ms(received, replay.window.sent)
         summary = {
             "bag": str(bag), "cameras": cameras, "frames_in": replay.counts["frames"], "poses_out": len(received),
             "sets_dropped": replay.counts["frames"] - len(received), "frames_lost_in_flight": replay.window.lost,
