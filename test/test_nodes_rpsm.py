@@ -50,12 +50,14 @@ def test_rpsm_node_estimates_poses_and_survives_bad_heatmaps(tmp_path):
                FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    got = {"poses": {}, "markers": {}, "conf": {}, "status": []}
+    got = {"poses": {}, "markers": {}, "conf": {}, "std": {}, "status": []}
     node.create_subscription(PoseArray, "/human_pose_3d", lambda m: got["poses"].setdefault(stamp_ns(m), m), qos)
     node.create_subscription(MarkerArray, "/human_pose_3d/markers",
                              lambda m: got["markers"].setdefault(stamp_ns(m.markers[0]), m), qos)
     node.create_subscription(Float32MultiArray, "/human_pose_3d/confidence",
                              lambda m: got["conf"].setdefault(confidence_stamp_ns(m), np.array(m.data)), qos)
+    node.create_subscription(Float32MultiArray, "/human_pose_3d/std",
+                             lambda m: got["std"].setdefault(confidence_stamp_ns(m), np.array(m.data)), qos)
     node.create_subscription(String, "/human_pose_3d/status", lambda m: got["status"].append(json.loads(m.data)),
                              latched)
     pubs = {c: (node.create_publisher(Image, f"/{c}/heatmaps", qos),
@@ -87,7 +89,7 @@ def test_rpsm_node_estimates_poses_and_survives_bad_heatmaps(tmp_path):
                 executor.spin_once(timeout_sec=0.01)
         deadline = time.monotonic() + 15
         while time.monotonic() < deadline and not (got["status"] and got["status"][-1]["poses_out"] == len(frames)
-                                                    and len(got["conf"]) == len(frames)):
+                                                    and len(got["conf"]) == len(got["std"]) == len(frames)):
             executor.spin_once(timeout_sec=0.05)
     finally:
         stop(proc)
@@ -109,6 +111,8 @@ def test_rpsm_node_estimates_poses_and_survives_bad_heatmaps(tmp_path):
         assert [m.type for m in markers[1:]] == [Marker.SPHERE_LIST, Marker.LINE_LIST]
         assert len(markers[1].points) == 17 and len(markers[2].points) == 2 * 16
         assert got["conf"][stamp].shape == (17,) and np.all(got["conf"][stamp] > 0.5)
+        std = got["std"][stamp]  # per-joint std, metres: finite and small for exact maps in 3-4 views
+        assert std.shape == (17,) and np.all(np.isfinite(std)) and np.all((std > 0) & (std < 0.05)), std
     status = got["status"][-1]
     assert status["invalid"] == {"cam_0": 0, "cam_1": 1, "cam_2": 1, "cam_3": 0}
     assert status["sets_partial"] == 0 and status["sets_dropped"] == {} and status["dropped"] == {}

@@ -7,7 +7,9 @@ a DELETEALL marker, then the joints as one SPHERE_LIST (coloured by confidence, 
 and the bones as one LINE_LIST; NaN joints and their bones are left out. ``/human_pose_3d/confidence``
 (std_msgs/Float32MultiArray, which has no header): ``data`` = J confidences in [0, 1]; ``layout.dim[0]``
 = ('joints', J, J) and ``layout.dim[1].label`` = 'stamp_ns=<capture stamp in ns>' (size 1) ties it to
-the PoseArray of the same stamp.
+the PoseArray of the same stamp. ``/human_pose_3d/std`` (the same layout): each joint's per-axis standard
+deviation in metres from the RPSM's objective (``core.pose3d.uncertainty``); NaN where it is unknown
+(triangulation, a joint not placed).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.ros.sync import ns_to_stamp
 
 __all__ = ["pose_array", "pose_array_to_numpy", "pose_markers", "confidence_message", "confidence_stamp_ns",
-           "PosePublishers"]
+           "std_message", "PosePublishers"]
 
 _STAMP_LABEL = "stamp_ns="
 
@@ -91,6 +93,13 @@ def confidence_message(confidence: np.ndarray, stamp_ns: int) -> Float32MultiArr
     return msg
 
 
+def std_message(std: np.ndarray, stamp_ns: int) -> Float32MultiArray:
+    """(J,) per-joint std (metres) -> the confidence's layout, NaN kept (unknown)."""
+    msg = confidence_message(np.nan_to_num(std, nan=0.0), stamp_ns)
+    msg.data = [float(v) for v in np.asarray(std, np.float64).ravel()]
+    return msg
+
+
 def confidence_stamp_ns(msg: Float32MultiArray) -> int | None:
     """The capture stamp (ns) of a confidence message, None when it carries none."""
     for dim in msg.layout.dim:
@@ -110,10 +119,14 @@ class PosePublishers:
         self.poses = node.create_publisher(PoseArray, "/human_pose_3d", qos)
         self.markers = node.create_publisher(MarkerArray, "/human_pose_3d/markers", qos)
         self.confidence = node.create_publisher(Float32MultiArray, "/human_pose_3d/confidence", qos)
+        self.std = node.create_publisher(Float32MultiArray, "/human_pose_3d/std", qos)
 
-    def publish(self, joints: np.ndarray, confidence: np.ndarray, stamp_ns: int) -> None:
+    def publish(self, joints: np.ndarray, confidence: np.ndarray, stamp_ns: int,
+                std: np.ndarray | None = None) -> None:
         stamp = ns_to_stamp(stamp_ns)
         self.poses.publish(pose_array(joints, stamp, self.frame_id))
         if self.markers.get_subscription_count():
             self.markers.publish(pose_markers(joints, confidence, stamp, self.frame_id))
         self.confidence.publish(confidence_message(confidence, stamp_ns))
+        if std is not None:
+            self.std.publish(std_message(std, stamp_ns))

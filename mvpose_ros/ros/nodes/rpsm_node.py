@@ -5,8 +5,9 @@ and ``<cam>/heatmaps/camera_info`` (the heatmap grid's camera, same stamp), plus
 (which cameras a set holds). Sets are matched by exact stamp (``StampAssembler``); a camera silent
 for ``camera_timeout`` s is not waited for and is listed as 'degraded'. World poses come from
 ``rig_file`` or the latched ``/rig/calibration`` (``RigSource``), matched by CameraInfo frame_id.
-Publishes ``/human_pose_3d`` PoseArray, ``/human_pose_3d/markers`` MarkerArray and
-``/human_pose_3d/confidence`` (formats: ``mvpose_ros.ros.markers``), all with the capture stamp, and
+Publishes ``/human_pose_3d`` PoseArray, ``/human_pose_3d/markers`` MarkerArray,
+``/human_pose_3d/confidence`` and ``/human_pose_3d/std`` (each joint's per-axis standard deviation, metres,
+in the confidence's layout; formats: ``mvpose_ros.ros.markers``), all with the capture stamp, and
 ``/human_pose_3d/status`` (latched JSON counters); the markers are built only while somebody
 subscribes to them. Cameras are rebuilt from CameraInfo only when it changes (``CameraCache``).
 Bad heatmaps (NaN/Inf, wrong shape) are logged naming their topic, counted in ``invalid`` and left
@@ -22,7 +23,8 @@ import numpy as np
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import String
 
-from mvpose_ros.core.pose3d.estimate import estimate_pose
+from mvpose_ros.core.pose3d.estimate import estimate_pose_std
+from mvpose_ros.core.pose3d.limb_online import LimbTracker
 from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.graph_params import RPSM_PARAMS, rpsm_config
@@ -37,13 +39,14 @@ __all__ = ["RpsmNode", "main"]
 
 
 class RpsmNode(SetNode):
-    """Thin rclpy shell around ``core.pose3d.estimate.estimate_pose``; see the module docstring."""
+    """Thin rclpy shell around ``core.pose3d.estimate.estimate_pose_std``; see the module docstring."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__("rpsm_node", RPSM_PARAMS, **kwargs)
         p = self.p
         self.config = rpsm_config(p)
         self.priors = LimbPriors.load(p["limb_priors"]) if p["limb_priors"] else LimbPriors.default()
+        self.limbs = LimbTracker(self.priors)  # the person's own limb lengths, online over the sets
         self.assemble(("maps", "info"), (), p["min_views"])
         self.camera_cache = CameraCache()
         for cam in self.cameras:
@@ -64,10 +67,9 @@ class RpsmNode(SetNode):
         reason = view_drop_reason([v.value.shape for v in views], self.p["min_views"])
         if reason is not None:
             return self.count_drop(reason)
-        joints, confidence = estimate_pose(np.stack([v.value for v in views]),
-                                           self.camera_cache.rig([v.camera for v in views]), self.p["method"],
-                                           self.config, self.priors)
-        self.pose_pubs.publish(joints, confidence, entry.stamp_ns)
+        pose = estimate_pose_std(np.stack([v.value for v in views]), self.camera_cache.rig([v.camera for v in views]),
+                                 self.p["method"], self.config, self.priors, tracker=self.limbs)
+        self.pose_pubs.publish(pose.joints, pose.confidence, entry.stamp_ns, pose.std)
         self.outputs += 1
 
     def publish_status(self) -> None:
