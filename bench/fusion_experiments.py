@@ -169,9 +169,9 @@ EXPERIMENTS: dict[str, dict] = {
                        "batch": 4, "loss": "mse", "occluders": 8},
     "joint_dense_sum": {"layer": "joint", "fusion": {"kind": "dense", "init": "geometry", "combination": "learned",
                                                      "reduce": "sum"},
-                        "steps": 1200, "lr": 1e-4, "batch": 2, "loss_before": 1.0, "loss_after": 1.0,
+                        "steps": 600, "lr": 1e-4, "batch": 2, "loss_before": 1.0, "loss_after": 1.0,
                         "note": "backbone and fusion trained together from the shipped backbone"},
-    "joint_none_control": {"layer": "joint", "fusion": {"kind": "none"}, "steps": 1200, "lr": 1e-4, "batch": 2,
+    "joint_none_control": {"layer": "joint", "fusion": {"kind": "none"}, "steps": 600, "lr": 1e-4, "batch": 2,
                            "loss_before": 1.0, "loss_after": 0.0,
                            "note": "control: the backbone alone, same steps (Sum/Max of it are the baselines)"},
     "adapt_pose2sim": {"layer": "adapt", "clip": "h36m_S1_posing_1", "frames": 120, "frame_stride": 1,
@@ -185,6 +185,8 @@ EXPERIMENTS: dict[str, dict] = {
                                "steps": 0, "lr": 1e-4, "batch": 4, "loss": "mse"},
     "region_sparse48_softmax": {"layer": "region", "grid": 48, "band_px": 2.0, "combination": "learned",
                                 "steps": 600, "lr": 1e-4, "batch": 4, "loss": "softmax"},
+    "region_sparse48_softmax_lr1e-3": {"layer": "region", "grid": 48, "band_px": 2.0, "combination": "learned",
+                                       "steps": 600, "lr": 1e-3, "batch": 4, "loss": "softmax"},
     "region_sum_mse": {"layer": "region", "grid": 32, "combination": "learned", "steps": 600, "lr": 1e-4,
                        "batch": 4, "loss": "mse"},
     "adapt_pose2sim_kpboxes": {"layer": "adapt", "clip": "h36m_S1_posing_1", "frames": 120, "frame_stride": 1,
@@ -192,6 +194,10 @@ EXPERIMENTS: dict[str, dict] = {
                                "fusion_layer": "region", "grid": 48, "band_px": 2.0, "loss": "softmax",
                                "note": "as adapt_pose2sim, person crops from the bag's 2D topics (a stand-in "
                                        "for a person detector); labels still from multi-view agreement only"},
+    "adapt_pose2sim_full_region": {"layer": "adapt", "clip": "h36m_S1_posing_1", "frames": 120, "frame_stride": 1,
+                                   "boxes": "full", "steps": 600, "lr": 1e-4, "batch": 4, "fusion_layer": "region",
+                                   "grid": 48, "band_px": 2.0, "loss": "softmax",
+                                   "note": "mvpose adapt defaults: images and calibration only"},
     "sparse_band2_sum_init": {"layer": "sparse", "band_px": 2.0, "init": "sum", "combination": "learned",
                               "steps": 600, "lr": 1e-4, "batch": 4, "loss": "mse"},
 }
@@ -325,11 +331,21 @@ def adapt_experiment(name: str, cfg: dict, work: Path) -> dict:
     with torch.no_grad():
         learned = scores(test, fuse_all(model.fusion, maps, test.heatmap_affines))
     labels = np.load(result.labels)
+    from mvpose_ros.io.bag_reader import BagReader
+
+    with BagReader(bag) as reader:
+        truth = {int(f.stamp_ns): f.keypoints_2d for f in reader.frames()}
+    gt = np.stack([truth[int(s)] for s in labels["stamps_ns"]])
+    kept = labels["weights"] > 0
+    label_error = np.linalg.norm(labels["keypoints_2d"] - gt, axis=-1)[kept]
     record = {"name": name, "config": cfg, "rig": "pose2sim_single", "test_groups": len(test),
               "render_s": round(render_s, 1), "harvest_s": round(result.harvest_s, 1),
               "maps_s": round(result.maps_s, 1), "train_s": round(result.fit_s, 1),
               "frames_labelled": result.frames_labelled, "rejected_share": round(result.rejected_share, 3),
-              "label_weights_mean": float(labels["weights"].mean()), "learned": learned, "baselines": baselines,
+              "label_weights_mean": float(labels["weights"].mean()),
+              "kept_labels_within_20px": round(float(np.mean(label_error < 20.0)), 3),
+              "kept_label_error_median_px": round(float(np.median(label_error)), 1),
+              "learned": learned, "baselines": baselines,
               **environment()}
     print(f"{name}: adapted all {learned['all']:.3f} occ {learned['occluded']:.3f} | {baselines} "
           f"(harvest {result.harvest_s:.0f} s, maps {result.maps_s:.0f} s, fit {result.fit_s:.0f} s)", flush=True)
@@ -342,11 +358,53 @@ def read_backbone_config() -> dict:
     return dict(read_checkpoint(CHECKPOINT)["config"]["backbone"])
 
 
+def _write(update: dict, path: Path = RESULTS) -> None:
+    doc = json.loads(path.read_text()) if path.is_file() else {"runs": []}
+    doc.update({"metric": "2D JDR @ 0.5 head size, pooled; held-out h36m_S11_walking_1, H36M rig (adapt_*: "
+                          "the same clip walked in place through the unseen Pose2Sim rig)",
+                "script": "bench/fusion_experiments.py"}, **update)
+    path.write_text(json.dumps(doc, indent=1) + "\n")
+
+
 def append(record: dict, path: Path = RESULTS) -> None:
     runs = json.loads(path.read_text())["runs"] if path.is_file() else []
-    runs = [r for r in runs if r["name"] != record["name"]] + [record]
-    path.write_text(json.dumps({"metric": "2D JDR @ 0.5 head size, pooled; held-out h36m_S11_walking_1, H36M rig",
-                                "script": "bench/fusion_experiments.py", "runs": runs}, indent=1) + "\n")
+    _write({"runs": [r for r in runs if r["name"] != record["name"]] + [record]}, path)
+
+
+def diagnose(work: Path) -> dict:
+    """Why fusion has little to gain here: how far held-out crops move, and which errors other views can fix."""
+    train, test = train_groups(work), held_out_groups(work)
+    ref = train.heatmap_affines.mean(axis=0)
+    mid = (SPEC.heatmap_size - 1) / 2
+    out = {}
+    for name, data in (("train", train), ("held_out", test)):
+        grid_mid = np.full(data.heatmap_affines.shape[:2] + (1, 2), mid)
+        centre = apply_affine(invert_affine(data.heatmap_affines), grid_mid)
+        on_ref = np.stack([apply_affine(ref[v], centre[:, v]) for v in range(data.num_views)], axis=1)[..., 0, :]
+        shift = np.linalg.norm(on_ref - mid, axis=-1)
+        out[f"{name}_crop_shift_px"] = {"median": round(float(np.median(shift)), 1),
+                                        "p90": round(float(np.percentile(shift, 90)), 1)}
+    maps = torch.load(work / "maps_held_out.pt", weights_only=True)
+    fused = torch.load(work / "held_out_sum.pt", weights_only=True)
+    truth = test.keypoints_2d
+    head = head_size_from_joints(truth)
+    valid = np.isfinite(truth).all(-1) & np.isfinite(head)[..., None]
+
+    def hits(m: torch.Tensor) -> np.ndarray:
+        uv, _ = argmax_subpixel(m.numpy())
+        pred = apply_affine(invert_affine(test.heatmap_affines), uv)
+        return np.nan_to_num(np.linalg.norm(pred - truth, axis=-1), nan=np.inf) <= 0.5 * head[..., None]
+
+    single, summed = hits(maps), hits(fused)
+    others = single.sum(axis=1, keepdims=True) - single  # other views whose own peak is right
+    for name, mask in (("all", valid), ("occluded", valid & ~test.visibility)):
+        out[f"by_other_views_right_{name}"] = {
+            str(k): {"entries": int((mask & (others == k)).sum()),
+                     "single": round(float(single[mask & (others == k)].mean()), 3),
+                     "sum": round(float(summed[mask & (others == k)].mean()), 3)} for k in range(test.num_views)}
+    out["single_jdr_per_joint"] = [round(float(single[..., j][valid[..., j]].mean()), 3)
+                                   for j in range(test.num_joints)]
+    return out
 
 
 def main() -> None:
@@ -354,6 +412,7 @@ def main() -> None:
     parser.add_argument("--exp", action="append", default=[], help="experiment name (repeatable)")
     parser.add_argument("--work", default="/tmp/mvpose_fusion_exp", help="cache folder")
     parser.add_argument("--list", action="store_true", help="print the experiment names")
+    parser.add_argument("--diagnose", action="store_true", help="crop shifts and fixable errors -> 'diagnostics'")
     args = parser.parse_args()
     if args.list:
         print("\n".join(EXPERIMENTS))
@@ -361,6 +420,8 @@ def main() -> None:
     torch.set_num_threads(1)
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
+    if args.diagnose:
+        _write({"diagnostics": diagnose(work)})
     for name in args.exp:
         append(run_experiment(name, work))
 

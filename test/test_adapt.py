@@ -92,3 +92,4 @@ def test_cli_adapt(tmp_path, bag):
     proc = subprocess.run([sys.executable, "-m", "mvpose_ros.cli", "adapt", "--bag", str(tmp_path / "none.bag"),
                            "--out", str(tmp_path / "x.pt")], capture_output=True, text=True, cwd=REPO, timeout=120)
     assert proc.returncode == 2 and "none.bag" in proc.stderr
+

@@ -1,7 +1,7 @@
 """`mvpose adapt`: adapt the learned fusion layer to a new rig without labels (paper sec. 3.3).
 
     mvpose adapt --bag RECORDING --out model.pt [--checkpoint MODEL.pt] [--frame-stride 5] [--max-frames N]
-                 [--steps 600] [--threshold-px 20] [--min-views 2] [--boxes full|keypoints] [--threads N]
+                 [--steps 600] [--threshold-px 20] [--min-views 2] [--boxes keypoints|full] [--threads N]
 
 Harvests pseudo labels by multi-view agreement from the checkpoint's backbone (default: the shipped
 model), fits a dense fusion layer for the recording's rig on them (started from the epipolar Sum
@@ -31,8 +31,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--threshold-px", type=float, default=20.0, help="agreement threshold, image px (20)")
     parser.add_argument("--min-views", type=int, default=2, help="agreeing views a joint needs (2)")
     parser.add_argument("--min-peak", type=float, default=0.0, help="ignore detections with a lower heatmap peak")
-    parser.add_argument("--boxes", choices=("full", "keypoints"), default="full",
-                        help="person crops from a whole-image first pass (default) or the bag's 2D topics")
+    parser.add_argument("--boxes", choices=("keypoints", "full"), default="keypoints",
+                        help="person crops from the bag's 2D topics (default) or whole-image passes (weak with the "
+                             "shipped model: see mvpose_ros.training.adapt)")
     parser.add_argument("--input-size", type=int, default=128, help="network input side, px (128)")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     parser.set_defaults(func=run)

@@ -2,8 +2,12 @@
 
 1. Pseudo labels: the checkpoint's backbone on every ``frame_stride``-th frame of the recording,
    robustly triangulated; a joint-view keeps the reprojection of its 3D point where the views agree
-   (``training.harvest``). Person crops come from a whole-image first pass (``boxes='full'``, nothing
-   but images and calibration) or, for rendered bags, from their 2D topics (``'keypoints'``).
+   (``training.harvest``). Person crops come from the bag's 2D topics (``boxes='keypoints'``, the
+   default: only where the crop goes, a stand-in for a person detector) or from whole-image passes
+   (``'full'``: images and calibration only). With the small shipped model 'full' is not usable yet:
+   on a rendered H36M bag its crops come out about 2x the person's box and only 6 % of the labels it
+   keeps are within 20 px (against 96 % kept, nearly all right, with 'keypoints'); crops from a person
+   detector are the missing piece.
 2. The crops the labels were detected on and the backbone's heatmaps of them, kept from step 1 (the
    recording is read once).
 3. The learned fusion layer for this rig, started from the epipolar Sum operator, fitted to the pseudo
@@ -101,7 +105,7 @@ def _fusion_layer(kind: str, data: MultiViewDataset, grid: int, band_px: float):
 
 
 def adapt_rig(bag: str | Path, out: str | Path, checkpoint: str | Path | None = None, input_size: int = 128,
-              threshold_px: float = 20.0, min_views: int = 2, min_peak: float = 0.0, boxes: str = "full",
+              threshold_px: float = 20.0, min_views: int = 2, min_peak: float = 0.0, boxes: str = "keypoints",
               frame_stride: int = 5, max_frames: int | None = None, steps: int = 600, lr: float = 1e-4,
               batch: int = 4, seed: int = 0, threads: int | None = None, layer: str = "region", grid: int = 48,
               band_px: float = 2.0, loss: str = "softmax") -> AdaptResult:

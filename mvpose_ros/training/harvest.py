@@ -16,7 +16,8 @@ bag, ``keypoints_2d`` (F, V, J, 2) image px (NaN: no 3D point), ``weights`` (F, 
 
 Crops: the person box per view comes from ``boxes='keypoints'`` (the bag's 2D topics, used only to
 place the crop, a stand-in for a person detector) or ``'full'`` (a first pass on the whole image,
-square-padded; its triangulated, reprojected joints place the crop of the second pass).
+square-padded; the triangulated, reprojected joints that agree across views place a tighter crop, twice,
+before the labelling pass).
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ __all__ = ["HeatmapFn", "HarvestResult", "CropBatch", "backbone_heatmaps", "harv
 HeatmapFn = Callable[[torch.Tensor], torch.Tensor]
 LABEL_FIELDS = ("stamps_ns", "keypoints_2d", "weights", "detections_2d", "joints_3d", "threshold_px")
 _BOXES = ("keypoints", "full")
+_MIN_BOX_JOINTS = 4  # agreeing joints a whole-image pass needs to place the next crop
+_BOX_THRESHOLDS = (4.0, 2.0)  # agreement thresholds (x threshold_px) of the box-finding passes
 
 
 def backbone_heatmaps(model: torch.nn.Module, batch: int = 16) -> HeatmapFn:
@@ -100,6 +103,26 @@ class CropBatch:
     heatmaps: np.ndarray
 
 
+def _whole_image_boxes(images: list[np.ndarray], rig: CameraRig, spec: CropSpec, heatmap_fn: HeatmapFn,
+                       threshold_px: float, min_views: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """Person boxes (centres (V, 2), sides (V,)) from the images alone, or None where no person agrees.
+
+    A pass on the whole (square-padded) image, then passes on the boxes of the joints that agree
+    across views, each with a tighter agreement test (``_BOX_THRESHOLDS`` x threshold_px).
+    """
+    sizes = np.array([[img.shape[1], img.shape[0]] for img in images], dtype=np.float64)
+    centers, sides = sizes / 2 - 0.5, sizes.max(axis=1)
+    for factor in _BOX_THRESHOLDS:
+        first, _, _ = _detect(images, centers, sides, spec, heatmap_fn)
+        points, inliers = triangulate_robust(first, rig, threshold_px=factor * threshold_px, min_views=min_views)
+        supported = inliers.sum(axis=0) >= min_views  # (J,): a wrong point would blow the box up
+        reproj = np.where(supported[None, :, None], rig.project(points), np.nan)
+        if supported.sum() < _MIN_BOX_JOINTS or not np.isfinite(reproj).all(-1).any(-1).all():
+            return None
+        centers, sides = person_boxes(reproj, spec.margin, spec.min_box_px)
+    return centers, sides
+
+
 def harvest_frames(frames: Iterable, rig: CameraRig, heatmap_fn: HeatmapFn, spec: CropSpec | None = None,
                    threshold_px: float = 20.0, min_views: int = 2, boxes: str = "keypoints",
                    min_peak: float = 0.0, keep_crops: bool = False) -> HarvestResult:
@@ -124,13 +147,10 @@ def harvest_frames(frames: Iterable, rig: CameraRig, heatmap_fn: HeatmapFn, spec
                 raise MvposeError("harvest: boxes='keypoints' needs the bag's 2D topics; use boxes='full'")
             centers, sides = person_boxes(frame.keypoints_2d, spec.margin, spec.min_box_px)
         else:
-            sizes = np.array([[img.shape[1], img.shape[0]] for img in frame.images], dtype=np.float64)
-            first, _, _ = _detect(list(frame.images), sizes / 2 - 0.5, sizes.max(axis=1), spec, heatmap_fn)
-            points, _ = triangulate_robust(first, rig, threshold_px=4 * threshold_px, min_views=min_views)
-            reproj = rig.project(points)
-            if not np.isfinite(reproj).all(-1).any(-1).all():
+            boxes_found = _whole_image_boxes(list(frame.images), rig, spec, heatmap_fn, threshold_px, min_views)
+            if boxes_found is None:
                 continue  # the whole-image pass found no consistent person
-            centers, sides = person_boxes(reproj, spec.margin, spec.min_box_px)
+            centers, sides = boxes_found
         stamps.append(int(frame.stamp_ns))
         uv, peak, batch = _detect(list(frame.images), centers, sides, spec, heatmap_fn)
         detections.append(uv)
