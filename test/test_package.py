@@ -27,6 +27,7 @@ ROSDEP_TO_PIP = {
     "python3-torch": "torch",
     "python3-rosbags-pip": "rosbags",
     "python3-matplotlib": "matplotlib",
+    "python3-numba": "numba",
 }
 
 
