@@ -155,6 +155,14 @@ def test_bad_cdf_and_layout_errors_name_the_file_and_variable(release, tmp_path)
         read_d3_positions(short)
     with pytest.raises(MvposeError, match="missing.cdf' does not exist"):
         read_d3_positions(tmp_path / "missing.cdf")
+    # A dimension count damaged to 2**31 - 1: cdflib would loop over it for hours; the child is stopped.
+    hang = bytearray(data)
+    at = hang.find(b"Pose\x00") + 256  # the zVariable's num_dims, after its 256-byte name
+    assert int.from_bytes(hang[at:at + 4], "big") == 2
+    hang[at:at + 4] = (2**31 - 1).to_bytes(4, "big")
+    (tmp_path / "hang.cdf").write_bytes(bytes(hang))
+    with pytest.raises(MvposeError, match=r"hang\.cdf' is corrupt: reading variable 'Pose' took longer than 2 s"):
+        read_d3_positions(tmp_path / "hang.cdf", timeout_s=2.0)
     # A take whose CDF is corrupt fails the conversion naming it; a take without its videos too.
     root = tmp_path / "release"
     (root / "S9" / "MyPoseFeatures" / "D3_Positions").mkdir(parents=True)

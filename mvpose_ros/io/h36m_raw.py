@@ -17,7 +17,8 @@ sequences follow each other in name order, 1 s apart, as in ``io.h36m``. Each fr
 ground truth projected into every view (``keypoints_2d_gt``, visibility = inside the image).
 
 A CDF that is missing, corrupt or lacks ``Pose``, or a missing or unreadable video, raises MvposeError
-naming the file (and the variable).
+naming the file (and the variable). cdflib parses each CDF in a child process stopped after
+``CDF_READ_TIMEOUT_S``: on some damaged files it would otherwise run for hours.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from mvpose_ros.io.image_codec import DEFAULT_JPEG_QUALITY
 from mvpose_ros.io.render import joint_visibility
 from mvpose_ros.io.video import fit_rig_to_videos, open_videos
 
-__all__ = ["H36M32_TO_H36M17", "POSE_VARIABLE", "RELEASE_FPS", "RawSequence", "is_release_layout",
+__all__ = ["H36M32_TO_H36M17", "POSE_VARIABLE", "RELEASE_FPS", "CDF_READ_TIMEOUT_S", "RawSequence", "is_release_layout",
            "release_subjects", "read_d3_positions", "release_rig", "find_sequences", "convert_h36m_release"]
 
 #: The 17 of H36M's 32 mocap joints the 17-joint skeleton keeps, in H36M17 order (pelvis, right leg,
@@ -90,34 +91,77 @@ def release_subjects(root: str | Path) -> list[str]:
     return sorted(found, key=lambda s: int(s[1:]))
 
 
-def read_d3_positions(path: str | Path) -> np.ndarray:
+#: The CDF is parsed in a child process that is stopped after this long: cdflib walks a damaged file's
+#: record counts as they stand, and one corrupt dimension count (2**31) keeps it busy for hours.
+CDF_READ_TIMEOUT_S = 60.0
+_CDF_CHILD = r"""
+import sys
+import numpy as np
+import cdflib
+
+path, out, name = sys.argv[1:4]
+def fail(kind, text):
+    sys.stderr.write("\nMVPOSE_CDF:" + kind + ":" + text.replace("\n", " "))
+    sys.exit(3)
+try:
+    cdf = cdflib.CDF(path)
+    info = cdf.cdf_info()
+    names = list(info.zVariables) + list(info.rVariables)
+except Exception as exc:
+    fail("corrupt", f"{type(exc).__name__}: {exc}")
+if name not in names:
+    fail("missing", ", ".join(names) or "none")
+try:
+    data = np.asarray(cdf.varget(name), dtype=np.float64)
+except Exception as exc:
+    fail("unreadable", f"{type(exc).__name__}: {exc}")
+np.save(out, data, allow_pickle=False)
+"""
+
+
+def _read_cdf_variable(path: Path, variable: str, timeout_s: float) -> np.ndarray:
+    """One variable of a CDF as float64, parsed by cdflib in a child process bounded by ``timeout_s``."""
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="mvpose_cdf_") as tmp:
+        out = Path(tmp) / "data.npy"
+        try:
+            proc = subprocess.run([sys.executable, "-c", _CDF_CHILD, str(path), str(out), variable],
+                                  capture_output=True, text=True, timeout=timeout_s)
+        except subprocess.TimeoutExpired as exc:
+            raise MvposeError(f"Human3.6M pose file '{path}' is corrupt: reading variable '{variable}' took longer "
+                              f"than {timeout_s:g} s") from exc
+        marker = proc.stderr.rfind("MVPOSE_CDF:")
+        if proc.returncode != 0 or not out.is_file():
+            kind, _, text = proc.stderr[marker + 11:].partition(":") if marker >= 0 else ("died", "", "")
+            if kind == "corrupt":
+                raise MvposeError(f"Human3.6M pose file '{path}' is corrupt or not a CDF ({text})")
+            if kind == "missing":
+                raise MvposeError(f"Human3.6M pose file '{path}' has no variable '{variable}' (variables: {text})")
+            if kind == "unreadable":
+                raise MvposeError(f"Human3.6M pose file '{path}': variable '{variable}' cannot be read ({text})")
+            raise MvposeError(f"Human3.6M pose file '{path}': the CDF reader failed (exit {proc.returncode}: "
+                              f"{proc.stderr.strip()[-200:]})")
+        return np.load(out, allow_pickle=False)
+
+
+def read_d3_positions(path: str | Path, timeout_s: float = CDF_READ_TIMEOUT_S) -> np.ndarray:
     """A ``D3_Positions`` CDF as (F, 17, 3) world metres (H36M17 order).
 
-    Raises MvposeError naming the file for a missing, corrupt or truncated CDF, and the file and
-    variable for a missing ``Pose``, one that does not hold 32 x 3 values per frame, or non-finite values.
+    Raises MvposeError naming the file for a missing, corrupt or truncated CDF (or one whose parse takes
+    longer than ``timeout_s``), and the file and variable for a missing ``Pose``, one that does not hold
+    32 x 3 values per frame, or non-finite values.
     """
+    import importlib.util
+
     path = Path(path)
-    try:
-        import cdflib
-    except ImportError as exc:
-        raise MvposeError(f"reading '{path}' needs cdflib (the Human3.6M CDF reader): pip install .[h36m]") from exc
+    if importlib.util.find_spec("cdflib") is None:
+        raise MvposeError(f"reading '{path}' needs cdflib (the Human3.6M CDF reader): pip install .[h36m]")
     if not path.is_file():
         raise MvposeError(f"Human3.6M pose file '{path}' does not exist")
-    try:
-        cdf = cdflib.CDF(str(path))
-        info = cdf.cdf_info()
-        names = list(info.zVariables) + list(info.rVariables)
-    except Exception as exc:  # cdflib raises OSError, ValueError, struct.error, ... on a damaged file
-        raise MvposeError(f"Human3.6M pose file '{path}' is corrupt or not a CDF "
-                          f"({type(exc).__name__}: {exc})") from exc
-    if POSE_VARIABLE not in names:
-        raise MvposeError(f"Human3.6M pose file '{path}' has no variable '{POSE_VARIABLE}' "
-                          f"(variables: {', '.join(names) or 'none'})")
-    try:
-        data = np.asarray(cdf.varget(POSE_VARIABLE), dtype=np.float64)
-    except Exception as exc:
-        raise MvposeError(f"Human3.6M pose file '{path}': variable '{POSE_VARIABLE}' cannot be read "
-                          f"({type(exc).__name__}: {exc})") from exc
+    data = _read_cdf_variable(path, POSE_VARIABLE, timeout_s)
     if data.ndim < 1 or data.shape[-1] != 96 or data.size == 0:
         raise MvposeError(f"Human3.6M pose file '{path}': variable '{POSE_VARIABLE}' must hold 96 values "
                           f"(32 joints x 3) per frame, got shape {data.shape}")
