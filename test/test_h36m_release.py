@@ -155,7 +155,7 @@ def test_bad_cdf_and_layout_errors_name_the_file_and_variable(release, tmp_path)
         read_d3_positions(short)
     with pytest.raises(MvposeError, match="missing.cdf' does not exist"):
         read_d3_positions(tmp_path / "missing.cdf")
-    # A dimension count damaged to 2**31 - 1: cdflib would loop over it for hours; the child is stopped.
+    # A dimension count damaged to 2**31 - 1: cdflib would loop over it (billions of steps); the child is stopped.
     hang = bytearray(data)
     at = hang.find(b"Pose\x00") + 256  # the zVariable's num_dims, after its 256-byte name
     assert int.from_bytes(hang[at:at + 4], "big") == 2

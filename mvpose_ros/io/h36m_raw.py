@@ -18,7 +18,7 @@ ground truth projected into every view (``keypoints_2d_gt``, visibility = inside
 
 A CDF that is missing, corrupt or lacks ``Pose``, or a missing or unreadable video, raises MvposeError
 naming the file (and the variable). cdflib parses each CDF in a child process stopped after
-``CDF_READ_TIMEOUT_S``: on some damaged files it would otherwise run for hours.
+``CDF_READ_TIMEOUT_S``: on some damaged files it would otherwise loop for a very long time.
 """
 
 from __future__ import annotations
@@ -92,7 +92,8 @@ def release_subjects(root: str | Path) -> list[str]:
 
 
 #: The CDF is parsed in a child process that is stopped after this long: cdflib walks a damaged file's
-#: record counts as they stand, and one corrupt dimension count (2**31) keeps it busy for hours.
+#: record counts as they stand: one dimension count damaged to 2**31 means billions of Python steps and a
+#: list of that many ints.
 CDF_READ_TIMEOUT_S = 60.0
 _CDF_CHILD = r"""
 import sys
