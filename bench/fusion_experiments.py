@@ -333,8 +333,10 @@ def adapt_experiment(name: str, cfg: dict, work: Path) -> dict:
     labels = np.load(result.labels)
     from mvpose_ros.io.bag_reader import BagReader
 
+    tick = time.perf_counter()
     with BagReader(bag) as reader:
-        truth = {int(f.stamp_ns): f.keypoints_2d for f in reader.frames()}
+        truth = {int(f.stamp_ns): f.keypoints_2d for f in reader.frames()}  # images never touched: not decoded
+    read_ms = 1000 * (time.perf_counter() - tick) / len(truth)
     gt = np.stack([truth[int(s)] for s in labels["stamps_ns"]])
     kept = labels["weights"] > 0
     label_error = np.linalg.norm(labels["keypoints_2d"] - gt, axis=-1)[kept]
@@ -345,8 +347,9 @@ def adapt_experiment(name: str, cfg: dict, work: Path) -> dict:
               "label_weights_mean": float(labels["weights"].mean()),
               "kept_labels_within_20px": round(float(np.mean(label_error < 20.0)), 3),
               "kept_label_error_median_px": round(float(np.median(label_error)), 1),
-              "learned": learned, "baselines": baselines,
-              **environment()}
+              "read_ms_per_frame_undecoded": round(read_ms, 1),
+              "harvest_ms_per_frame": round(1000 * result.harvest_s / result.frames_labelled, 1),
+              "learned": learned, "baselines": baselines, **environment()}
     print(f"{name}: adapted all {learned['all']:.3f} occ {learned['occluded']:.3f} | {baselines} "
           f"(harvest {result.harvest_s:.0f} s, maps {result.maps_s:.0f} s, fit {result.fit_s:.0f} s)", flush=True)
     return record

@@ -4,9 +4,10 @@
    robustly triangulated; a joint-view keeps the reprojection of its 3D point where the views agree
    (``training.harvest``). Person crops come from the bag's 2D topics (``boxes='keypoints'``, the
    default: only where the crop goes, a stand-in for a person detector) or from whole-image passes
-   (``'full'``: images and calibration only). With the small shipped model 'full' is not usable yet:
-   on a rendered H36M bag its crops come out about 2x the person's box and only 6 % of the labels it
-   keeps are within 20 px (against 96 % kept, nearly all right, with 'keypoints'); crops from a person
+   (``'full'``: images and calibration only). With the small shipped model 'full' is not usable yet: on
+   a rendered Pose2Sim-rig recording its crops come out about twice the person's box and the labels it
+   keeps have a median error of 114 px (31 px with 'keypoints'; ``bench/results/fusion_experiments.json``,
+   runs ``adapt_pose2sim_full_region`` and ``adapt_pose2sim_kpboxes``); crops from a person
    detector are the missing piece.
 2. The crops the labels were detected on and the backbone's heatmaps of them, kept from step 1 (the
    recording is read once).
