@@ -405,6 +405,14 @@ def diagnose(work: Path) -> dict:
             str(k): {"entries": int((mask & (others == k)).sum()),
                      "single": round(float(single[mask & (others == k)].mean()), 3),
                      "sum": round(float(summed[mask & (others == k)].mean()), 3)} for k in range(test.num_views)}
+    from mvpose_ros.core.fusion.region_fusion import RegionCrossViewFusion, region_affines_from_crops
+
+    regions = region_affines_from_crops(train.heatmap_affines, SPEC.heatmap_size, 48)
+    region = RegionCrossViewFusion.from_geometry(list(train.rigs[0]), regions, SPEC.heatmap_size, 48, 2.0)
+    out["region48_band2"] = {"weights": region.inner.nnz,
+                             "region_side_px": np.round(48 / np.abs(regions[:, 0, 0])).tolist(),
+                             "median_crop_side_px": np.round(np.median(
+                                 SPEC.input_size / np.abs(train.crop_affines[..., 0, 0]), axis=0)).tolist()}
     out["single_jdr_per_joint"] = [round(float(single[..., j][valid[..., j]].mean()), 3)
                                    for j in range(test.num_joints)]
     return out

@@ -2,11 +2,13 @@
 
     mvpose adapt --bag RECORDING --out model.pt [--checkpoint MODEL.pt] [--frame-stride 5] [--max-frames N]
                  [--steps 600] [--threshold-px 20] [--min-views 2] [--boxes keypoints|full] [--threads N]
+                 [--layer region|dense] [--grid 48] [--band-px 2]
 
 Harvests pseudo labels by multi-view agreement from the checkpoint's backbone (default: the shipped
-model), fits a dense fusion layer for the recording's rig on them (started from the epipolar Sum
-operator) and writes the adapted checkpoint, with the labels beside it (``model.labels.npz``). Steps
-and what they cost: ``mvpose_ros.training.adapt``.
+model), fits a fusion layer for the recording's rig on them (started from the epipolar Sum
+operator; by default on fixed region grids, exact for moving crops) and writes the adapted
+checkpoint, with the labels beside it (``model.labels.npz``). Steps and what they cost:
+``mvpose_ros.training.adapt``.
 """
 
 from __future__ import annotations
@@ -35,6 +37,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="person crops from the bag's 2D topics (default) or whole-image passes (weak with the "
                              "shipped model: see mvpose_ros.training.adapt)")
     parser.add_argument("--input-size", type=int, default=128, help="network input side, px (128)")
+    parser.add_argument("--layer", choices=("region", "dense"), default="region",
+                        help="fusion on fixed region grids with the epipolar band (default) or dense on the mean crop")
+    parser.add_argument("--grid", type=int, default=48, help="region grid side, cells (48)")
+    parser.add_argument("--band-px", type=float, default=2.0, help="epipolar band half width, grid px (2)")
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     parser.set_defaults(func=run)
 
@@ -45,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
 
     r = adapt_rig(args.bag, args.out, args.checkpoint, args.input_size, args.threshold_px, args.min_views,
                   args.min_peak, args.boxes, args.frame_stride, args.max_frames, args.steps, args.lr,
-                  threads=args.threads)
+                  threads=args.threads, layer=args.layer, grid=args.grid, band_px=args.band_px)
     print(f"labelled {r.frames_labelled} frames (rejected {100 * r.rejected_share:.1f}% of joint-views), trained "
           f"the fusion {r.steps} steps on {r.frames_trained}; {r.seconds:.0f} s (harvest {r.harvest_s:.0f}, "
           f"heatmaps {r.maps_s:.0f}, fit {r.fit_s:.0f}); wrote {r.out} and {r.labels}", file=sys.stderr)
