@@ -151,7 +151,9 @@ def _methods(rig, priors, legacy) -> dict:
     def new(passes):
         def run(maps, to_heatmap, tracker):
             config = RpsmConfig() if passes else RpsmConfig(passes=0)
-            return estimate_psm(maps, HeatmapViews.from_rig(rig, to_heatmap), priors, config, tracker=tracker).joints
+            result = estimate_psm(maps, HeatmapViews.from_rig(rig, to_heatmap), priors, config, tracker=tracker)
+            run.std = result.std  # the last call's per-joint std, for the calibration check
+            return result.joints
         run.tracked = True  # one LimbTracker per clip (one person), kept across its chunks
         return run
 
@@ -172,6 +174,22 @@ def _methods(rig, priors, legacy) -> dict:
     return {"triangulation": plain,
             "robust_triangulation": robust, "psm_acb2ad8": old(False), "rpsm_acb2ad8": old(True),
             "psm": new(False), "rpsm": new(True)}
+
+
+def _std_calibration(joints: np.ndarray, std: np.ndarray, poses: np.ndarray) -> dict:
+    """How the RPSM's per-joint std matches its errors: RMS error over sqrt(3) RMS std (1: calibrated scale),
+    and the rank correlation of std and error over all (frame, joint) entries (does it say which are worse).
+    """
+    error = np.linalg.norm(joints - poses, axis=-1)
+    ok = np.isfinite(error) & np.isfinite(std)
+    if not np.any(ok):
+        return {}
+    e, s = error[ok], std[ok]
+    rank = [np.argsort(np.argsort(x)) for x in (e, s)]
+    ratio = np.sqrt(np.mean(e ** 2)) / (np.sqrt(3) * np.sqrt(np.mean(s ** 2)))
+    return {"rms_error_over_sqrt3_rms_std": round(float(ratio), 2),
+            "spearman_std_error": round(float(np.corrcoef(*rank)[0, 1]), 2),
+            "mean_std_mm": round(1000 * float(np.mean(s)), 1)}
 
 
 def detector_suite(args: argparse.Namespace) -> None:
@@ -196,11 +214,12 @@ def detector_suite(args: argparse.Namespace) -> None:
         methods = {k: v for k, v in methods.items() if k in args.methods.split(",")}
     detections = {c: scene.detections(views.uv, seed=7, **kw) for c, kw in NOISE.items()}
     bounds = np.cumsum([0] + [len(c) for c in clips.values()])
-    table, seconds = {}, {}
+    table, seconds, calibration = {}, {}, {}
     for condition, size, sigma in ROWS:
         row = f"{condition}_{size}px_sigma{sigma:g}"
         det, to_heatmap = detections[condition], views.at(size)
         estimates = {name: np.full(poses.shape, np.nan) for name in methods}
+        std = np.full(poses.shape[:2], np.nan)
         spent = dict.fromkeys(methods, 0.0)
         for first, end in zip(bounds[:-1], bounds[1:]):  # clip by clip: each is one person
             trackers = {name: LimbTracker(priors) for name, run in methods.items() if getattr(run, "tracked", False)}
@@ -214,12 +233,16 @@ def detector_suite(args: argparse.Namespace) -> None:
                     args_ = (maps, to_heatmap[idx]) + ((trackers[name],) if name in trackers else ())
                     estimates[name][idx] = run(*args_)
                     spent[name] += time.perf_counter() - begin
+                    if name == "rpsm":
+                        std[idx] = run.std
         footprint = float(np.mean(sigma * views.side / size))
         table[row] = {name: round(1000 * mpjpe(est, poses), 2) for name, est in estimates.items()}
         table[row].update(reused.get(row, {}))
         table[row]["missing_joints"] = {name: int(np.sum(~np.isfinite(est[..., 0]))) for name, est in estimates.items()}
         table[row]["footprint_image_px"] = round(footprint, 1)
         seconds[row] = {name: round(1000 * s / len(poses), 2) for name, s in spent.items()}
+        if "rpsm" in estimates:
+            calibration[row] = _std_calibration(estimates["rpsm"], std, poses)
         print(row, {k: v for k, v in table[row].items() if k != "missing_joints"}, flush=True)
     d = detections["detector"]
     report = {
@@ -249,6 +272,7 @@ def detector_suite(args: argparse.Namespace) -> None:
         "mpjpe_mm": table,
         "acb2ad8_columns": f"reused from {Path(args.reuse_acb2ad8).name}" if reused else "run here",
         "ms_per_frame": seconds,
+        "rpsm_std_calibration": calibration,
         "seconds": round(time.perf_counter() - STARTED, 1),
     }
     out = args.out or str(scene.RESULTS / "rpsm_accuracy_detector.json")

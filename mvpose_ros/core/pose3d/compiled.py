@@ -15,7 +15,7 @@ the calls, not the arithmetic. These loops do the same arithmetic in one call ea
 - ``robust_points``: ``robust_start.robust_peaks``'s RANSAC over view pairs, inlier re-selection and
   final normal-equation points (3x3 solves by LU with partial pivoting, as ``np.linalg.solve``).
 
-``AVAILABLE`` is False when numba cannot be imported. Compiled with ``cache=True`` (numba's on-disk cache
+``AVAILABLE`` is False when numba is not installed. Compiled with ``cache=True`` (numba's on-disk cache
 beside this file, or ``NUMBA_CACHE_DIR``). ``ready()`` starts compiling (or loading the cache) in a
 background thread on its first call and says whether that has finished; until then callers use the
 numpy forms, so no estimate waits for the compiler: in a fresh environment compiling takes a few
@@ -25,18 +25,16 @@ about 0.3 s. ``wait()`` blocks until the kernels are usable (tests, benchmarks).
 
 from __future__ import annotations
 
+import importlib.util
 import threading
 import time
 
 import numpy as np
 
-try:  # numba is a dependency, but the numpy path must keep working without it
-    import numba as _nb
-
-    AVAILABLE = True
-except ImportError:  # pragma: no cover - exercised only where numba is missing
-    _nb = None
-    AVAILABLE = False
+#: numba is installed (it is imported, and the kernels compiled, only in ``ready()``'s background thread:
+#: importing it costs a second of CPU that a node's start-up should not pay).
+AVAILABLE = importlib.util.find_spec("numba") is not None
+_KERNELS: list[str] = []  # the functions ``_jit`` marked, compiled in place by ``_compile_all``
 
 __all__ = ["AVAILABLE", "ready", "wait", "peak_log_score", "refine_dp", "project_rig", "refine_passes",
            "robust_points", "find_peaks"]
@@ -49,7 +47,17 @@ def _c(array: np.ndarray, dtype: type = np.float64) -> np.ndarray:
 
 
 def _jit(function):
-    return _nb.njit(cache=True, nogil=True, error_model="numpy")(function) if AVAILABLE else function
+    """Mark a kernel: ``_compile_all`` replaces it by its numba dispatcher (callees first resolved at compile)."""
+    _KERNELS.append(function.__name__)
+    return function
+
+
+def _compile_all() -> None:
+    """Import numba and replace every marked kernel by its dispatcher (compiled lazily, cached on disk)."""
+    import numba
+
+    for name in _KERNELS:
+        globals()[name] = numba.njit(cache=True, nogil=True, error_model="numpy")(globals()[name])
 
 
 @_jit
@@ -513,15 +521,17 @@ def find_peaks(maps: np.ndarray, k: int, min_ratio: float, min_width: float) -> 
 _warmed = threading.Event()
 _start_lock = threading.Lock()
 _thread: threading.Thread | None = None
+_failed = False
 #: Seconds the background compile (or cache load) took, once finished.
 warm_seconds: float | None = None
 
 
 def _warm() -> None:
     """Compile (or load from the cache) every kernel with tiny inputs of the types the callers pass."""
-    global warm_seconds
+    global warm_seconds, _failed
     start = time.perf_counter()
     try:
+        _compile_all()
         f8, i8 = np.float64, np.int64
         rig = (np.eye(3)[None], np.array([[0.0, 0.0, 5.0]]), np.array([[500.0, 0.0, 10.0, 500.0, 10.0]]),
                np.zeros(1, i8), np.zeros((1, 5)), np.ones(1), np.ones(1, bool))
@@ -548,6 +558,8 @@ def _warm() -> None:
             for affine in (None, np.zeros((1, 1, 2, 3))):
                 refine_passes(points, None, False, np.zeros((1, 3)), np.ones(1, f8), np.zeros((1, 1, 1)), _Unary,
                               rig, affine, _Tree, std, 0, np.zeros(1))
+    except Exception:  # noqa: BLE001 - a broken numba install: the numpy path stays in use
+        _failed = True
     finally:
         warm_seconds = time.perf_counter() - start
         _warmed.set()
@@ -563,7 +575,7 @@ def ready() -> bool:
             if _thread is None:
                 _thread = threading.Thread(target=_warm, name="rpsm-numba-warm", daemon=True)
                 _thread.start()
-    return _warmed.is_set()
+    return _warmed.is_set() and not _failed
 
 
 def wait(timeout: float | None = None) -> bool:
@@ -571,4 +583,4 @@ def wait(timeout: float | None = None) -> bool:
     if not AVAILABLE:
         return False
     ready()
-    return _warmed.wait(timeout)
+    return _warmed.wait(timeout) and not _failed
