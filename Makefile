@@ -29,6 +29,8 @@ $(STAMP): $(VENV)/bin/python setup.py setup.cfg package.xml Makefile
 	$(PIP) install $(PIP_QUIET) "$(TORCH_SPEC)"
 	$(if $(filter 1,$(BLAZEPOSE)),$(PIP) install $(PIP_QUIET) --no-deps mediapipe==0.10.14)
 	$(PIP) install $(PIP_QUIET) -e ".[$(EXTRAS)]"
+	# compile the RPSM's numba kernels into their on-disk cache once here, not in the first node that runs
+	$(VENV)/bin/python -c "from mvpose_ros.core.pose3d import compiled; compiled.wait(600)"
 	touch $@
 
 $(TEST_STAMP): $(STAMP)

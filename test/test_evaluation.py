@@ -106,7 +106,7 @@ def test_totalcapture_layout_from_known_errors():
     assert table["Mean"] == pytest.approx(37.5)
 
 
-def test_clean_heatmaps_give_near_exact_triangulation_and_rpsm_refines_the_psm(clean_and_corrupted):
+def test_clean_heatmaps_give_near_exact_triangulation_and_rpsm_far_below_the_psm(clean_and_corrupted):
     result = clean_and_corrupted["clean"]
     assert result.num_frames == 6 * len(ACTIONS)
     s = summary(result, "h36m", EvalOptions())
@@ -115,8 +115,11 @@ def test_clean_heatmaps_give_near_exact_triangulation_and_rpsm_refines_the_psm(c
     assert mm["rpsm"] < 0.3 * mm["psm"]
     assert list(s["passes_mm"]) == [str(t) for t in PASS_STEPS]
     passes = list(s["passes_mm"].values())
-    assert passes[0] == pytest.approx(mm["psm"]) and passes[-1] == pytest.approx(mm["rpsm"])
-    assert passes[-1] < passes[1] < passes[0]
+    # the RPSM starts from the robust triangulation (issue 15), so pass 0 is already near exact on clean maps,
+    # far below the PSM's 16^3 grid alone, and no pass makes it worse
+    assert passes[-1] == pytest.approx(mm["rpsm"])
+    assert passes[0] < 1.0 < 0.3 * mm["psm"]
+    assert all(b <= a + 1e-6 for a, b in zip(passes, passes[1:]))
     assert s["jdr_percent"]["Average"] == 100.0
     row = s["table1_mm"]["rpsm"]
     assert all(row[c] is not None for c in ("Direction", "Photo", "WalkDog"))

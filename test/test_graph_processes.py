@@ -140,7 +140,8 @@ def test_replay_sync_fusion_rpsm_eval_as_processes(tmp_path):
     status = got["status"][-1]
     assert status["poses_out"] == 20 and status["invalid"] == dict.fromkeys(CAMS, 0)
     report = json.loads((tmp_path / "eval" / "eval.json").read_text())
-    assert report["frames"] == 20 and report["mpjpe_mm"] == pytest.approx(errors.mean(), rel=1e-3)
+    # the report rounds to 0.001 mm; the RPSM on clean maps is now ~1e-5 mm, so half that step is the bound
+    assert report["frames"] == 20 and report["mpjpe_mm"] == pytest.approx(errors.mean(), rel=1e-3, abs=5e-4)
     assert list(report["per_action_mm"]) == ["h36m_S11_walking_1_500", "Average", "AllFrames"]
     assert set(report["per_joint_mm"]) >= {"pelvis", "head", "r_wrist"}
     assert "| pelvis |" in (tmp_path / "eval" / "eval.md").read_text()

@@ -24,7 +24,7 @@ __all__ = ["evaluation_report", "report_markdown", "write_report", "PoseMatches"
 
 
 def _mm(value: float) -> float | None:
-    return None if not math.isfinite(value) else round(value * 1000.0, 6)  # micrometres vanish at 3 decimals
+    return None if not math.isfinite(value) else round(value * 1000.0, 3)
 
 
 def evaluation_report(pred: np.ndarray, gt: np.ndarray, actions: Sequence[str], unmatched: dict | None = None,

@@ -8,13 +8,14 @@ from __future__ import annotations
 from mvpose_ros.core.heatmaps.corruption import CORRUPTION_PRESETS
 from mvpose_ros.core.heatmaps.maps import SUBPIXEL_METHODS
 from mvpose_ros.core.heatmaps.views import OUTSIDE_POLICIES
+from mvpose_ros.core.pose3d import compiled
 from mvpose_ros.core.pose3d.estimate import POSE_METHODS
 from mvpose_ros.core.pose3d.pictorial import INTERPOLATIONS, RpsmConfig
 from mvpose_ros.ros.params import ParamSpec
 from mvpose_ros.stages.heatmap_sources import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES
 
 __all__ = ["CAMERAS_PARAM", "RIG_PARAM", "FUSION_PARAMS", "RPSM_PARAMS", "REPLAY_PARAMS", "EVAL_PARAMS",
-           "rpsm_config"]
+           "rpsm_config", "node_rpsm_config"]
 
 _DEFAULT = RpsmConfig()
 CAMERAS_PARAM = ParamSpec("cameras", "str_list", ["cam_0", "cam_1", "cam_2", "cam_3"],
@@ -109,3 +110,20 @@ def rpsm_config(values: dict) -> RpsmConfig:
     names = ("bins", "cube_size", "epsilon", "passes", "refine_grid", "outside_policy", "unary_floor",
              "peak_method", "interpolation", "refine_interpolation")
     return RpsmConfig(batch_size=1, torch_threads=1, **{n: values[n] for n in names})
+
+
+#: Longest wait for the RPSM's numba kernels at node start (a cold compile took 13 s on a loaded core; the
+#: on-disk cache loads in about 1 s).
+COMPILE_WAIT_S = 120.0
+
+
+def node_rpsm_config(values: dict) -> RpsmConfig:
+    """``rpsm_config`` with its compiled kernels ready before the node subscribes.
+
+    Compiling in the background while sets flow holds the GIL long enough that a node lost 2-4 of 20 sets
+    (test_graph_processes); waiting here moves that cost to start-up, where replay waits for subscribers.
+    """
+    config = rpsm_config(values)
+    if config.compiled:
+        compiled.wait(COMPILE_WAIT_S)
+    return config

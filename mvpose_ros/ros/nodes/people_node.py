@@ -27,7 +27,7 @@ from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.camera_cache import CameraCache
-from mvpose_ros.ros.graph_params import rpsm_config
+from mvpose_ros.ros.graph_params import node_rpsm_config
 from mvpose_ros.ros.markers import PosePublishers
 from mvpose_ros.ros.node_shell import spin_main
 from mvpose_ros.ros.people_msgs import (
@@ -55,7 +55,7 @@ class PeopleNode(SetNode):
             sections = {name: cls.from_mapping(section_values(p, name)) for name, cls in SECTIONS.items()}
             priors = LimbPriors.load(p["limb_priors"]) if p["limb_priors"] else LimbPriors.default()
             self.estimator = PeopleEstimator(p["method"], sections["people_tracker"], sections["people_filter"],
-                                             rpsm_config(p), priors, p["threshold_px"], p["min_views"],
+                                             node_rpsm_config(p), priors, p["threshold_px"], p["min_views"],
                                              p["min_confidence"], (p["heatmap_width"], p["heatmap_height"]),
                                              p["sigma"])
         except MvposeError as exc:

@@ -27,7 +27,7 @@ from mvpose_ros.core.pose3d.estimate import estimate_pose_std
 from mvpose_ros.core.pose3d.limb_online import LimbTracker
 from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.ros.camera_cache import CameraCache
-from mvpose_ros.ros.graph_params import RPSM_PARAMS, rpsm_config
+from mvpose_ros.ros.graph_params import RPSM_PARAMS, node_rpsm_config
 from mvpose_ros.ros.heatmap_msgs import SETS_TOPIC, heatmap_topics, image_to_heatmaps
 from mvpose_ros.ros.markers import PosePublishers
 from mvpose_ros.ros.node_shell import spin_main
@@ -44,7 +44,7 @@ class RpsmNode(SetNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("rpsm_node", RPSM_PARAMS, **kwargs)
         p = self.p
-        self.config = rpsm_config(p)
+        self.config = node_rpsm_config(p)
         self.priors = LimbPriors.load(p["limb_priors"]) if p["limb_priors"] else LimbPriors.default()
         self.limbs = LimbTracker(self.priors)  # the person's own limb lengths, online over the sets
         self.assemble(("maps", "info"), (), p["min_views"])
