@@ -118,12 +118,13 @@ COMPILE_WAIT_S = 120.0
 
 
 def node_rpsm_config(values: dict) -> RpsmConfig:
-    """``rpsm_config`` with its compiled kernels ready before the node subscribes.
+    """``rpsm_config`` with its compiled kernels ready before the node subscribes, where its method uses them.
 
     Compiling in the background while sets flow holds the GIL long enough that a node lost 2-4 of 20 sets
     (test_graph_processes); waiting here moves that cost to start-up, where replay waits for subscribers.
+    Triangulation never calls the kernels, so a node running it does not wait for them.
     """
     config = rpsm_config(values)
-    if config.compiled:
+    if config.compiled and values["method"] != "triangulation":
         compiled.wait(COMPILE_WAIT_S)
     return config
