@@ -187,7 +187,8 @@ def passes(stamps, gap_s=1.0):
 
 
 def test_camera_node_process_reconnects_a_file_and_follows_its_resolution(tmp_path, rig_file):
-    path = write_video(tmp_path / "cam.avi", 60, (100, 100))  # 3 s: this test's subscription matches meanwhile
+    path = write_video(tmp_path / "cam.avi", 160, (100, 100))  # 8 s: this test's subscription matches meanwhile,
+    # even on a loaded CI host (3 s was once not enough: no frame of the first opening arrived)
     listener = Listener("camera_node_file", "cam_2")
     process = start_camera_node(listener, {"source": path, "rig_file": rig_file[0], "camera": "cam_2",
                                            "reconnect_min": 1.5, "reconnect_max": 1.5, "status_period": 0.1})
@@ -209,7 +210,7 @@ def test_camera_node_process_reconnects_a_file_and_follows_its_resolution(tmp_pa
     stamps = [s for s, *_ in listener.images]
     first, second = passes(stamps)  # the first frames may go out before this test's subscription matched
     assert np.all(np.diff(stamps) > 0)  # capture stamps never go back, across the reopening
-    assert len(second) == 20 and 1 <= len(first) <= 60 and stamps[len(first)] - first[-1] >= 1.5e9
+    assert len(second) == 20 and 1 <= len(first) <= 160 and stamps[len(first)] - first[-1] >= 1.5e9
     assert np.all(np.diff(first) == 50_000_000) and np.all(np.diff(second) == 50_000_000)  # the file's rate
     frame_id = rig_file[1][2].frame_id
     assert {i[1] for i in listener.images} == {frame_id}
@@ -220,7 +221,7 @@ def test_camera_node_process_reconnects_a_file_and_follows_its_resolution(tmp_pa
     k0 = rig_file[1][2].K[0, 0]
     assert infos[first[-1]] == (100, pytest.approx(k0)) and infos[second[0]] == (50, pytest.approx(k0 / 2))
     last = listener.status[-1]
-    assert last["reconnects"] >= 2 and last["published"] == 80 and "aspect ratio" in last["camera_info"]
+    assert last["reconnects"] >= 2 and last["published"] == 180 and "aspect ratio" in last["camera_info"]
     assert "intrinsics scaled" in log and "another aspect ratio" in log and "frames refused" in log
 
 
