@@ -173,7 +173,7 @@ def start_camera_node(listener, params):
 def stop(process):
     process.send_signal(2)
     try:
-        out, _ = process.communicate(timeout=10)
+        out, _ = process.communicate(timeout=30)
     except subprocess.TimeoutExpired:
         process.kill()
         out, _ = process.communicate()
@@ -193,17 +193,24 @@ def test_camera_node_process_reconnects_a_file_and_follows_its_resolution(tmp_pa
     process = start_camera_node(listener, {"source": path, "rig_file": rig_file[0], "camera": "cam_2",
                                            "reconnect_min": 1.5, "reconnect_max": 1.5, "status_period": 0.1})
 
-    def backing_off(opens):
-        return lambda: bool(listener.status) and listener.status[-1]["opens"] == opens and \
-            listener.status[-1]["state"] == "reconnecting"
+    def opened(opens):
+        return lambda: bool(listener.status) and listener.status[-1]["opens"] == opens
 
+    def backed_off(opens):  # any status so far, not the last: a late one on a loaded host still counts
+        return lambda: any(s["opens"] == opens and s["state"] == "reconnecting" for s in listener.status)
+
+    # Each next file is put in place as soon as the node has opened the current one (it keeps reading the
+    # open file; the path is read again at the reopening), not in the 1.5-s back-off: a status that
+    # arrives late on a loaded host cannot make the node reopen the old file.
     try:
-        assert listener.spin_until(backing_off(1), 30), stop(process)  # the file ended: 1.5 s before reopening
+        assert listener.spin_until(opened(1), 30), stop(process)
         os.replace(write_video(tmp_path / "half.avi", 20, (50, 50)), path)  # the camera comes back at 50 x 50
-        assert listener.spin_until(backing_off(2), 15), stop(process)
+        assert listener.spin_until(backed_off(1), 30), stop(process)  # the file ended: 1.5 s before reopening
+        assert listener.spin_until(opened(2), 15), stop(process)
         os.replace(write_video(tmp_path / "wide.avi", 20, (100, 60)), path)  # another aspect ratio: refused
+        assert listener.spin_until(backed_off(2), 15), stop(process)
         assert listener.spin_until(lambda: listener.status[-1]["dropped"]["refused_size"] >= 10, 15), stop(process)
-        listener.spin_until(lambda: len(listener.infos) >= len(listener.images), 1)
+        listener.spin_until(lambda: len(listener.infos) >= len(listener.images), 10)
     finally:
         log = stop(process)
         listener.close()

@@ -46,7 +46,7 @@ def publish_cameras(plan):
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         pubs = [(node.create_publisher(CompressedImage, f"{c}/image_raw/compressed", qos),
                  node.create_publisher(CameraInfo, f"{c}/camera_info", qos)) for c in plan["cameras"]]
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 60  # discovery on a loaded host can take many seconds
         while any(p.get_subscription_count() == 0 for pair in pubs for p in pair) and time.monotonic() < deadline:
             time.sleep(0.02)
         time.sleep(0.3)
@@ -93,12 +93,13 @@ def test_sync_node_forwards_jpeg_bytes_and_names_a_corrupt_one(tmp_path):
     sync = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
     publisher = None
     try:
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and not node.count_publishers("/sync/sets"):
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not node.count_publishers("/sync/sets") and sync.poll() is None:
             executor.spin_once(timeout_sec=0.05)
+        assert node.count_publishers("/sync/sets"), (tmp_path / "sync.log").read_text()
         publisher = subprocess.Popen([sys.executable, __file__, json.dumps(plan)], env=env, cwd=REPO,
                                      stdout=log, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 25
+        deadline = time.monotonic() + 90
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
             if publisher.poll() is not None and got["status"] and got["status"][-1]["sets_emitted"] == 19:

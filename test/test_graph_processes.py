@@ -54,7 +54,7 @@ def write_bag(path, frames, cut=None, image_format="jpeg"):
                 writer.write(conns[conn.id], stamp, raw)
 
 
-def run_pipeline(name, bag, tmp_path, sync_params, wait_s=25.0):
+def run_pipeline(name, bag, tmp_path, sync_params, wait_s=90.0):
     """Start the graph's processes, replay ``bag`` at 2x, collect poses, ground truth and status."""
     from mvpose_ros.ros.markers import pose_array_to_numpy
     from mvpose_ros.ros.qos import shm_profile_path
@@ -91,10 +91,12 @@ def run_pipeline(name, bag, tmp_path, sync_params, wait_s=25.0):
             procs[key] = subprocess.Popen([sys.executable, "-m", f"mvpose_ros.ros.nodes.{module}", *common, *params],
                                           env=env, stdout=logs[key], stderr=subprocess.STDOUT, cwd=REPO)
         ready = ["/cam_0/sync/image_raw", "/cam_0/heatmaps", "/human_pose_3d"]
-        deadline = time.monotonic() + 30
+        # rpsm_node publishes once its numba kernels are ready: a cold compile on a loaded host takes long
+        deadline = time.monotonic() + 150
         while time.monotonic() < deadline and not all(node.count_publishers(t) for t in ready):
             executor.spin_once(timeout_sec=0.05)
             assert all(p.poll() is None for p in procs.values()), {k: (tmp_path / f"{k}.log").read_text() for k in logs}
+        assert all(node.count_publishers(t) for t in ready), {k: (tmp_path / f"{k}.log").read_text() for k in logs}
         # play once every subscriber matched: sync (cameras), fusion + eval + this test (ground truth), rig users
         waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw", "camera_info")]
                          + ["/human_pose_3d/ground_truth=3", "/rig/calibration=2"])
@@ -104,8 +106,8 @@ def run_pipeline(name, bag, tmp_path, sync_params, wait_s=25.0):
              "-p", "start_delay:=0.2",
              "-p", f"wait_subscribers:={waits}"], env=env, stdout=logs["replay"], stderr=subprocess.STDOUT, cwd=REPO)
         deadline = time.monotonic() + wait_s
-        last = time.monotonic()
-        while time.monotonic() < deadline and time.monotonic() - last < 3.0:
+        last = time.monotonic()  # until the bag has been played and no pose came for 3 s
+        while time.monotonic() < deadline and (procs["replay"].poll() is None or time.monotonic() - last < 3.0):
             count = len(got["poses"])
             executor.spin_once(timeout_sec=0.05)
             if len(got["poses"]) != count or not got["poses"]:

@@ -40,14 +40,19 @@ def test_an_idle_node_sleeps_and_stops_on_a_signal(executor, sig):
                              "rig_file:=h36m_S9"], env=env, cwd=REPO, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
-        time.sleep(6.0)  # imports and node start-up
-        assert proc.poll() is None, proc.stdout.read()
-        before = cpu_seconds(proc.pid)
-        time.sleep(2.0)
-        idle = cpu_seconds(proc.pid) - before
-        assert idle < 0.5, f"an idle rpsm_node used {idle:.2f} s of CPU in 2 s (busy-waiting executor?)"
+        # Start-up (imports, rig, executor) takes seconds of CPU, more on a loaded host: a fixed wait before
+        # measuring once read start-up as busy-waiting. Measure 2-s windows until two in a row are idle; a
+        # busy-waiting executor is never idle, however long it is given, so the check still catches it.
+        windows, deadline = [], time.monotonic() + 90
+        while time.monotonic() < deadline and not (len(windows) >= 2 and max(windows[-2:]) < 0.5):
+            assert proc.poll() is None, proc.stdout.read()
+            before = cpu_seconds(proc.pid)
+            time.sleep(2.0)
+            windows.append(cpu_seconds(proc.pid) - before)
+        assert len(windows) >= 2 and max(windows[-2:]) < 0.5, \
+            f"rpsm_node never idled: CPU s per 2-s window {[round(w, 2) for w in windows]} (busy-waiting executor?)"
         proc.send_signal(sig)
-        assert proc.wait(timeout=10) == 0, proc.stdout.read()
+        assert proc.wait(timeout=30) == 0, proc.stdout.read()
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -49,12 +49,12 @@ def test_replay_node_plays_with_original_stamps_clock_remap_and_latching(tmp_pat
     log = open(tmp_path / "replay.log", "w+")
     proc = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 90  # start-up, discovery and the play: slow on a loaded host
         while time.monotonic() < deadline and not (got["status"] and got["status"][-1]["finished"]):
             executor.spin_once(timeout_sec=0.05)
         # a subscriber joining after the end still gets the latched rig, as from a static broadcaster
         node.create_subscription(String, "/rig/calibration", lambda m: got["rig"].append(m.data), latched)
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not got["rig"]:
             executor.spin_once(timeout_sec=0.05)
     finally:

@@ -67,11 +67,14 @@ def test_rpsm_node_estimates_poses_and_survives_bad_heatmaps(tmp_path):
                              str(REPO / "config" / "graph.yaml"), "-p", "rig_file:=h36m_S9", "-p", "status_period:=0.1",
                              "-p", "set_timeout:=0.3"], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
     try:
-        deadline = time.monotonic() + 30
+        # the node subscribes once its numba kernels are ready: a cold compile on a loaded host takes long
+        deadline = time.monotonic() + 150
         while time.monotonic() < deadline and not (node.count_publishers("/human_pose_3d") and all(
                 p.get_subscription_count() for pair in pubs.values() for p in pair)):
             executor.spin_once(timeout_sec=0.05)
             assert proc.poll() is None, (tmp_path / "rpsm.log").read_text()
+        assert all(p.get_subscription_count() for pair in pubs.values() for p in pair), \
+            (tmp_path / "rpsm.log").read_text()
         for k, frame in enumerate(frames):
             stamp = ns_to_stamp(10**9 + k * 10**8)
             maps = render_ground_truth(motion.joints[frame], grids, 2.0)
@@ -87,7 +90,7 @@ def test_rpsm_node_estimates_poses_and_survives_bad_heatmaps(tmp_path):
             end = time.monotonic() + 0.15
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.01)
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not (got["status"] and got["status"][-1]["poses_out"] == len(frames)
                                                     and len(got["conf"]) == len(got["std"]) == len(frames)):
             executor.spin_once(timeout_sec=0.05)

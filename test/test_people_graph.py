@@ -150,11 +150,12 @@ def test_people_nodes_as_processes_keep_ids_over_dds(tmp_path):
             logs[key] = open(tmp_path / f"{key}.log", "w+")
             procs[key] = subprocess.Popen([sys.executable, "-m", f"mvpose_ros.ros.nodes.{module}", "--ros-args",
                                            *params], env=env, stdout=logs[key], stderr=subprocess.STDOUT, cwd=REPO)
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 90  # three node processes start and match: slow on a loaded host
         ready = ("/cam_0/sync/camera_info", "/cam_0/people_2d", "/humans_3d/ids")
         while time.monotonic() < deadline and not all(node.count_publishers(t) for t in ready):
             executor.spin_once(timeout_sec=0.05)
             assert all(p.poll() is None for p in procs.values()), {k: (tmp_path / f"{k}.log").read_text() for k in logs}
+        assert all(node.count_publishers(t) for t in ready), {k: (tmp_path / f"{k}.log").read_text() for k in logs}
         waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw/compressed", "camera_info")]
                          + ["/humans_3d/ground_truth=1", "/rig/calibration=2"])
         logs["replay"] = open(tmp_path / "replay.log", "w+")
@@ -162,8 +163,8 @@ def test_people_nodes_as_processes_keep_ids_over_dds(tmp_path):
             [sys.executable, "-m", "mvpose_ros.ros.nodes.replay_node", "--ros-args", "-p", f"bag:={bag}",
              "-p", "rate:=2.0", "-p", "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"],
             env=env, stdout=logs["replay"], stderr=subprocess.STDOUT, cwd=REPO)
-        deadline, last = time.monotonic() + 40, time.monotonic()
-        while time.monotonic() < deadline and time.monotonic() - last < 3.0:
+        deadline, last = time.monotonic() + 90, time.monotonic()  # until played and no new ids for 3 s
+        while time.monotonic() < deadline and (procs["replay"].poll() is None or time.monotonic() - last < 3.0):
             count = len(got["ids"])
             executor.spin_once(timeout_sec=0.05)
             if len(got["ids"]) != count or not got["ids"]:

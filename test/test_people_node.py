@@ -70,11 +70,13 @@ def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path)
     plan[4] = (plan[4][0], people[4, :0])  # nobody seen
     plan += [(10**9 + k * 10**8, people[k]) for k in range(3)]  # stamps 2 s back: the bag played again
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 60  # start-up and discovery: slow on a loaded host
         while time.monotonic() < deadline and not (node.count_publishers("/humans_3d/ids") and all(
                 p.get_subscription_count() for pair in pubs.values() for p in pair)):
             executor.spin_once(timeout_sec=0.05)
             assert proc.poll() is None, (tmp_path / "people.log").read_text()
+        assert all(p.get_subscription_count() for pair in pubs.values() for p in pair), \
+            (tmp_path / "people.log").read_text()
         for k, (ns, persons) in enumerate(plan):
             stamp = ns_to_stamp(ns)
             found = view_detections(rig, persons, rng, noise_px=1.0, missed_joint=0.0)
@@ -87,7 +89,7 @@ def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path)
             end = time.monotonic() + 0.2
             while time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.01)
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not (got["status"] and got["status"][-1]["sets_out"] == len(plan)):
             executor.spin_once(timeout_sec=0.05)
     finally:

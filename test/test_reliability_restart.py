@@ -88,7 +88,7 @@ def test_rpsm_node_killed_and_restarted_rejoins(tmp_path):
     thread = threading.Thread(target=drive, daemon=True)
     try:
         assert spin_until(lambda: checker.count_subscribers("/cam_0/heatmaps") > 0 and all(
-            p.get_subscription_count() for p in pubs.values()), 30, first)
+            p.get_subscription_count() for p in pubs.values()), 60, first)  # start-up: slow on a loaded host
         thread.start()
         assert spin_until(lambda: len(got["poses"]) >= 10, 30, first), got["rpsm"][-1:]
         first.send_signal(signal.SIGKILL)
@@ -97,7 +97,7 @@ def test_rpsm_node_killed_and_restarted_rejoins(tmp_path):
         fusion_before = got["fusion"][-1]["sets_out"]
         spin_until(lambda: False, 1.0, first)  # the graph runs on without its 3D stage
         second = start_rpsm(env, rpsm_params, log)
-        assert spin_until(lambda: sum(s > killed_at for s in got["poses"]) >= 10, 40, second), got["rpsm"][-1:]
+        assert spin_until(lambda: sum(s > killed_at for s in got["poses"]) >= 10, 60, second), got["rpsm"][-1:]
         # bad input across processes: malformed set reports are counted and skipped, poses go on
         for data in ("{not json", json.dumps({"stamp_ns": "soon", "cameras": 3}), json.dumps([1, 2])):
             bad_reports.publish(String(data=data))

@@ -56,7 +56,7 @@ def publish_cameras(plan):
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         pubs = [(node.create_publisher(Image, f"{c}/image_raw", qos),
                  node.create_publisher(CameraInfo, f"{c}/camera_info", qos)) for c in plan["cameras"]]
-        deadline = time.monotonic() + 15
+        deadline = time.monotonic() + 60  # discovery on a loaded host can take many seconds
         while any(p.get_subscription_count() == 0 for pair in pubs for p in pair) and time.monotonic() < deadline:
             time.sleep(0.02)
         time.sleep(0.3)
@@ -117,7 +117,7 @@ def stop(proc):
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
-            proc.wait(timeout=5)
+            proc.wait(timeout=30)  # a clean exit (returncode 0, asserted) can take seconds on a loaded host
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=5)
@@ -151,23 +151,31 @@ def run_graph(name, plan, params, tmp_path):
     sync = subprocess.Popen(args, env=env, stdout=logs["sync"], stderr=subprocess.STDOUT, cwd=REPO)
     publisher = None
     try:
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 60
         outputs = ["/sync/sets"] + [f"/{c}/sync/image_raw" for c in plan["cameras"]]
         while time.monotonic() < deadline and sync.poll() is None:
             executor.spin_once(timeout_sec=0.05)
             if all(node.count_publishers(t) for t in outputs):
                 break
         assert sync.poll() is None, (tmp_path / "sync.log").read_text()
+        assert all(node.count_publishers(t) for t in outputs), (tmp_path / "sync.log").read_text()
         publisher = subprocess.Popen([sys.executable, __file__, json.dumps(plan)], env=env, stdout=logs["publisher"],
                                      stderr=subprocess.STDOUT, cwd=REPO)
-        deadline = publish_end = time.monotonic() + 25
+        # Settled: the publisher is done, sync_node's status counts the sets received here, and neither has
+        # changed for 1 s (a sync_node lagging behind on a loaded host still has frames to take).
+        publish_end = changed = time.monotonic()
+        deadline, seen = publish_end + 90, None
         while time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.02)
             got["shm_64mib"] |= any(size >= 64 * 2**20 and mtime >= started - 1 for size, mtime in shm_segments())
             settled = got["status"] and got["status"][-1]["sets_emitted"] == len(got["sets"])
+            now = (len(got["sets"]), {k: v for k, v in got["status"][-1].items() if k != "last_skew_s"}
+                   if got["status"] else None)
+            if now != seen:
+                seen, changed = now, time.monotonic()
             if publisher.poll() is None:
                 publish_end = time.monotonic()
-            elif settled and time.monotonic() > publish_end + 0.3:
+            elif settled and time.monotonic() > max(publish_end + 0.3, changed + 1.0):
                 break
         assert publisher.poll() == 0, (tmp_path / "publisher.log").read_text()
     finally:
