@@ -25,7 +25,7 @@ from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.detections import LazyDetector
 from mvpose_ros.io.image_codec import decode_compressed
 
-__all__ = ["POSE_TOPIC", "OVERLAY_FRAMES", "read_evidence"]
+__all__ = ["POSE_TOPIC", "OVERLAY_FRAMES", "open_bag", "load_rig_from_bags", "read_evidence"]
 
 POSE_TOPIC = "/human_pose_3d"
 #: Frames whose images ``read_evidence`` keeps by default (for overlays).
@@ -34,7 +34,8 @@ _IMAGE = re.compile(r"^/cam_(\d+)/(sync/)?image_raw(/compressed)?$")
 _KP2D = re.compile(r"^/cam_(\d+)/keypoints_2d_gt$")
 
 
-def _open(path: Path):
+def open_bag(path: Path):
+    """A rosbags Reader open on ``path``; MvposeError naming the bag when it is missing or unreadable."""
     from rosbags.rosbag2 import Reader
 
     if not path.exists():
@@ -65,7 +66,8 @@ def _image(msg: object, topic: str) -> np.ndarray:
     return image[..., ::-1] if msg.encoding == "bgr8" else image
 
 
-def _load_rig(bags: list[Path], rig_path: Path | None):
+def load_rig_from_bags(bags: list[Path], rig_path: Path | None):
+    """The rig of ``rig_path``, else the first of ``bags`` holding a latched /rig/calibration."""
     from mvpose_ros.core.calibration import load_rig
     from mvpose_ros.core.calibration.rig_yaml import rig_from_dict
     from mvpose_ros.io.bag_schema import RIG_TOPIC, STRING_TYPE, typestore
@@ -73,7 +75,7 @@ def _load_rig(bags: list[Path], rig_path: Path | None):
     if rig_path is not None:
         return load_rig(rig_path)
     for path in bags:
-        reader = _open(path)
+        reader = open_bag(path)
         try:
             conns = [c for c in reader.connections if c.topic == RIG_TOPIC]
             for _, _, raw in reader.messages(conns) if conns else ():  # rosbags reads every topic for []
@@ -92,7 +94,7 @@ def _small_messages(bags: list[Path], V: int, ts) -> tuple[dict, dict, dict]:
     kp2d: dict[tuple[int, int], np.ndarray] = {}
     image_topics: dict[int, list[tuple[Path, object]]] = {}
     for path in bags:
-        reader = _open(path)
+        reader = open_bag(path)
         try:
             small = []
             for c in reader.connections:
@@ -136,7 +138,7 @@ def _image_pass(image_topics: dict, ts, detect_all: bool, cached: dict, keep: se
     with LazyDetector() as detect:
         for v in sorted(image_topics) if (detect_all or keep) else ():
             path, conn = image_topics[v][0]
-            reader = _open(path)
+            reader = open_bag(path)
             try:
                 conn = next(c for c in reader.connections if c.topic == conn.topic)
                 for _, _, raw in reader.messages([conn]):
@@ -184,7 +186,7 @@ def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, dete
     from mvpose_ros.io.bag_schema import typestore
 
     bags = [bag] + ([input_bag] if input_bag is not None else [])
-    rig = _load_rig(bags, rig_path)
+    rig = load_rig_from_bags(bags, rig_path)
     V = len(rig)
     ts = typestore()
     poses, kp2d, image_topics = _small_messages(bags, V, ts)

@@ -1,0 +1,118 @@
+"""Label-free quality per tracked person (the people graph), each judged against their own detections.
+
+A people-graph recording holds, per set, the confirmed people (ids and J joints each) and, per view, the
+2D people the association was given (in no order, without identities), but not which detection the graph
+gave to which person. Each view's detections are therefore matched to the set's people by optimal
+assignment (``match_people``: the Hungarian method, mean px over the joints finite in both) between each
+person's reprojection and the confident detections, a pair allowed under a gate of ``gate_fraction`` of
+the view's larger image side. A person with no detection under the gate in a view counts as not seen
+there (``matched_frames_per_view`` says how often each view saw them): a person placed far from every
+detection shows as unmatched views, not as a large error. Each person's own detections then go through
+``assess`` (reprojection, bone-length stability, leave-one-view-out), so another person in the same image
+never enters their figures.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from mvpose_ros.core.evaluation.people_metrics import match_people
+from mvpose_ros.core.evaluation.quality import LIMB_JOINTS, assess, confident_points
+from mvpose_ros.core.geometry.camera import Camera, CameraRig
+from mvpose_ros.errors import MvposeError
+
+__all__ = ["GATE_FRACTION", "PERSON_KEYS", "match_view", "person_evidence", "assess_person", "assess_people"]
+
+#: Default match gate: a tenth of the larger image side (100 px at 1000 px).
+GATE_FRACTION = 0.1
+#: The figures of ``assess`` each person entry keeps.
+PERSON_KEYS = ("reprojection_px_median", "reprojection_px_median_per_view", "bone_length_std_mm_median",
+               "loo_px_median")
+
+#: One view's 2D people of a set: ((D, J, 2) px, (D, J) confidences), or None when the view sent nothing.
+ViewPeople = tuple[np.ndarray, np.ndarray] | None
+
+
+def match_view(poses: np.ndarray, detections: np.ndarray, confidence: np.ndarray, camera: Camera,
+               gate_px: float, min_confidence: float) -> np.ndarray:
+    """(P,) index into ``detections`` (D, J, 2) of each person of ``poses`` (P, J, 3) in ``camera``; -1: none
+    within ``gate_px`` (mean px over the joints projected and confidently detected).
+    """
+    if len(poses) == 0:
+        return np.zeros(0, dtype=int)
+    if len(detections) == 0:
+        return np.full(len(poses), -1)
+    observed = confident_points(detections, confidence, min_confidence)
+    return match_people(camera.project(np.asarray(poses, dtype=np.float64)), observed, gate_px)
+
+
+def _check_set(f: int, ids: np.ndarray, poses: np.ndarray, views: Sequence[ViewPeople], V: int) -> None:
+    if poses.ndim != 3 or poses.shape[-1] != 3 or len(ids) != len(poses):
+        raise MvposeError(f"set {f}: {len(ids)} ids for poses of shape {poses.shape} (expected (P, J, 3))")
+    if len(views) != V:
+        raise MvposeError(f"set {f}: 2D people of {len(views)} views for a rig of {V}")
+    for v, view in enumerate(views):
+        if view is not None and (view[0].shape[1:] != (poses.shape[1], 2) or view[1].shape != view[0].shape[:2]):
+            raise MvposeError(f"set {f} view {v}: 2D people of shape {view[0].shape} / {view[1].shape}, expected "
+                              f"(D, {poses.shape[1]}, 2) / (D, {poses.shape[1]})")
+
+
+def person_evidence(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray], people_2d: Sequence[Sequence[ViewPeople]],
+                    rig: CameraRig, gate_fraction: float = GATE_FRACTION, min_confidence: float = 0.5) -> dict:
+    """Each track's frames with its own detections: {track: {frames (F_t,) set indices, poses (F_t, J, 3),
+    points (F_t, V, J, 2) NaN where no detection matched, confidence (F_t, V, J)}}.
+
+    ``ids[f]`` (P_f,) and ``poses[f]`` (P_f, J, 3) m: set f's people; ``people_2d[f][v]``: view v's 2D people.
+    """
+    if not 0.0 < gate_fraction:
+        raise MvposeError(f"the match gate must be a positive share of the image side, got {gate_fraction}")
+    V = len(rig)
+    gates = [gate_fraction * max(cam.width, cam.height) for cam in rig]
+    rows: dict[int, list] = {}
+    for f, (set_ids, set_poses, views) in enumerate(zip(ids, poses, people_2d, strict=True)):
+        set_ids, set_poses = np.asarray(set_ids, dtype=int).ravel(), np.asarray(set_poses, dtype=np.float64)
+        _check_set(f, set_ids, set_poses, views, V)
+        J = set_poses.shape[1]
+        points = np.full((len(set_ids), V, J, 2), np.nan)
+        conf = np.zeros((len(set_ids), V, J))
+        for v, view in enumerate(views):
+            if view is None:
+                continue
+            found = match_view(set_poses, view[0], view[1], rig[v], gates[v], min_confidence)
+            hit = found >= 0
+            points[hit, v], conf[hit, v] = view[0][found[hit]], np.nan_to_num(view[1][found[hit]])
+        for p, track in enumerate(set_ids.tolist()):
+            rows.setdefault(track, []).append((f, set_poses[p], points[p], conf[p]))
+    return {track: {"frames": np.array([r[0] for r in got], dtype=int), "poses": np.stack([r[1] for r in got]),
+                    "points": np.stack([r[2] for r in got]), "confidence": np.stack([r[3] for r in got])}
+            for track, got in sorted(rows.items())}
+
+
+def assess_person(poses: np.ndarray, points: np.ndarray, confidence: np.ndarray, rig: CameraRig,
+                  joints: Sequence[int] | None = LIMB_JOINTS, min_confidence: float = 0.5) -> dict:
+    """One person's figures (``PERSON_KEYS`` of ``assess``) and ``matched_frames_per_view`` (frames in which
+    the view has at least one confident detection of them on ``joints``).
+    """
+    report = assess(poses, points, confidence, rig, joints=joints, min_confidence=min_confidence)
+    sel = np.arange(points.shape[2]) if joints is None else np.asarray(joints, dtype=int)
+    seen = (np.nan_to_num(np.asarray(confidence)[..., sel], nan=-1.0) >= min_confidence).any(axis=-1)  # (F, V)
+    return {key: report[key] for key in PERSON_KEYS} | {
+        "matched_frames_per_view": {rig[v].name: int(seen[:, v].sum()) for v in range(len(rig))}}
+
+
+def assess_people(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray], people_2d: Sequence[Sequence[ViewPeople]],
+                  rig: CameraRig, joints: Sequence[int] | None = LIMB_JOINTS, min_confidence: float = 0.5,
+                  gate_fraction: float = GATE_FRACTION) -> dict:
+    """``persons`` (one entry per track: track, frames, the ``PERSON_KEYS`` figures, matched_frames_per_view),
+    ``persons_per_frame_median`` (people per set, over all sets given) and ``people_match_gate_px`` per view.
+    """
+    tracks = person_evidence(ids, poses, people_2d, rig, gate_fraction, min_confidence)
+    persons = [{"track": int(track), "frames": int(len(ev["frames"]))}
+               | assess_person(ev["poses"], ev["points"], ev["confidence"], rig, joints, min_confidence)
+               for track, ev in tracks.items()]
+    counts = [len(np.asarray(i).ravel()) for i in ids]
+    return {"persons": persons,
+            "persons_per_frame_median": float(np.median(counts)) if counts else float("nan"),
+            "people_match_gate_px": {cam.name: gate_fraction * max(cam.width, cam.height) for cam in rig}}
