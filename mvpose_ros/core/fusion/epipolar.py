@@ -35,10 +35,11 @@ __all__ = [
     "epipolar_matrix",
     "epipolar_operator",
     "epipolar_band",
+    "ideal_grid",
     "epipolar_band_mask",
 ]
 
-_CHUNK = 512  # target pixels per block when measuring distances to every source pixel
+_BLOCK = 2_000_000  # distances (target x source pixels) measured at once: 16 MB of float64
 
 
 def pixel_grid(width: int, height: int) -> np.ndarray:
@@ -196,27 +197,35 @@ def epipolar_operator(
     return source, target, matrix[target, source]
 
 
-def epipolar_band(cam_u: Camera, cam_v: Camera, max_distance: float) -> tuple[torch.Tensor, ...]:
+def epipolar_band(cam_u: Camera, cam_v: Camera, max_distance: float,
+                  ideal_v: torch.Tensor | None = None) -> tuple[torch.Tensor, ...]:
     """Pairs (q in v, p in u) with q within ``max_distance`` (v's ideal px) of p's epipolar line.
 
     Returns (source_index (nnz,) int64 in v, target_index (nnz,) int64 in u, distance (nnz,)
-    float32), sorted by target then source.
+    float32), sorted by target then source. ``ideal_v`` (HW_v, 3) float64 homogeneous ideal pixels of
+    v's grid (``ideal_grid``) saves undistorting them again when several pairs share v. Distances are
+    one float64 matmul per block of targets (a dense (block, HW_v) table; no loop over pixels).
     """
     if not max_distance > 0:
         raise MvposeError(f"parameter 'band_px' must be positive, got {max_distance}")
     lines, ok = epipolar_lines(cam_u, cam_v)
-    q = cam_v.undistort_points(pixel_grid(cam_v.width, cam_v.height))
-    q_h = np.concatenate([q, np.ones((len(q), 1))], axis=1).T.astype(np.float64)
+    q_h = ideal_grid(cam_v) if ideal_v is None else ideal_v
+    lines_t = torch.from_numpy(np.where(ok[:, None], lines, np.nan))  # no line: NaN distances, never kept
     sources, targets, distances = [], [], []
-    for start in range(0, len(lines), _CHUNK):
-        block = np.abs(lines[start:start + _CHUNK] @ q_h)  # (chunk, HW_v)
-        block[~ok[start:start + _CHUNK]] = np.inf
-        t, s = np.nonzero(block <= max_distance)
+    rows = max(1, _BLOCK // len(q_h))
+    for start in range(0, len(lines), rows):
+        block = (lines_t[start:start + rows] @ q_h.T).abs_()  # (rows, HW_v)
+        t, s = torch.nonzero(block <= max_distance, as_tuple=True)
         sources.append(s)
         targets.append(t + start)
-        distances.append(block[t, s].astype(np.float32))
-    return (torch.from_numpy(np.concatenate(sources)).long(), torch.from_numpy(np.concatenate(targets)).long(),
-            torch.from_numpy(np.concatenate(distances)))
+        distances.append(block[t, s].float())
+    return torch.cat(sources), torch.cat(targets), torch.cat(distances)
+
+
+def ideal_grid(cam: Camera) -> torch.Tensor:
+    """(HW, 3) float64 homogeneous ideal-pinhole positions of a heatmap grid's pixel centres."""
+    q = cam.undistort_points(pixel_grid(cam.width, cam.height))
+    return torch.from_numpy(np.concatenate([q, np.ones((len(q), 1))], axis=1))
 
 
 def epipolar_band_mask(cam_u: Camera, cam_v: Camera, band_px: float) -> torch.Tensor:

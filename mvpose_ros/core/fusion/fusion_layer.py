@@ -64,6 +64,14 @@ def check_heatmaps(x: torch.Tensor, num_views: int, size: tuple[int, int], what:
         )
 
 
+def _sorted_pairs(targets: torch.Tensor, sources: torch.Tensor, num_pixels: int) -> bool:
+    """Whether one pair's entries are sorted by target, then source (the order the epipolar builders give)."""
+    if targets.numel() < 2:
+        return True
+    keys = targets.long() * num_pixels + sources.long()
+    return bool((keys[1:] >= keys[:-1]).all())
+
+
 def _dtype(name: str | torch.dtype) -> torch.dtype:
     if isinstance(name, torch.dtype):
         return name
@@ -155,10 +163,17 @@ class PairFusion(nn.Module):
         if len(sources) != len(self.pairs) or len(targets) != len(self.pairs) or len(data) != len(self.pairs):
             raise MvposeError(f"{self.kind} fusion needs one pattern per view pair ({len(self.pairs)})")
         hw = self.num_pixels
+        device = self.source_views.device
+        if all(_sorted_pairs(t, s, hw) for t, s in zip(targets, sources)):
+            # Each pair sorted by (target, source) and pairs in row order: the concatenation is already CSR.
+            counts = torch.cat([torch.bincount(t.long(), minlength=hw) for t in targets])
+            crow = torch.zeros(len(counts) + 1, dtype=torch.int64)
+            crow[1:] = torch.cumsum(counts, 0)
+            col = torch.cat([(self.pairs[k][1] * hw + s.long()).int() for k, s in enumerate(sources)])
+            return crow.int().to(device), col.to(device), torch.cat(list(data)).to(device)
         rows = torch.cat([k * hw + t.long() for k, t in enumerate(targets)])
         cols = torch.cat([self.pairs[k][1] * hw + s.long() for k, s in enumerate(sources)])
         crow, col, order = csr_structure(rows, cols, self.matrix_shape[0])
-        device = self.source_views.device
         return crow.to(device), col.to(device), torch.cat(list(data))[order].to(device)
 
     def _csr_warp(self, heatmaps: torch.Tensor, values: torch.Tensor, crow: torch.Tensor, col: torch.Tensor,

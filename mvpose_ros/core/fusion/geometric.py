@@ -24,8 +24,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from mvpose_ros.core.fusion.epipolar import epipolar_band, epipolar_operator, epipolar_samples
+from mvpose_ros.core.fusion.epipolar import epipolar_band, epipolar_operator, epipolar_samples, ideal_grid
 from mvpose_ros.core.fusion.fusion_layer import PairFusion, check_heatmaps
+from mvpose_ros.core.fusion.operator_cache import PairOperatorCache, camera_geometry_key
 from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.errors import MvposeError
 
@@ -41,6 +42,34 @@ class CameraFusion(PairFusion):
                  other_weight: float | None):
         super().__init__(num_views, heatmap_size, combination, self_weight, other_weight)
         self._cache: dict = {}  # transposed CSR structure for backward passes
+        #: Pair operators by the geometry of both grids: crops that repeat are not rebuilt (operator_cache).
+        self.operator_cache = PairOperatorCache()
+        self._cameras_key: tuple | None = None  # the set the current operators were built for
+
+    def _unchanged(self, cams: Sequence[Camera]) -> bool:
+        """Whether ``cams`` are the set the layer already holds operators for (then set_cameras does nothing)."""
+        return tuple(camera_geometry_key(c) for c in cams) == self._cameras_key
+
+    def _remember(self, cams: Sequence[Camera]) -> None:
+        """The operators now held are those of ``cams`` (called once they are all built)."""
+        self._cameras_key = tuple(camera_geometry_key(c) for c in cams)
+
+    def _pair_operators(self, tag: tuple, cams: Sequence[Camera], build) -> list:
+        """``build(cam_u, cam_v, ideal_v)`` of every pair, from ``operator_cache`` where the pair's grids repeat.
+
+        ideal_v(): the source grid's homogeneous ideal pixels (``ideal_grid``), computed once per view.
+        """
+        ideal: dict[int, object] = {}
+
+        def make(u: int, v: int):
+            def ideal_v():
+                if v not in ideal:
+                    ideal[v] = ideal_grid(cams[v])
+                return ideal[v]
+
+            return build(cams[u], cams[v], ideal_v)
+
+        return [self.operator_cache.get(tag, cams[u], cams[v], lambda u=u, v=v: make(u, v)) for u, v in self.pairs]
 
     @classmethod
     def for_cameras(cls, cameras: Sequence[Camera], **kwargs) -> CameraFusion:
@@ -91,16 +120,22 @@ class EpipolarFusion(CameraFusion):
     def set_cameras(self, cameras: Sequence[Camera]) -> None:
         """Precompute the samples (max) or the sparse operator (sum, mean) of every pair."""
         cams = self._checked_cameras(cameras)
+        if self._unchanged(cams):
+            return
         h, w = self.heatmap_size
+        tag = (self.kind, self.reduce, self.num_samples)
         if self.reduce == "max":
-            samples = [epipolar_samples(cams[u], cams[v], self.num_samples) for u, v in self.pairs]
+            samples = self._pair_operators(tag, cams, lambda cu, cv, _: epipolar_samples(cu, cv, self.num_samples))
             scale = torch.tensor([2.0 / max(w - 1, 1), 2.0 / max(h - 1, 1)])
             self.grid = (torch.stack([s.uv for s in samples]) * scale - 1.0).to(self.source_views.device)
             self.valid = torch.stack([s.valid for s in samples]).to(self.source_views.device)
+            self._remember(cams)
             return
-        operators = [epipolar_operator(cams[u], cams[v], self.num_samples, self.reduce) for u, v in self.pairs]
+        operators = self._pair_operators(tag, cams,
+                                         lambda cu, cv, _: epipolar_operator(cu, cv, self.num_samples, self.reduce))
         self.crow, self.col, self.values = self._block_csr(*zip(*operators))
         self._cache.clear()
+        self._remember(cams)
 
     def warp(self, heatmaps: torch.Tensor) -> torch.Tensor:
         """Heatmaps (B, V, J, h, w) -> warped (B, V, V-1, J, h, w), reduced along each epipolar line."""
@@ -168,10 +203,14 @@ class EpipolarBandFusion(CameraFusion):
     def set_cameras(self, cameras: Sequence[Camera]) -> None:
         """Precompute, for every pair, the band of source pixels near each target pixel's line."""
         cams = self._checked_cameras(cameras)
-        bands = [epipolar_band(cams[u], cams[v], self.band_px) for u, v in self.pairs]
+        if self._unchanged(cams):
+            return
+        bands = self._pair_operators((self.kind, self.band_px), cams,
+                                     lambda cu, cv, ideal: epipolar_band(cu, cv, self.band_px, ideal()))
         self.crow, self.col, self.distance = self._block_csr(*zip(*bands))
         self._cache.clear()
         self._weight_cache.clear()
+        self._remember(cams)
 
     def weights(self) -> torch.Tensor:
         """(nnz,) band weights in CSR order, differentiable in sigma, scale and the profile.
