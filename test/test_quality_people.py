@@ -1,0 +1,224 @@
+"""`mvpose quality` per person: a real recording of the people graph (two people, `keypoints` source, DDS),
+each track judged against its own detections; the core matching on arrays; recordings that lack something."""
+
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+import yaml
+
+from mvpose_ros.cli import main
+from mvpose_ros.core.evaluation.people_quality import assess_people, assess_person, match_view, person_evidence
+from mvpose_ros.errors import MvposeError
+from mvpose_ros.io.pose_bag import write_pose_bag
+from mvpose_ros.io.synthetic import (
+    SyntheticScene,
+    load_motion,
+    place_people,
+    resolve_rig,
+    write_synthetic_bag,
+)
+
+FRAMES = 14
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return resolve_rig("h36m:S9")
+
+
+@pytest.fixture(scope="module")
+def two_people(rig):
+    """Two real H36M poses 2 m apart (F, P=2, J, 3) m and their exact projections (F, V, P, J, 2) px."""
+    walk = load_motion("builtin")
+    placed = place_people([walk, load_motion("builtin")], rig)
+    poses = np.stack([placed[0].joints[:20:2], placed[1].joints[5:25:2]], axis=1)
+    return poses, np.moveaxis(rig.project(poses), 0, 1)
+
+
+def _views(points, order, drop=()):
+    """Per view the people in ``order[v]`` (shuffled identities), full confidence; ``drop``: views sending nothing."""
+    return [None if v in drop else (points[v][order[v]], np.ones(points[v].shape[:2])[order[v]])
+            for v in range(len(points))]
+
+
+# ---------------------------------------------------------------- core, on arrays
+
+
+def test_each_person_is_matched_to_their_own_detections_in_shuffled_views(rig, two_people):
+    poses, points = two_people
+    order = [[1, 0], [0, 1], [1, 0], [0, 1]]
+    ids = [np.array([7, 3])] * len(poses)
+    sets = [_views(points[f], order, drop=(2,) if f == 0 else ()) for f in range(len(poses))]
+    report = assess_people(ids, list(poses), sets, rig, joints=None)
+    assert [p["track"] for p in report["persons"]] == [3, 7] and report["persons_per_frame_median"] == 2.0
+    for person in report["persons"]:
+        assert person["frames"] == len(poses)
+        assert person["reprojection_px_median"] < 1e-6 and person["loo_px_median"] < 1e-3
+        assert all(v < 1e-6 for v in person["reprojection_px_median_per_view"].values())
+        assert person["bone_length_std_mm_median"] < 1e-3  # the same skeleton in every frame
+        assert list(person["matched_frames_per_view"].values()) == [len(poses), len(poses), len(poses) - 1,
+                                                                    len(poses)]
+    # the index of each person's detection in a shuffled view
+    assert match_view(poses[0], points[0, 1][[1, 0]], np.ones((2, 17)), rig[1], 50.0, 0.5).tolist() == [1, 0]
+
+
+def test_a_person_judged_against_the_other_persons_detections_scores_large(rig, two_people):
+    poses, points = two_people
+    right = assess_person(poses[:, 0], points[:, :, 0], np.ones(points.shape[:2] + (17,)), rig, joints=None)
+    wrong = assess_person(poses[:, 0], points[:, :, 1], np.ones(points.shape[:2] + (17,)), rig, joints=None)
+    assert right["reprojection_px_median"] < 1e-6 and wrong["reprojection_px_median"] > 100.0
+
+
+def test_a_person_far_from_every_detection_is_unmatched_not_mixed_in(rig, two_people):
+    poses, points = two_people
+    moved = poses.copy()
+    moved[:, 1] += np.array([0.0, 0.0, 0.6])  # person 1's estimate 0.6 m too high in every set
+    ids = [np.array([0, 1])] * len(poses)
+    report = assess_people(ids, list(moved), [_views(points[f], [[0, 1]] * 4) for f in range(len(poses))], rig,
+                           gate_fraction=0.05)
+    good, bad = report["persons"]
+    assert good["reprojection_px_median"] < 1e-6 and sum(good["matched_frames_per_view"].values()) == 4 * len(poses)
+    # no detection of their own, and none borrowed from person 0: no figure (NaN), not a small one
+    assert sum(bad["matched_frames_per_view"].values()) == 0 and math.isnan(bad["reprojection_px_median"])
+    wide = assess_people(ids, list(moved), [_views(points[f], [[0, 1]] * 4) for f in range(len(poses))], rig,
+                         gate_fraction=1.0)["persons"][1]
+    assert wide["reprojection_px_median"] > 30.0  # a wide gate takes their own (distant) detection: large error
+
+
+def test_bad_shapes_and_gates_raise(rig, two_people):
+    poses, points = two_people
+    with pytest.raises(MvposeError, match="set 0: 1 ids"):
+        person_evidence([np.array([0])], [poses[0]], [_views(points[0], [[0, 1]] * 4)], rig)
+    with pytest.raises(MvposeError, match="2D people of 3 views"):
+        person_evidence([np.array([0, 1])], [poses[0]], [_views(points[0], [[0, 1]] * 4)[:3]], rig)
+    with pytest.raises(MvposeError, match="view 1: 2D people of shape"):
+        views = _views(points[0], [[0, 1]] * 4)
+        views[1] = (views[1][0][:, :5], views[1][1][:, :5])
+        person_evidence([np.array([0, 1])], [poses[0]], [views], rig)
+    with pytest.raises(MvposeError, match="match gate"):
+        person_evidence([], [], [], rig, gate_fraction=0.0)
+
+
+# ---------------------------------------------------------------- a real recording of the people graph
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """The people graph (`mvpose run`, DDS) on a synthetic two-person bag, recorded."""
+    pytest.importorskip("rclpy", reason="rclpy is not installed")
+    from test_sync_node import REPO, open_free_domain
+
+    from mvpose_ros.ros.qos import use_shm_profile
+
+    use_shm_profile()
+    root = tmp_path_factory.mktemp("people_quality")
+    rig = resolve_rig("h36m:S9")
+    walk = load_motion()
+    placed = place_people([walk, load_motion()], rig)
+    write_synthetic_bag(root / "two", SyntheticScene(rig.scaled(0.25), walk, others=(placed[1],)),
+                        num_frames=FRAMES, stride=5)
+    config = yaml.safe_load((REPO / "config" / "graph_keypoints.yaml").read_text())
+    config["people_2d_node"]["ros__parameters"]["noise_px"] = 0.75
+    config["people_node"]["ros__parameters"]["threshold_px"] = 8.0  # 250 px images
+    (root / "people.yaml").write_text(yaml.safe_dump(config))
+    did, context, node, executor = open_free_domain("quality_people")
+    executor.shutdown()
+    node.destroy_node()
+    context.try_shutdown()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("ROS_DOMAIN_ID", str(did))
+        assert main(["run", "--config", str(root / "people.yaml"), "--bag", str(root / "two"), "--record",
+                     str(root / "rec")]) == 0
+    return root
+
+
+def _quality(args, capsys) -> dict:
+    capsys.readouterr()
+    assert main(["quality", *map(str, args), "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_recorded_people_each_fit_their_own_detections(recording, capsys):
+    report = _quality([recording / "rec"], capsys)
+    assert report["persons_unavailable"] is None and report["persons_per_frame_median"] == 2.0
+    persons = report["persons"]
+    assert [p["track"] for p in persons] == [0, 1]
+    for person in persons:
+        assert FRAMES - 2 <= person["frames"] <= FRAMES  # the first set is before an id is confirmed
+        assert set(person) >= {"reprojection_px_median", "reprojection_px_median_per_view",
+                               "bone_length_std_mm_median", "loo_px_median"}
+        # 0.75 px detector noise on 250 px images: each person fits their own detections within a few px
+        assert person["reprojection_px_median"] < 3.0 and person["loo_px_median"] < 4.0
+        assert len(person["reprojection_px_median_per_view"]) == 4
+        assert all(v < 3.0 for v in person["reprojection_px_median_per_view"].values())
+        assert all(n >= person["frames"] - 1 for n in person["matched_frames_per_view"].values())
+        assert person["bone_length_std_mm_median"] < 20.0
+    # the single-person keys stay; /human_pose_3d (the longest-tracked) is judged against its own detections
+    assert report["detections"] == "people_2d" and report["frames"] == FRAMES and report["views"] == 4
+    assert report["reprojection_px_median"] < 3.0 and "loo_px_median" in report and "pose_rate" in report
+
+
+def test_recorded_track_against_the_other_tracks_detections_is_large(recording):
+    from mvpose_ros.io.evidence import load_rig_from_bags
+    from mvpose_ros.io.people_evidence import read_people_evidence
+
+    rig = load_rig_from_bags([recording / "rec"], None)
+    people = read_people_evidence(recording / "rec", len(rig), 17)
+    tracks = person_evidence(people["ids"], people["poses"], people["people_2d"], rig)
+    own, other = tracks[0], tracks[1]
+    common, a, b = np.intersect1d(own["frames"], other["frames"], return_indices=True)
+    assert len(common) >= FRAMES - 2
+    right = assess_person(own["poses"][a], own["points"][a], own["confidence"][a], rig)
+    swapped = assess_person(own["poses"][a], other["points"][b], other["confidence"][b], rig)
+    assert right["reprojection_px_median"] < 3.0
+    assert swapped["reprojection_px_median"] > 20.0 * right["reprojection_px_median"]
+    assert swapped["reprojection_px_median"] > 15.0  # 30 px here: the two people on 250 px images
+
+
+def test_quality_text_lists_each_track(recording, capsys):
+    capsys.readouterr()
+    assert main(["quality", str(recording / "rec")]) == 0
+    out = capsys.readouterr().out
+    assert "2D from people_2d" in out and re.search(r"track 0 +1[234] sets", out) and "track 1" in out
+
+
+def _copy_without(src, dst, drop: str):
+    """The recording ``src`` rewritten to ``dst`` without the topics matching ``drop``."""
+    from rosbags.rosbag2 import Reader, Writer
+
+    with Reader(src) as reader, Writer(dst, version=Writer.VERSION_LATEST) as writer:
+        conns = {}
+        for c in reader.connections:
+            if not re.match(drop, c.topic):
+                conns[c.id] = writer.add_connection(c.topic, c.msgtype, typestore=None, msgdef=c.msgdef.data,
+                                                    rihs01=c.digest, offered_qos_profiles=c.ext.offered_qos_profiles)
+        for c, stamp, raw in reader.messages([c for c in reader.connections if c.id in conns]):
+            writer.write(conns[c.id], stamp, raw)
+
+
+def test_a_recording_without_people_2d_says_so(recording, tmp_path, capsys):
+    _copy_without(recording / "rec", tmp_path / "no2d", r"^/cam_\d+/people_2d$")
+    report = _quality([tmp_path / "no2d"], capsys)
+    assert report["persons"] is None and "people_2d" in report["persons_unavailable"]
+    assert report["detections"] == "bag"  # auto falls back to the 2D ground truth of the synthetic bag
+    with pytest.raises(MvposeError, match="--detections people_2d"):
+        from mvpose_ros.io.recorded_quality import assess_recording
+
+        assess_recording(tmp_path / "no2d", detections="people_2d")
+    _copy_without(recording / "rec", tmp_path / "noids", r"^/humans_3d/ids$")
+    assert "/humans_3d/ids" in _quality([tmp_path / "noids"], capsys)["persons_unavailable"]
+
+
+def test_a_one_person_recording_has_no_persons(rig, tmp_path, capsys):
+    motion = load_motion("builtin")
+    scene = SyntheticScene(rig.scaled(0.25), motion)
+    write_synthetic_bag(tmp_path / "dataset", scene, num_frames=4, stride=5)
+    idx = scene.frame_indices(4, 5)
+    write_pose_bag(tmp_path / "recorded", None, np.asarray([scene.stamp_ns(int(i)) for i in idx]),
+                   motion.joints[idx])
+    report = _quality([tmp_path / "recorded", "--input", tmp_path / "dataset"], capsys)
+    assert report["detections"] == "bag" and report["reprojection_px_median"] < 1e-3
+    assert report["persons"] is None and "/humans_3d/poses" in report["persons_unavailable"]
