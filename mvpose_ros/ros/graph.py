@@ -32,6 +32,7 @@ from rclpy.parameter import Parameter
 
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.bag_play import BagMessages, camera_image_topic, recorded_qos
+from mvpose_ros.ros.graph_choice import people_graph
 from mvpose_ros.ros.graph_params import EVAL_PARAMS, FUSION_PARAMS, REPLAY_PARAMS, RPSM_PARAMS
 from mvpose_ros.ros.heap import keep_freed_memory
 from mvpose_ros.ros.node_shell import make_executor
@@ -64,15 +65,6 @@ def _flatten(values: dict, prefix: str = "") -> dict:
         name = f"{prefix}{key}"
         out.update(_flatten(value, f"{name}.") if isinstance(value, dict) else {name: value})
     return out
-
-
-def people_graph(config: str | Path | None) -> bool:
-    """Whether the parameter file runs the people graph: a ``people_node`` section and none for fusion_node or
-    rpsm_node (``config/graph.yaml`` holds all of them and runs the one-person graph).
-    """
-    if not config or not load_params_file(config, "people_node"):
-        return False
-    return not (load_params_file(config, "fusion_node") or load_params_file(config, "rpsm_node"))
 
 
 def node_overrides(config: str | Path | None, node: str, extra: dict) -> list[Parameter]:
