@@ -28,8 +28,11 @@ fusion_node:
     corruption_seed: 0     # draws depend on (seed, capture stamp) only: same as `mvpose eval --seed`
     min_confidence: 0.0    # blazepose source: joints below this visibility get an empty map
     checkpoint: ""         # network source: core.fusion checkpoint (.pt)
-    input_width: 256       # network source: the whole image is resized to this input
+    input_width: 256       # network source: the whole image (or the person crop) is resized to this input
     input_height: 256
+    crop: whole            # network source: whole | detector (BlazePose person detector) | tracked (previous pose)
+    network_fusion: learned  # network source: learned (the checkpoint's layer) | none | sum | max
+    box_step: 1.0          # network crops: boxes snap to this many heatmap px (0: exact)
     heatmap_width: 64      # ground_truth / blazepose sources: heatmap grid (px) covering the whole image
     heatmap_height: 64
     sigma: 2.0             # heatmap px

@@ -22,9 +22,16 @@ def add_evaluation_options(parser: argparse.ArgumentParser, corruption_default: 
                              "bag's 2D keypoints (amplitude = visibility), or a real 2D stage on the bag's images: "
                              "MediaPipe BlazePose, or a fusion network (--checkpoint)")
     parser.add_argument("--checkpoint", help="network source: project checkpoint (default: the shipped model)")
-    parser.add_argument("--crop", choices=["ground_truth", "whole"], default="ground_truth",
+    parser.add_argument("--crop", choices=["ground_truth", "whole", "detector", "tracked"], default="ground_truth",
                         help="network source: person crops around the ground-truth 2D joints (default; the paper's "
-                             "H36M protocol and the shipped model's training) or the whole image (as fusion_node)")
+                             "H36M protocol and the shipped model's training), the whole image, or crops without "
+                             "ground truth as fusion_node's 'crop' makes them: BlazePose's person detector, or the "
+                             "pose tracked from the previous frames (detector until one is tracked)")
+    parser.add_argument("--fusion", choices=["none", "sum", "max", "learned"], default=None,
+                        help="image sources: cross-view fusion of the 2D stage's heatmaps: the checkpoint's learned "
+                             "layer (network default), none (blazepose default), or the epipolar Sum / Max")
+    parser.add_argument("--box-step", type=float, default=0.0,
+                        help="network crops: snap boxes to this many heatmap px (0, default: exact boxes)")
     parser.add_argument("--input-size", type=int, help="network source: square input side, px (default: the "
                                                        "checkpoint's)")
     parser.add_argument("--min-confidence", type=float, default=0.3,
@@ -68,10 +75,13 @@ def stage_from_args(args: argparse.Namespace) -> tuple:
     """(2D stage, its report entry) of an image source; (None, {}) for ground_truth / keypoints."""
     from mvpose_ros.stages.evaluation_stage import build_evaluation_stage
 
-    if args.source != "network" and (args.input_size is not None or args.crop != "ground_truth"):
-        raise MvposeError(f"options --input-size and --crop apply to --source network only, got --source {args.source}")
+    if args.source != "network" and (args.input_size is not None or args.crop != "ground_truth" or args.box_step):
+        raise MvposeError(f"options --input-size, --crop and --box-step apply to --source network only, got --source "
+                          f"{args.source}")
+    if args.box_step < 0:
+        raise MvposeError(f"option --box-step must be >= 0, got {args.box_step}")
     return build_evaluation_stage(args.source, (args.heatmap_size, args.heatmap_size), args.sigma, args.checkpoint,
-                                  args.input_size, args.min_confidence, args.crop)
+                                  args.input_size, args.min_confidence, args.crop, args.fusion, args.box_step)
 
 
 class Progress:

@@ -12,7 +12,8 @@ from mvpose_ros.core.pose3d import compiled
 from mvpose_ros.core.pose3d.estimate import POSE_METHODS
 from mvpose_ros.core.pose3d.pictorial import INTERPOLATIONS, RpsmConfig
 from mvpose_ros.ros.params import ParamSpec
-from mvpose_ros.stages.heatmap_sources import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES
+from mvpose_ros.stages.heatmap_sources import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES, NETWORK_FUSIONS
+from mvpose_ros.stages.person_crops import NETWORK_CROPS
 
 __all__ = ["CAMERAS_PARAM", "RIG_PARAM", "FUSION_PARAMS", "RPSM_PARAMS", "REPLAY_PARAMS", "EVAL_PARAMS",
            "rpsm_config", "node_rpsm_config"]
@@ -45,6 +46,14 @@ FUSION_PARAMS = (
     ParamSpec("checkpoint", "str", "", "network source: project checkpoint (.pt, core.fusion format)"),
     ParamSpec("input_width", "int", 256, "network source: input width the whole image is resized to (px)", 8, 4096),
     ParamSpec("input_height", "int", 256, "network source: input height (px)", 8, 4096),
+    ParamSpec("crop", "str", "whole", "network source: whole (the image resized), detector (person crops from "
+              "BlazePose's person detector) or tracked (crops around the previous set's pose, triangulated from the "
+              "network's own heatmaps; detector until one is tracked); crops need a square input and put the "
+              "heatmaps on the heatmap_width x heatmap_height grid", choices=NETWORK_CROPS),
+    ParamSpec("network_fusion", "str", "learned", "network source: the checkpoint's learned fusion layer, none, "
+              "or the epipolar sum / max on the network's own grids (crops included)", choices=NETWORK_FUSIONS),
+    ParamSpec("box_step", "float", 1.0, "network crops: boxes snap to this many heatmap px (0: exact), so crops "
+              "that barely move reuse the fusion layer's epipolar operators", 0.0, 64.0),
     ParamSpec("heatmap_width", "int", 64, "ground_truth / blazepose: heatmap grid width (px), covering the whole image",
               2, 4096),
     ParamSpec("heatmap_height", "int", 64, "heatmap grid height (px)", 2, 4096),

@@ -37,7 +37,8 @@ class HeatmapStage:
         try:
             self.source = SetHeatmapSource(p["source"], (p["heatmap_width"], p["heatmap_height"]), p["sigma"],
                                            p["checkpoint"], (p["input_width"], p["input_height"]), p["corruption"],
-                                           p["corruption_seed"], p["min_confidence"])
+                                           p["corruption_seed"], p["min_confidence"], p["crop"], p["network_fusion"],
+                                           p["box_step"])
         except MvposeError as exc:
             raise MvposeError(f"fusion_node: {exc}") from exc
         self.fuse = EpipolarFuser(p["epipolar"]) if p["epipolar"] != "none" else None

@@ -22,17 +22,20 @@ import cv2
 import numpy as np
 import torch
 
+from mvpose_ros.core.fusion.operator_cache import camera_geometry_key
 from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.core.heatmaps.corruption import corruption_preset, render_corrupted
 from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
 from mvpose_ros.core.heatmaps.maps import flush_tiny
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["HEATMAP_SOURCES", "EPIPOLAR_REDUCTIONS", "FUSE_FLOOR", "preview_rgb", "image_rgb8", "camera_key",
-           "EpipolarFuser", "NetworkSource", "SetHeatmapSource"]
+__all__ = ["HEATMAP_SOURCES", "NETWORK_FUSIONS", "EPIPOLAR_REDUCTIONS", "FUSE_FLOOR", "preview_rgb", "image_rgb8",
+           "camera_key", "EpipolarFuser", "NetworkSource", "SetHeatmapSource"]
 
 #: Values of fusion_node's ``source`` parameter.
 HEATMAP_SOURCES = ("ground_truth", "network", "blazepose")
+#: How the network source fuses views: its checkpoint's layer, none, or the training-free epipolar Sum / Max.
+NETWORK_FUSIONS = ("learned", "none", "sum", "max")
 #: Values of fusion_node's ``epipolar`` parameter ('none' = no fusion).
 EPIPOLAR_REDUCTIONS = ("none", "sum", "max", "mean")
 #: Heatmap values below this are set to 0 before epipolar fusion: rendered Gaussian tails are otherwise
@@ -56,9 +59,8 @@ def image_rgb8(pixels: np.ndarray, encoding: str, topic: str = "image") -> np.nd
 
 
 def camera_key(camera: Camera) -> tuple:
-    """Everything a heatmap-grid camera's geometry depends on, hashable (name, size, K, R, t, distortion)."""
-    return (camera.name, camera.width, camera.height, camera.dist_model, np.asarray(camera.K).tobytes(),
-            np.asarray(camera.R).tobytes(), np.asarray(camera.t).tobytes(), np.asarray(camera.dist).tobytes())
+    """Everything a heatmap-grid camera's geometry depends on, hashable (``camera_geometry_key``)."""
+    return camera_geometry_key(camera)
 
 
 def preview_rgb(maps: np.ndarray) -> np.ndarray:
@@ -119,44 +121,71 @@ class EpipolarFuser:
 class NetworkSource:
     """Heatmaps of a project checkpoint: images (H, W, 3) uint8 RGB, resized whole to ``input_size`` (w, h).
 
-    The model's own fusion layer runs when the set has as many views as it was built for (geometric
-    kinds get the set's heatmap-grid cameras); otherwise the backbone's per-view heatmaps are used.
-    Raises MvposeError for an unreadable checkpoint.
+    fusion (``NETWORK_FUSIONS``): ``learned`` runs the model's own fusion layer when the set has as many
+    views as it was built for (geometric kinds get the set's heatmap-grid cameras), else the backbone's
+    per-view heatmaps; ``none`` the backbone alone; ``sum`` / ``max`` the training-free epipolar fusion
+    (``core.fusion.EpipolarFusion``) on the backbone's heatmaps of the same grids. ``heatmaps`` runs on
+    images already at the input size (person crops, ``stages.person_crops``). Raises MvposeError for an
+    unreadable checkpoint or an unknown fusion.
     """
 
-    def __init__(self, checkpoint: str, input_size: tuple[int, int] = (256, 256)) -> None:
+    def __init__(self, checkpoint: str, input_size: tuple[int, int] = (256, 256), fusion: str = "learned") -> None:
         from mvpose_ros.core.fusion.checkpoints import load_checkpoint
 
+        if fusion not in NETWORK_FUSIONS:
+            raise MvposeError(f"network fusion must be one of {list(NETWORK_FUSIONS)}, got '{fusion}'")
         self.model = load_checkpoint(checkpoint)
+        self.fusion = fusion
         self.input_size = (int(input_size[0]), int(input_size[1]))
         stride = self.model.backbone.config.stride
         self.heatmap_size = (self.input_size[0] // stride, self.input_size[1] // stride)
-        self._cameras_key: tuple | None = None
+        self._epipolar = None  # EpipolarFusion of the 'sum' / 'max' modes, built for the first set's view count
 
     def grid_camera(self, camera: Camera) -> Camera:
         """The heatmap-grid camera of an image camera (the whole image resized)."""
         return heatmap_camera(camera, *self.heatmap_size)
 
+    def _fusion_layer(self, views: int):
+        """The layer that fuses ``views`` views' heatmaps in this mode, or None (per view)."""
+        if self.fusion == "learned":
+            fusion = self.model.fusion
+            return fusion if fusion is not None and getattr(fusion, "num_views", None) == views else None
+        if self.fusion == "none" or views < 2:
+            return None
+        if self._epipolar is None or self._epipolar.num_views != views:
+            from mvpose_ros.core.fusion.geometric import EpipolarFusion
+
+            w, h = self.heatmap_size
+            self._epipolar = EpipolarFusion(views, (h, w), reduce=self.fusion)
+        return self._epipolar
+
+    def heatmaps(self, pixels: np.ndarray, grids: Sequence[Camera], affines: np.ndarray) -> np.ndarray:
+        """(V, H, W, 3) uint8 RGB at the input size, their heatmap-grid cameras and image -> heatmap affines
+        (V, 2, 3) -> (V, J, h, w) float32 heatmaps, fused as ``fusion`` says.
+        """
+        from mvpose_ros.core.fusion.inputs import normalize_images
+        from mvpose_ros.core.fusion.region_fusion import RegionCrossViewFusion
+
+        x = normalize_images(np.asarray(pixels))  # (V, 3, H, W)
+        layer = self._fusion_layer(len(grids))
+        with torch.no_grad():
+            maps = self.model.backbone(x)
+            if layer is None:
+                return maps.float().numpy()
+            if isinstance(layer, RegionCrossViewFusion):
+                return layer(maps[None], np.asarray(affines)[None])[0].float().numpy()
+            if hasattr(layer, "set_cameras"):
+                layer.set_cameras(grids)  # unchanged grids (whole images) or repeated crops: no rebuild
+            return layer(maps[None])[0].float().numpy()
+
     def __call__(self, images: Sequence[np.ndarray], cameras: Sequence[Camera]) -> np.ndarray:
         """V images of ``cameras`` -> (V, J, h, w) float32 heatmaps on ``grid_camera`` grids."""
-        from mvpose_ros.core.fusion.inputs import normalize_images
+        from mvpose_ros.core.heatmaps.maps import resize_affine
 
         resized = np.stack([cv2.resize(np.asarray(im), self.input_size, interpolation=cv2.INTER_AREA) for im in images])
-        x = normalize_images(resized)[None]  # (1, V, 3, H, W)
-        fusion = self.model.fusion
-        fuse = fusion is not None and getattr(fusion, "num_views", None) == len(images)
-        with torch.no_grad():
-            if fuse and hasattr(fusion, "set_cameras"):
-                grids = [self.grid_camera(c) for c in cameras]
-                key = tuple((c.K.tobytes(), c.R.tobytes(), c.t.tobytes()) for c in grids)
-                if key != self._cameras_key:
-                    fusion.set_cameras(grids)
-                    self._cameras_key = key
-            if fuse:
-                maps = self.model(x)[1][0]
-            else:
-                maps = self.model.backbone(x[0])
-        return maps.float().numpy()
+        grids = [self.grid_camera(c) for c in cameras]
+        affines = np.stack([resize_affine((c.width, c.height), self.heatmap_size) for c in cameras])
+        return self.heatmaps(resized, grids, affines)
 
 
 class SetHeatmapSource:
@@ -165,13 +194,20 @@ class SetHeatmapSource:
     source : one of ``HEATMAP_SOURCES``; heatmap_size : (w, h) of the ground-truth grids (a network's
     grid follows from its input size); sigma in heatmap pixels; checkpoint and input_size (w, h) for
     ``network``; corruption (``heatmap_corruption.CORRUPTION_PRESETS``) and its seed for
-    ``ground_truth``; min_confidence for ``blazepose``. Raises MvposeError naming the parameter for a
-    missing checkpoint, a corruption of another source, or ``blazepose`` without MediaPipe.
+    ``ground_truth``; min_confidence for ``blazepose``. ``network`` also takes crop (``NETWORK_CROPS``:
+    'whole' resizes the whole image, and the network's grid follows from its input size; 'detector' /
+    'tracked' crop the person, ``stages.person_crops.CropNetwork``, heatmaps on ``heatmap_size`` grids),
+    box_step (the crops' snapping grid, heatmap px) and fusion (``NETWORK_FUSIONS``). Raises MvposeError
+    naming the parameter for a missing checkpoint, a corruption of another source, an unknown crop or
+    fusion, or ``blazepose`` without MediaPipe.
     """
 
     def __init__(self, source: str, heatmap_size: tuple[int, int], sigma: float, checkpoint: str = "",
                  input_size: tuple[int, int] = (256, 256), corruption: str = "none", corruption_seed: int = 0,
-                 min_confidence: float = 0.3) -> None:
+                 min_confidence: float = 0.3, crop: str = "whole", fusion: str = "learned",
+                 box_step: float = 1.0) -> None:
+        from mvpose_ros.stages.person_crops import NETWORK_CROPS
+
         if source not in HEATMAP_SOURCES:
             raise MvposeError(f"parameter 'source' must be one of {list(HEATMAP_SOURCES)}, got '{source}'")
         self.source, self.heatmap_size, self.sigma = source, (int(heatmap_size[0]), int(heatmap_size[1])), sigma
@@ -179,11 +215,27 @@ class SetHeatmapSource:
         if self.corruption.active and source != "ground_truth":
             raise MvposeError(f"parameter 'corruption' applies to source 'ground_truth' only, got source "
                               f"'{source}' with corruption '{corruption}'")
-        self.network = self.detector = None
+        self.network = self.detector = self.crops = None
+        if source != "network" and (crop != "whole" or fusion != "learned"):
+            raise MvposeError(f"parameters 'crop' and 'network_fusion' apply to source 'network' only, got source "
+                              f"'{source}' with crop '{crop}', network_fusion '{fusion}'")
+        if crop not in NETWORK_CROPS:
+            raise MvposeError(f"parameter 'crop' must be one of {list(NETWORK_CROPS)}, got '{crop}'")
+        if fusion not in NETWORK_FUSIONS:
+            raise MvposeError(f"parameter 'network_fusion' must be one of {list(NETWORK_FUSIONS)}, got '{fusion}'")
         if source == "network":
             if not checkpoint:
                 raise MvposeError("parameter 'checkpoint' is needed for source 'network'")
-            self.network = NetworkSource(checkpoint, input_size)
+            self.network = NetworkSource(checkpoint, input_size, fusion)
+            if crop != "whole":
+                if input_size[0] != input_size[1]:
+                    raise MvposeError(f"parameters 'input_width'/'input_height' must be equal for crop '{crop}' "
+                                      f"(square person crops), got {input_size[0]} x {input_size[1]}")
+                from mvpose_ros.stages.person_crops import CropNetwork, DetectorBoxes, TrackedBoxes
+
+                boxes = DetectorBoxes()
+                self.crops = CropNetwork(self.network, self.heatmap_size,
+                                         boxes if crop == "detector" else TrackedBoxes(boxes), box_step)
         elif source == "blazepose":
             try:
                 from mvpose_ros.core.detectors.blazepose import BlazePoseHeatmapSource
@@ -200,6 +252,8 @@ class SetHeatmapSource:
 
     def grid_camera(self, camera: Camera) -> Camera:
         """The camera of the heatmap grid the source draws on, for an image camera."""
+        if self.crops is not None:
+            return self.crops.grid_camera(camera)
         if self.network is not None:
             return self.network.grid_camera(camera)
         return heatmap_camera(camera, *self.heatmap_size)
@@ -211,6 +265,8 @@ class SetHeatmapSource:
         From RGB ``images`` (H, W, 3) uint8, or from ``ground_truth`` (J, 3) world metres, corrupted
         with draws seeded by ``stamp_ns``.
         """
+        if self.crops is not None:
+            return self.crops(grids, images, ground_truth, stamp_ns)
         if self.network is not None:
             return self.network(images, grids)
         if self.detector is not None:

@@ -107,7 +107,8 @@ class EvalResult:
     gt (F, J, 3); predictions {method: (F, J, 3)}; history (T + 1, F, J, 3) the RPSM estimate after
     each pass (None without rpsm); actions, subjects (F,) labels from the metadata; uv_2d / uv_gt
     (F, V, J, 2) heatmap-grid peaks of the 2D stage and true projections, head (F, V) head sizes,
-    visible (F, V, J); seconds {method: compute s}, plus 'heatmaps' (2D stage s).
+    visible (F, V, J); seconds {method: compute s}, plus 'heatmaps' (2D stage s); occluded (F, V, J): inside
+    the view's image but not visible there (a rendered bag's occluders), all False without visibility.
     """
 
     skeleton: Skeleton
@@ -122,6 +123,7 @@ class EvalResult:
     head: np.ndarray
     visible: np.ndarray
     seconds: dict[str, float]
+    occluded: np.ndarray | None = None
 
     @property
     def num_frames(self) -> int:
@@ -213,6 +215,8 @@ class _Accumulator:
         vis = [np.asarray(f.visibility, dtype=bool) if getattr(f, "visibility", None) is not None
                else np.ones((V, J), bool) for f in frames]
         self._keep("visible", np.stack(vis))
+        inside = np.stack([grid.in_image(uv_gt[:, v]) for v, grid in enumerate(self.grids)], axis=1)
+        self._keep("occluded", inside & np.isfinite(uv_gt).all(-1) & ~np.stack(vis))
         self._keep("gt", gt)
         self._keep("stamps", np.array([int(f.stamp_ns) for f in frames], dtype=np.int64))
         labels = [_labels(f) for f in frames]
@@ -239,7 +243,7 @@ class _Accumulator:
         history = np.moveaxis(cat["history"], 0, 1) if "history" in cat else None
         preds = {m: cat[f"pred:{m}"] for m in self.options.methods}
         return EvalResult(self.skeleton, cat["stamps"], cat["gt"], preds, history, cat["actions"], cat["subjects"],
-                          cat["uv_2d"], cat["uv_gt"], cat["head"], cat["visible"], dict(self.seconds))
+                          cat["uv_2d"], cat["uv_gt"], cat["head"], cat["visible"], dict(self.seconds), cat["occluded"])
 
 
 def evaluate(
@@ -302,7 +306,8 @@ def merge_results(results: Sequence[EvalResult]) -> EvalResult:
     return EvalResult(results[0].skeleton, cat("stamps_ns"), cat("gt"),
                       {m: np.concatenate([r.predictions[m] for r in results]) for m in results[0].predictions},
                       history, cat("actions"), cat("subjects"), cat("uv_2d"), cat("uv_gt"), cat("head"),
-                      cat("visible"), seconds)
+                      cat("visible"), seconds,
+                      None if any(r.occluded is None for r in results) else cat("occluded"))
 
 
 def _mm(value: float) -> float | None:
@@ -361,9 +366,16 @@ def passes_table(result: EvalResult, steps: Sequence[int] = PASS_STEPS) -> dict[
     return {str(t): _mm(mpjpe(result.history[t], result.gt)) for t in steps if t < result.history.shape[0]}
 
 
-def jdr_table(result: EvalResult, threshold: float = 0.5) -> dict[str, float | None]:
-    """JDR (%) of the 2D stage's heatmap peaks per joint group (Table 3), visible joints only."""
-    rates = jdr(result.uv_2d, result.uv_gt, result.head, result.visible, threshold)
+def jdr_table(result: EvalResult, threshold: float = 0.5, occluded: bool = False) -> dict[str, float | None]:
+    """JDR (%) of the 2D stage's heatmap peaks per joint group (Table 3), visible joints only.
+
+    occluded: count only the joints occluded in that view instead (``EvalResult.occluded``; None per group
+    where none is).
+    """
+    mask = result.visible
+    if occluded:
+        mask = result.occluded if result.occluded is not None else np.zeros_like(result.visible)
+    rates = jdr(result.uv_2d, result.uv_gt, result.head, mask, threshold)
     report = jdr_report(rates, result.skeleton)
     return {k: (round(100.0 * v, 2) if np.isfinite(v) else None) for k, v in report.items()}
 
@@ -384,7 +396,10 @@ def summary(result: EvalResult, dataset: str, options: EvalOptions) -> dict:
             "frames_per_second": round(F / seconds, 2) if seconds > 0 else None,
         }
     out = {"dataset": dataset, "frames": F, "methods": methods, "passes_mm": passes_table(result),
-           "jdr_percent": jdr_table(result), "heatmap_seconds": round(result.seconds.get("heatmaps", 0.0), 4),
+           "jdr_percent": jdr_table(result), "jdr_percent_occluded": jdr_table(result, occluded=True),
+           "jdr_joint_views": {"visible": int(np.sum(result.visible)),
+                               "occluded": int(np.sum(result.occluded)) if result.occluded is not None else 0},
+           "heatmap_seconds": round(result.seconds.get("heatmaps", 0.0), 4),
            "options": {"source": options.source, "heatmap_size": list(options.heatmap_size), "sigma": options.sigma,
                        "corruption": options.corruption.as_dict(), "rpsm_passes": options.config.passes,
                        "bins": options.config.bins}}
