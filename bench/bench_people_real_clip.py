@@ -9,11 +9,13 @@ same set (median over its joints of confidence >= 0.5) and the share of frames w
 ``fit_px`` (the camera sees that person), and the median over bones of the bone-length std (mm).
 Also the run summary (sets/s, latency, people per set).
 
-Run: ``.venv/bin/python bench/bench_people_real_clip.py [BAG]``. Writes ``bench/results/people_real_clip.json``.
+Run: ``.venv/bin/python bench/bench_people_real_clip.py [BAG] [--config YAML] [--out NAME]``. Writes
+``bench/results/people_real_clip.json`` (or NAME there).
 """
 
 from __future__ import annotations
 
+import argparse
 import subprocess
 import sys
 import tempfile
@@ -99,7 +101,7 @@ def per_track(record: Path) -> dict:
     return out
 
 
-def main(bag: str | None = None) -> dict:
+def main(bag: str | None = None, config: Path = CONFIG, out: str = "people_real_clip.json") -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         if bag is None:
             bag = str(Path(tmp) / "clip")
@@ -108,17 +110,23 @@ def main(bag: str | None = None) -> dict:
                             *[str(CLIP / f"cam0{i}.mp4") for i in range(1, 5)], "--out", bag, "--quiet"],
                            check=True, cwd=REPO)
         record = Path(tmp) / "out"
-        summary = run_graph(CONFIG, bag, record=record, domain_id=172)
+        summary = run_graph(config, bag, record=record, domain_id=172)
         tracks = per_track(record)
     keys = ("frames_in", "poses_out", "sets_dropped", "poses_per_s", "latency_ms_median", "latency_ms_p95")
-    result = {"clip": str(CLIP.relative_to(REPO.parent)), "config": str(CONFIG.relative_to(REPO)),
+    result = {"clip": str(CLIP.relative_to(REPO.parent)), "config": str(Path(config).resolve().relative_to(REPO))
+              if Path(config).resolve().is_relative_to(REPO) else str(config),
               "fit_px": FIT_PX, "run": {k: summary[k] for k in keys},
               "people_per_set_median": summary["people"]["people_per_set_median"],
               "track_ids": summary["people"]["track_ids"], "tracks": tracks}
-    write_result(REPO / "bench" / "results" / "people_real_clip.json", result)
+    write_result(REPO / "bench" / "results" / out, result)
     print(result)
     return result
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:2])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("bag", nargs="?")
+    parser.add_argument("--config", type=Path, default=CONFIG)
+    parser.add_argument("--out", default="people_real_clip.json", help="file name under bench/results/")
+    cli = parser.parse_args()
+    main(cli.bag, cli.config, cli.out)

@@ -99,18 +99,28 @@ def compressed_size(data: bytes | memoryview, topic: str) -> tuple[int, int]:
     return _jpeg_size(data, topic)
 
 
-def decode_compressed(data: bytes | memoryview | np.ndarray, fmt: str = "", topic: str = "image") -> np.ndarray:
+#: ``decode_compressed``'s reductions -> cv2 flags (a JPEG is decoded at that size by libjpeg's DCT scaling).
+_REDUCED = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
+            8: cv2.IMREAD_REDUCED_COLOR_8}
+
+
+def decode_compressed(data: bytes | memoryview | np.ndarray, fmt: str = "", topic: str = "image",
+                      reduction: int = 1) -> np.ndarray:
     """JPEG or PNG bytes of a CompressedImage -> (H, W, 3) uint8 RGB.
 
-    Raises MvposeError naming ``topic`` for another format, bytes that are not JPEG/PNG, a JPEG cut
-    short (no end-of-image marker) or one cv2 cannot decode.
+    reduction : 1, 2, 4 or 8: decode at 1/reduction of the size (each side rounded up); a JPEG then costs
+    about that much less to decode. Pixel u of the result covers full-size pixels reduction*u ..
+    reduction*u + reduction - 1. Raises MvposeError naming ``topic`` for another format, bytes that are
+    not JPEG/PNG, a JPEG cut short (no end-of-image marker) or one cv2 cannot decode.
     """
+    if reduction not in _REDUCED:
+        raise MvposeError(f"{topic}: decode reduction must be one of {sorted(_REDUCED)}, got {reduction!r}")
     check_format(fmt, topic)
     buffer = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data.reshape(-1)
     codec = _codec(memoryview(buffer), topic)
     if codec == "jpeg" and bytes(buffer[-2:]) != _JPEG_END:
         raise MvposeError(f"{topic}: JPEG of {buffer.size} bytes is truncated (no end-of-image marker)")
-    bgr = cv2.imdecode(buffer, cv2.IMREAD_COLOR)
+    bgr = cv2.imdecode(buffer, _REDUCED[reduction])
     if bgr is None:
         raise MvposeError(f"{topic}: {codec.upper()} of {buffer.size} bytes cannot be decoded (corrupt data)")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)

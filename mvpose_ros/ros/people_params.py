@@ -56,6 +56,10 @@ PEOPLE_2D_PARAMS = (
               0.0, 1.0),
     ParamSpec("min_height", "float", 0.1, "blazepose_multi: a new person's share of the image height", 0.0, 0.99),
     ParamSpec("min_cameras", "int", 1, "fewest cameras of a set flushed after set_timeout", 1, 1024),
+    ParamSpec("decode_reduction", "int", 1, "blazepose_multi: decode compressed images at 1/this size (1, 2, 4 "
+              "or 8; keypoints are published in full-size pixels)", 1, 8),
+    ParamSpec("num_threads", "int", 1, "blazepose_multi: LiteRT interpreter threads (1: one core per 2D process; "
+              "run more processes, each a camera subset, to use more cores)", 1, 64),
 ) + _SET_PARAMS
 
 _RPSM_NAMES = ("limb_priors", "world_frame", "bins", "cube_size", "epsilon", "passes", "refine_grid",
@@ -79,4 +83,4 @@ PEOPLE_PARAMS = (
 def detector_args(p: dict) -> dict:
     """``MultiPersonPose`` keyword arguments from people_2d_node's values."""
     return {k: p[k] for k in ("detect_every", "max_people", "tile_every", "min_detection_score", "min_pose_score",
-                              "min_height")}
+                              "min_height", "num_threads")}

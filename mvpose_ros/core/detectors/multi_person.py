@@ -9,7 +9,8 @@ centre and scale point lie near a tracked person's is that person (no landmark r
 landmarks that duplicate a tracked one's (two crops converged on one body) are dropped, keeping the
 older track. People too small for the detector on the whole frame (under about a quarter of its height)
 are searched for in square tiles of the frame (``tile_every``: one tile every that many frames, in turn,
-so a sweep costs one detector run per tile spread over frames). Track ids are per camera, stable while
+so a sweep costs one detector run per tile spread over frames; tiles mostly inside a tracked person's
+body are skipped). Track ids are per camera, stable while
 a person stays tracked; matching people across cameras and over gaps is the association's and the 3D
 tracker's job.
 
@@ -50,6 +51,8 @@ _DUPLICATE_LANDMARKS = 0.1
 #: A new person whose body box lies this much (share of its area) inside a tracked person's box is a
 #: part of that person fitted as a whole body (seen on the shared clip with tiles: legs, a forearm).
 _CONTAINED = 0.7
+#: A tile of the small-people search whose area lies this much inside a tracked person's body box is skipped.
+_TILE_COVERED = 0.5
 
 
 @dataclass
@@ -71,6 +74,7 @@ class _Counters:
     tracks_lost: int = 0
     duplicates_dropped: int = 0
     too_small: int = 0
+    tiles_skipped: int = 0
 
 
 def _same_person(detection: PersonDetection, person: PersonLandmarks) -> bool:
@@ -205,6 +209,23 @@ class MultiPersonPose:
                 people.append(TrackedPerson(self._next_id, found, 1, detected=True))
                 self._next_id += 1
 
+    def _next_tile(self, tiles: list[tuple[int, int, int]], people: list[TrackedPerson]) -> tuple[int, int, int] | None:
+        """The sweep's next tile that is not mostly covered by a tracked person (None: every tile is).
+
+        A tile inside a tracked body would find that body again; skipping it shortens the sweep, so a
+        small newcomer is found sooner for the same number of detector runs.
+        """
+        boxes = np.array([p.landmarks.body_box() for p in people]).reshape(-1, 4)
+        for _ in range(len(tiles)):
+            x0, y0, side = tiles[self._tile_index % len(tiles)]
+            self._tile_index += 1
+            lo = np.maximum(boxes[:, :2], (x0, y0))
+            hi = np.minimum(boxes[:, 2:], (x0 + side, y0 + side))
+            if not np.any(np.prod(np.clip(hi - lo, 0.0, None), axis=1) > _TILE_COVERED * side * side):
+                return x0, y0, side
+            self.counters.tiles_skipped += 1
+        return None
+
     def __call__(self, image: np.ndarray) -> list[TrackedPerson]:
         """This frame's people of ``image`` (H, W, 3) uint8 RGB, oldest track first."""
         check_rgb(image)
@@ -216,9 +237,9 @@ class MultiPersonPose:
         if not people or lost or self._since_detection >= self.detect_every:
             self._add_detected(image, people, lost)
         elif self.tile_every and self.counters.frames % self.tile_every == 0 and len(people) < self.max_people:
-            tiles = square_tiles((image.shape[1], image.shape[0]), self.tile_fraction)
-            self._add_detected(image, people, lost, tiles[self._tile_index % len(tiles)])
-            self._tile_index += 1
+            tile = self._next_tile(square_tiles((image.shape[1], image.shape[0]), self.tile_fraction), people)
+            if tile is not None:
+                self._add_detected(image, people, lost, tile)
         self.people = people
         return list(people)
 

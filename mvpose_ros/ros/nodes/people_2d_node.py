@@ -16,12 +16,14 @@ import json
 import sys
 import time
 
+import numpy as np
 from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import String
 
 from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.io.image_codec import decode_compressed
 from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.heatmap_stage import HeatmapStage
 from mvpose_ros.ros.markers import pose_array_to_numpy
@@ -33,7 +35,7 @@ from mvpose_ros.ros.set_node import SetNode
 from mvpose_ros.ros.sync import camera_topics, ns_to_stamp
 from mvpose_ros.stages.people_sources import PeopleSource
 
-__all__ = ["People2dNode", "main"]
+__all__ = ["People2dNode", "decode_view", "full_size_pixels", "main"]
 _J = H36M17.num_joints
 
 
@@ -43,6 +45,9 @@ class People2dNode(SetNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("people_2d_node", PEOPLE_2D_PARAMS, **kwargs)
         p = self.p
+        if p["decode_reduction"] not in (1, 2, 4, 8):
+            raise MvposeError(f"people_2d_node: parameter 'decode_reduction' must be 1, 2, 4 or 8, "
+                              f"got {p['decode_reduction']}")
         try:
             self.source = PeopleSource(p["source"], p["noise_px"], p["missed_joint"], p["spurious"], p["seed"],
                                        detector_args(p))
@@ -73,25 +78,49 @@ class People2dNode(SetNode):
         if not views:
             return self.count_drop("no_cameras")
         tic = time.perf_counter()
-        images = [] if self.source.needs_images else None
-        for view in views if images is not None else ():
-            try:
-                images.append(HeatmapStage.decode(view.parts["image"], self.topics[view.cam]["image"]))
-            except MvposeError as exc:
-                self.invalid_input(view.cam, exc)  # the camera whose image failed
+        images, reductions = None, [1] * len(views)
+        if self.source.needs_images:
+            views, images, reductions = self._decoded(views)
+            if not views:
+                self._report(entry.stamp_ns, [])
                 return self.count_drop("bad_image")
         gt = entry.globals.get("gt")  # {cam: everyone (P*J, 3) at its capture time}
         people = None if gt is None else [gt[v.cam].reshape(-1, _J, 3) for v in views]
         found = self.source([v.camera for v in views], images, people, entry.stamp_ns)
         self.seconds += time.perf_counter() - tic
         stamp = ns_to_stamp(entry.stamp_ns)
-        for view, (points, confidence) in zip(views, found):
+        for view, (points, confidence), r in zip(views, found, reductions):
             info = view.parts["info"]
+            points = full_size_pixels(points, r)
             self.pubs[view.cam]["people"].publish(people_2d_message(points, confidence, stamp, info.header.frame_id))
             self.pubs[view.cam]["info"].publish(info)
             self.people_out += len(points)
-        self.sets_pub.publish(String(data=json.dumps({"stamp_ns": entry.stamp_ns, "cameras": [v.cam for v in views]})))
+        self._report(entry.stamp_ns, [v.cam for v in views])
         self.outputs += 1
+
+    def _decoded(self, views: list) -> tuple[list, list, list[int]]:
+        """The views whose image decodes, their RGB images and each one's size reduction (see ``decode_view``).
+
+        A camera whose image fails is counted invalid and left out; the set goes on with the others.
+        """
+        kept, images, reductions = [], [], []
+        for view in views:
+            try:
+                image, r = decode_view(view.parts["image"], self.topics[view.cam]["image"], self.p["decode_reduction"])
+            except MvposeError as exc:
+                self.invalid_input(view.cam, exc)
+                continue
+            kept.append(view)
+            images.append(image)
+            reductions.append(r)
+        return kept, images, reductions
+
+    def _report(self, stamp_ns: int, cameras: list[str]) -> None:
+        """The set report: the cameras answered, and ``group``, every camera this node serves, so a people_node fed
+        by several 2D nodes (each a camera subset) knows when a set's reports are all in (``ros.people_reports``).
+        """
+        report = {"stamp_ns": stamp_ns, "cameras": cameras, "group": list(self.cameras)}
+        self.sets_pub.publish(String(data=json.dumps(report)))
 
     def destroy_node(self) -> None:
         source = getattr(self, "source", None)
@@ -104,6 +133,26 @@ class People2dNode(SetNode):
                                        "view_people_out": self.people_out, "seconds": {"source": self.seconds}}
         self.status_pub.publish(String(data=json.dumps(status)))
         self.diagnostics.update(status)
+
+
+def decode_view(msg, topic: str, reduction: int) -> tuple[np.ndarray, int]:
+    """(H, W, 3) RGB of an Image or CompressedImage and the reduction it was decoded at.
+
+    A compressed image is decoded at 1/``reduction`` of its size (libjpeg's DCT scaling costs about that
+    much less than a full decode); a raw Image is taken whole (shrinking it would add work, not save it).
+    """
+    if reduction > 1 and hasattr(msg, "format"):
+        data = np.frombuffer(msg.data, dtype=np.uint8)
+        return decode_compressed(data, msg.format, f"{topic}/compressed", reduction), reduction
+    return HeatmapStage.decode(msg, topic), 1
+
+
+def full_size_pixels(points: np.ndarray, reduction: int) -> np.ndarray:
+    """Keypoints (..., 2) in pixels of an image decoded at 1/``reduction`` -> pixels of the full-size image.
+
+    Pixel u of the reduced image covers full-size pixels r*u .. r*u + r - 1 (pixel centres at integers).
+    """
+    return points if reduction == 1 else np.asarray(points, dtype=np.float64) * reduction + 0.5 * (reduction - 1)
 
 
 def main(args=None) -> int:

@@ -1,7 +1,8 @@
 """people_node: the people graph's 3D stage. Every camera's 2D people of a set -> tracked 3D people.
 
 Subscribes per camera ``<cam>/people_2d`` + ``<cam>/people_2d/camera_info`` (same stamp) and
-``people_2d/sets``; world poses from ``rig_file`` or ``/rig/calibration``. Per set
+``people_2d/sets`` (the reports of several 2D nodes, each serving a camera subset, are merged per set:
+``ros.people_reports``); world poses from ``rig_file`` or ``/rig/calibration``. Per set
 ``core.people.estimator.PeopleEstimator`` associates the views' people, estimates each person's 3D
 pose (``method``), tracks ids and filters over time (``people_tracker.*`` / ``people_filter.*``).
 Publishes the confirmed people on ``/humans_3d/poses``, ``/humans_3d/ids``, ``/humans_3d/std`` and
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 
 import numpy as np
 from geometry_msgs.msg import PoseArray
@@ -38,6 +40,7 @@ from mvpose_ros.ros.people_msgs import (
     people_2d_topics,
 )
 from mvpose_ros.ros.people_params import PEOPLE_PARAMS, SECTIONS, section_values
+from mvpose_ros.ros.people_reports import ReportMerger
 from mvpose_ros.ros.qos import output_qos, status_qos
 from mvpose_ros.ros.set_node import SetNode
 
@@ -65,12 +68,23 @@ class PeopleNode(SetNode):
         for cam in self.cameras:
             self.subscribe_part(PoseArray, cam, "people", people_2d_topics(cam)["people"], output_qos(10))
             self.subscribe_part(CameraInfo, cam, "info", people_2d_topics(cam)["info"], output_qos(10))
-        self.subscribe_reports(PEOPLE_2D_SETS, output_qos(10))
+        self.reports = ReportMerger(self.cameras)
+        self.reports_topic = self.resolve_topic_name(PEOPLE_2D_SETS)
+        self.create_subscription(String, PEOPLE_2D_SETS, self._on_people_report, output_qos(10))
         self.people_pubs = PeoplePublishers(self, p["world_frame"], output_qos(10))
         self.pose_pubs = PosePublishers(self, p["world_frame"], output_qos(10))
         self.people_out = 0
         self.status_pub = self.create_publisher(String, HUMANS_TOPICS["status"], status_qos())
         self.create_timer(p["status_period"], self.publish_status)
+
+    def _on_people_report(self, msg: String) -> None:
+        """A 2D node's set report; with several 2D nodes (camera subsets) a set goes on once all have reported."""
+        try:
+            merged = self.reports.add(msg.data, self.reports_topic)
+        except MvposeError as exc:
+            return self.invalid_input(PEOPLE_2D_SETS, exc)
+        for report in merged:
+            self._hand_out(self.sets.expect(report.stamp_ns, report.cameras, time.monotonic(), report.capture_ns))
 
     def _people(self, cam: str, parts: dict) -> tuple[np.ndarray, np.ndarray]:
         return people_2d_to_numpy(parts["people"], self.topics[cam]["people"], _J)
@@ -92,7 +106,8 @@ class PeopleNode(SetNode):
 
     def publish_status(self) -> None:
         status = self.base_status() | {"sets_out": self.outputs, "people_out": self.people_out,
-                                       "method": self.p["method"], "restarts": self.estimator.restarts}
+                                       "method": self.p["method"], "restarts": self.estimator.restarts,
+                                       "reports": self.reports.stats()}
         self.status_pub.publish(String(data=json.dumps(status)))
         self.diagnostics.update(status)
 

@@ -1,0 +1,253 @@
+"""Speed of the people graph on the shared real 4-camera clip (1088x1920 JPEG), every node its own process.
+
+A camera emulator process publishes the clip's CompressedImages and CameraInfos (the bag's own CDR
+bytes, restamped with the wall clock at publication: the capture stamp) at an offered rate. The graph
+is sync_node -> people_2d_node (one process for all cameras, or one per camera group) -> people_node
+(RPSM, tracking, filter), Fast DDS shared-memory profile, as ``ros2 run`` starts them; parameters from
+``config/graph_real_multi.yaml``. Latency = receipt of ``/human_pose_3d`` in this process minus the
+capture stamp; the sustained rate is (poses - 1) / (last - first arrival) after 10 warm-up sets;
+``cpu_ms_per_set`` is each process's CPU (all threads) per set sent, so on 2 cores the graph can sustain
+at most 2000 / their sum sets/s. Two people: the clip as it is (the tile search finds the bystander at
+the side of cam_0 / cam_1: 6 person crops per set); one person: ``tile_every: 0`` (the whole-frame
+detector does not see the bystander: 4 crops per set), ``people_per_set_median`` says what was tracked.
+
+Configurations, each run in the same invocation: ``today`` = the 2D stage as before this benchmark
+(full-size decode, one 2D process for the 4 cameras); ``reduced`` = half-size JPEG decode, one 2D
+process; ``reduced_2proc`` = the same split over two 2D processes ({cam_0, cam_2} and {cam_1, cam_3}:
+each sees one performer twice and the bystander once); ``ratio_to_today`` compares sustained rates.
+Targets (issue 16 item 9, 2 cores): two people >= 8 sets/s at a median latency <= 250 ms, one person
+>= 12 sets/s. Other work on the host depresses absolute figures: ``load_average_1min`` is recorded
+before and after every run.
+
+Run: ``.venv/bin/python bench/bench_people_speed.py [--bag BAG] [--sets 100] [--configs ...] [--people 2 1]``.
+Writes ``bench/results/people_speed.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+import zlib
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import write_result  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG = REPO / "config" / "graph_real_multi.yaml"
+OUT = REPO / "bench" / "results" / "people_speed.json"
+CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
+RIG = "pose2sim_single"
+WARM = 10
+#: Offered rate per number of people: the issue's targets.
+RATES = {2: 8.0, 1: 12.0}
+#: (2D process camera groups, people_2d_node overrides) of each configuration.
+CONFIGS = {
+    "today": ([CAMS], {"decode_reduction": 1}),
+    "reduced": ([CAMS], {"decode_reduction": 2}),
+    "reduced_2proc": ([["cam_0", "cam_2"], ["cam_1", "cam_3"]], {"decode_reduction": 2}),
+}
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of process ``pid`` (Linux /proc), all its threads."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def clip_messages(bag: Path) -> list[list[tuple[str, str, bytes]]]:
+    """Per frame, (topic, msgtype, CDR bytes) of every camera's CompressedImage and CameraInfo, as stored."""
+    from rosbags.rosbag2 import Reader
+
+    per_topic: dict[str, list] = {}
+    with Reader(bag) as reader:
+        for conn, _, raw in reader.messages():
+            if conn.topic.startswith("/cam_") and conn.topic.endswith(("/image_raw/compressed", "/camera_info")):
+                per_topic.setdefault(conn.topic, []).append((conn.topic, conn.msgtype, bytes(raw)))
+    return [list(frame) for frame in zip(*(per_topic[t] for t in sorted(per_topic)))]
+
+
+def emulate(bag: Path, rate: float, count: int) -> int:
+    """The cameras, as their own process: ``count`` sets of the clip at ``rate`` Hz; prints the stamps as JSON."""
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import CameraInfo, CompressedImage
+
+    from mvpose_ros.ros.image_cdr import restamp
+
+    frames = clip_messages(bag)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("camera_emulator", context=context)
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    kinds = {"sensor_msgs/msg/CompressedImage": CompressedImage, "sensor_msgs/msg/CameraInfo": CameraInfo}
+    pubs = {topic: node.create_publisher(kinds[kind], topic, qos) for topic, kind, _ in frames[0]}
+    deadline = time.monotonic() + 120
+    while not all(p.get_subscription_count() > 0 for p in pubs.values()):
+        if time.monotonic() > deadline:
+            raise RuntimeError("the graph never subscribed to every camera topic")
+        time.sleep(0.05)
+    time.sleep(2.0)  # let every endpoint match
+    sent, start, cpu = [], time.monotonic(), time.process_time()
+    for k in range(count):
+        time.sleep(max(0.0, start + k / rate - time.monotonic()))
+        ns = time.time_ns()
+        for topic, _, raw in frames[k % len(frames)]:
+            pubs[topic].publish(restamp(raw, ns))
+        sent.append(ns)
+    print(json.dumps({"sent": sent, "cpu_s": time.process_time() - cpu}), flush=True)
+    time.sleep(1.0)
+    node.destroy_node()
+    context.try_shutdown()
+    return 0
+
+
+def _node_args(values: dict) -> list[str]:
+    return [a for k, v in values.items() for a in ("-p", f"{k}:={json.dumps(v)}")]
+
+
+def graph_processes(groups: list[list[str]], overrides: dict, env: dict) -> list[subprocess.Popen]:
+    """sync_node, one people_2d_node per camera group, people_node; parameters from graph_real_multi.yaml."""
+    config = yaml.safe_load(CONFIG.read_text())
+    common = {"rig_file": RIG}
+    sync = config.get("sync_node", {}).get("ros__parameters", {}) | {"cameras": CAMS, "input_qos": "reliable"}
+    two_d = config["people_2d_node"]["ros__parameters"] | overrides | common
+    people = config["people_node"]["ros__parameters"] | common | {"cameras": CAMS}
+    runs = [("sync_node", "sync_node", sync)]
+    runs += [("people_2d_node", f"people_2d_node_{k}", two_d | {"cameras": group}) for k, group in enumerate(groups)]
+    runs.append(("people_node", "people_node", people))
+    return [subprocess.Popen([sys.executable, "-m", f"mvpose_ros.ros.nodes.{module}", "--ros-args", "-r",
+                              f"__node:={name}", *_node_args(values)], env=env, cwd=REPO,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            for module, name, values in runs]
+
+
+def measure(bag: Path, groups, overrides: dict, rate: float, count: int) -> dict:
+    """One run: start the graph, offer ``count`` sets at ``rate``, gather latency, rate and CPU per process."""
+    import rclpy
+    from geometry_msgs.msg import PoseArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Int32MultiArray
+
+    from mvpose_ros.ros.node_shell import make_executor
+    from mvpose_ros.ros.qos import shm_profile_path
+    from mvpose_ros.ros.sync import stamp_ns
+
+    domain = 1 + zlib.crc32(f"bench-people-speed-{os.getpid()}-{time.time_ns()}".encode()) % 101
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()))
+    load_before = os.getloadavg()[0]
+    procs = graph_processes(groups, overrides, env)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node("bench_people_speed", context=context)
+    executor = make_executor(context)
+    executor.add_node(node)
+    got, people = {}, {}
+    qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(PoseArray, "/human_pose_3d", lambda m: got.setdefault(stamp_ns(m), time.time_ns()), qos)
+
+    def on_ids(msg) -> None:
+        label = next((d.label for d in msg.layout.dim if d.label.startswith("stamp_ns=")), None)
+        if label is not None:
+            people[int(label.split("=")[1])] = len(msg.data)
+
+    node.create_subscription(Int32MultiArray, "/humans_3d/ids", on_ids, qos)
+    names = ["sync_node"] + [f"people_2d_node_{k}" for k in range(len(groups))] + ["people_node"]
+    try:
+        deadline = time.monotonic() + 120
+        while not node.count_publishers("/human_pose_3d"):
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() > deadline or any(p.poll() is not None for p in procs):
+                errors = [p.stderr.read() if p.poll() is not None else "" for p in procs]
+                raise RuntimeError(f"the graph did not start: {errors}")
+        emulator = subprocess.Popen([sys.executable, __file__, "--emulate", str(bag), "--rate", str(rate),
+                                     "--sets", str(count)], env=env, cwd=REPO, stdout=subprocess.PIPE, text=True)
+        pids = dict(zip(names, (p.pid for p in procs))) | {"bench": os.getpid()}
+        cpu_start = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        last = time.monotonic()
+        while emulator.poll() is None or time.monotonic() - last < 3.0:
+            size = len(got)
+            executor.spin_once(timeout_sec=0.01)
+            if len(got) != size or emulator.poll() is None:
+                last = time.monotonic()
+        cpu = {name: 1e3 * (cpu_seconds(pid) - cpu_start[name]) / count for name, pid in pids.items()}
+        lines = emulator.stdout.read().splitlines()
+        if emulator.returncode != 0 or not lines:
+            raise RuntimeError(f"the camera emulator failed (exit code {emulator.returncode})")
+        report = json.loads(lines[-1])
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    sent = report["sent"]
+    cpu["emulator"] = 1e3 * report["cpu_s"] / count
+    warm = sent[WARM:]
+    latency = [(got[s] - s) / 1e6 for s in warm if s in got]
+    arrivals = sorted(got[s] for s in warm if s in got)
+    span = (arrivals[-1] - arrivals[0]) / 1e9 if len(arrivals) > 1 else float("nan")
+    counts = [people[s] for s in warm if s in people]
+    return {"offered_rate": rate, "sets_sent": len(sent), "poses_out": len(got), "sets_dropped": len(sent) - len(got),
+            "sustained_sets_per_s": (len(arrivals) - 1) / span if len(arrivals) > 1 else None,
+            "latency_ms_median": float(np.median(latency)) if latency else None,
+            "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
+            "people_per_set_median": float(np.median(counts)) if counts else None,
+            "cpu_ms_per_set": cpu, "cpu_ms_per_set_graph": sum(v for k, v in cpu.items() if k != "emulator"),
+            "load_average_1min": [load_before, os.getloadavg()[0]]}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bag")
+    parser.add_argument("--sets", type=int, default=100)
+    parser.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    parser.add_argument("--people", nargs="+", type=int, default=[2, 1], choices=[1, 2])
+    parser.add_argument("--out", default=str(OUT))
+    parser.add_argument("--emulate")
+    parser.add_argument("--rate", type=float)
+    args = parser.parse_args()
+    if args.emulate:
+        return emulate(Path(args.emulate), args.rate, args.sets)
+    from bench_people_profile import convert_clip
+
+    uptime = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    result = {"clip": "shared/data/video/pose2sim_single", "config": str(CONFIG.relative_to(REPO)),
+              "uptime_before": uptime, "sets": args.sets, "warm_up_sets": WARM, "runs": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(args.bag) if args.bag else convert_clip(Path(tmp) / "clip")
+        for n in args.people:
+            runs = result["runs"].setdefault(f"{n}_people", {})
+            for name in args.configs:
+                groups, overrides = CONFIGS[name]
+                overrides = overrides | ({"tile_every": 0} if n == 1 else {})
+                runs[name] = measure(bag, groups, overrides, RATES[n], args.sets) | {
+                    "processes_2d": len(groups), "camera_groups": groups, "people_2d_overrides": overrides}
+                print(n, name, {k: runs[name][k] for k in ("sustained_sets_per_s", "latency_ms_median",
+                                                           "sets_dropped", "cpu_ms_per_set_graph")}, flush=True)
+            if "today" in runs:
+                for run in runs.values():
+                    if run is not runs["today"] and run["sustained_sets_per_s"] and \
+                            runs["today"]["sustained_sets_per_s"]:
+                        run["ratio_to_today"] = run["sustained_sets_per_s"] / runs["today"]["sustained_sets_per_s"]
+    result["uptime_after"] = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    write_result(Path(args.out), result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
