@@ -153,7 +153,10 @@ def test_graph_on_a_jpeg_bag_survives_a_corrupt_image(tmp_path, monkeypatch, cap
     save_checkpoint(tmp_path / "tiny.pt", build_model(config))
     params = {"fusion_node": {"ros__parameters": {"source": "network", "checkpoint": str(tmp_path / "tiny.pt"),
                                                   "input_width": 128, "input_height": 128}},
-              "rpsm_node": {"ros__parameters": {"method": "triangulation"}}}
+              "rpsm_node": {"ros__parameters": {"method": "triangulation"}},
+              # slow sets are waited for, as `mvpose demo` does for a network: on a loaded host torch's OpenMP
+              # workers spin-wait and one forward took 1-6 s (so 2 s in flight lost 5 of 8 sets)
+              "replay_node": {"ros__parameters": {"in_flight_timeout": 120.0}}}
     (tmp_path / "graph.yaml").write_text(yaml.safe_dump(params))
     write_bag(tmp_path / "scene", 8)
     _corrupt_bag(tmp_path / "scene", tmp_path / "bad", "/cam_1/image_raw/compressed", 3)
