@@ -98,6 +98,8 @@ def test_bad_shapes_and_gates_raise(rig, two_people):
         views = _views(points[0], [[0, 1]] * 4)
         views[1] = (views[1][0][:, :5], views[1][1][:, :5])
         person_evidence([np.array([0, 1])], [poses[0]], [views], rig)
+    with pytest.raises(MvposeError, match="2 sets of ids, 1 of poses"):
+        person_evidence([np.array([0, 1])] * 2, [poses[0]], [_views(points[0], [[0, 1]] * 4)], rig)
     with pytest.raises(MvposeError, match="match gate"):
         person_evidence([], [], [], rig, gate_fraction=0.0)
 
@@ -183,6 +185,7 @@ def test_quality_text_lists_each_track(recording, capsys):
     assert main(["quality", str(recording / "rec")]) == 0
     out = capsys.readouterr().out
     assert "2D from people_2d" in out and re.search(r"track 0 +1[234] sets", out) and "track 1" in out
+    assert main(["quality", str(recording / "rec"), "--people-gate", "0"]) == 2
 
 
 def _copy_without(src, dst, drop: str):

@@ -68,10 +68,12 @@ def person_evidence(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray], peop
     """
     if not 0.0 < gate_fraction:
         raise MvposeError(f"the match gate must be a positive share of the image side, got {gate_fraction}")
+    if not len(ids) == len(poses) == len(people_2d):
+        raise MvposeError(f"{len(ids)} sets of ids, {len(poses)} of poses and {len(people_2d)} of 2D people differ")
     V = len(rig)
     gates = [gate_fraction * max(cam.width, cam.height) for cam in rig]
     rows: dict[int, list] = {}
-    for f, (set_ids, set_poses, views) in enumerate(zip(ids, poses, people_2d, strict=True)):
+    for f, (set_ids, set_poses, views) in enumerate(zip(ids, poses, people_2d)):
         set_ids, set_poses = np.asarray(set_ids, dtype=int).ravel(), np.asarray(set_poses, dtype=np.float64)
         _check_set(f, set_ids, set_poses, views, V)
         J = set_poses.shape[1]
