@@ -188,10 +188,15 @@ def test_quality_text_lists_each_track(recording, capsys):
     assert main(["quality", str(recording / "rec"), "--people-gate", "0"]) == 2
 
 
-def _copy_without(src, dst, drop: str):
-    """The recording ``src`` rewritten to ``dst`` without the topics matching ``drop``."""
+def _copy_without(src, dst, drop: str, change=None):
+    """The recording ``src`` rewritten to ``dst`` without the topics matching ``drop``; ``change(topic, msg)``
+    may alter each message (in place).
+    """
     from rosbags.rosbag2 import Reader, Writer
 
+    from mvpose_ros.io.bag_schema import typestore
+
+    ts = typestore()
     with Reader(src) as reader, Writer(dst, version=Writer.VERSION_LATEST) as writer:
         conns = {}
         for c in reader.connections:
@@ -199,7 +204,31 @@ def _copy_without(src, dst, drop: str):
                 conns[c.id] = writer.add_connection(c.topic, c.msgtype, typestore=None, msgdef=c.msgdef.data,
                                                     rihs01=c.digest, offered_qos_profiles=c.ext.offered_qos_profiles)
         for c, stamp, raw in reader.messages([c for c in reader.connections if c.id in conns]):
+            if change is not None:
+                msg = ts.deserialize_cdr(raw, c.msgtype)
+                change(c.topic, msg)
+                raw = ts.serialize_cdr(msg, c.msgtype)
             writer.write(conns[c.id], stamp, raw)
+
+
+def test_malformed_people_messages_name_their_topic(recording, tmp_path):
+    def bad_confidence(topic, msg):
+        if topic == "/cam_1/people_2d" and msg.poses:
+            msg.poses[0].position.z = 1.5
+
+    def short_ids(topic, msg):
+        if topic == "/humans_3d/ids" and len(msg.data) == 2:
+            msg.data = msg.data[:1]
+
+    _copy_without(recording / "rec", tmp_path / "conf", r"^$", bad_confidence)
+    assert main(["quality", str(tmp_path / "conf")]) == 2
+    from mvpose_ros.io.recorded_quality import assess_recording
+
+    with pytest.raises(MvposeError, match=r"topic /cam_1/people_2d at stamp \d+ ns: a joint confidence"):
+        assess_recording(tmp_path / "conf")
+    _copy_without(recording / "rec", tmp_path / "ids", r"^$", short_ids)
+    with pytest.raises(MvposeError, match=r"topic /humans_3d/ids at stamp \d+ ns: 1 ids for 2 people"):
+        assess_recording(tmp_path / "ids")
 
 
 def test_a_recording_without_people_2d_says_so(recording, tmp_path, capsys):
