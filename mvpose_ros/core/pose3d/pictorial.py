@@ -303,7 +303,8 @@ def estimate_psm(
     (``skeleton.edges`` order). tracker : a ``LimbTracker`` of this person, kept across calls (e.g. by a
     node): each frame's confident triangulations update it first, and its lengths and tolerances replace
     the priors' (frames are then solved one at a time, so a batch equals single-frame calls in order); None:
-    a fresh one over this call's frames (with ``soft_limbs``). solver : the t = 0
+    a fresh one over this call's frames (with ``soft_limbs``; it restarts where the person changes, see
+    ``limb_online``; a single-frame call then gets the priors' lengths, spread at least 6 cm). solver : the t = 0
     solver, default the fast exact ``max_product_grid``; the dense
     reference ``dense_reference.max_product_dense_grid`` plugs in here.
     Returns a ``PsmResult`` (metres). Raises MvposeError on inconsistent shapes or parameters.
