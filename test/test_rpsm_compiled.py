@@ -61,6 +61,7 @@ def test_compiled_refine_pass_equals_numpy(soft, grid):
     lengths = np.linalg.norm(joints[:, [c for _, c in H36M17.edges]] - joints[:, [p for p, _ in H36M17.edges]],
                              axis=-1).mean(axis=0)
     std = np.full(16, 0.02) if soft else None
+    assert compiled.wait(120, ("refine_dp",))  # compiled only where asked for: not one of compiled.PRODUCT
     fast = refine_pass(cand, unary, H36M17, lengths, 0.15, std, compiled=True)
     slow = refine_pass(cand, unary, H36M17, lengths, 0.15, std, compiled=False)
     np.testing.assert_array_equal(fast[0], slow[0])

@@ -58,7 +58,7 @@ def find_peaks(maps: np.ndarray, k: int = 2, min_ratio: float = 0.3, compiled_ok
     """
     from mvpose_ros.core.pose3d import compiled  # the numba form, where it is ready (same results)
 
-    if compiled_ok and compiled.ready():
+    if compiled_ok and compiled.ready("find_peaks"):
         return MapPeaks(*compiled.find_peaks(maps, k, min_ratio, MIN_WIDTH_PX))
     B, V, J, H, W = maps.shape
     flat = np.ascontiguousarray(maps, dtype=np.float32).reshape(B * V * J, H * W)

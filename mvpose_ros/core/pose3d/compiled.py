@@ -1,4 +1,4 @@
-"""Compiled (numba) forms of the RPSM's two per-pass kernels; the numpy forms stay the reference.
+"""Compiled (numba) forms of the RPSM's hot path; the numpy forms stay the reference.
 
 A refinement pass is a few hundred small numpy calls on arrays of a few hundred entries, so its cost is
 the calls, not the arithmetic. These loops do the same arithmetic in one call each:
@@ -9,35 +9,40 @@ the calls, not the arithmetic. These loops do the same arithmetic in one call ea
   hard limb gate and the soft limb term, same edge order (deepest first) and first-maximum tie-breaking;
 - ``project_rig``: ``CameraRig.project_planes`` (pinhole, plumb_bob and h36m distortion, the validity
   radius) followed by the heatmap affine, as ``heatmaps.views.HeatmapViews.project`` does it;
-- ``refine_passes``: all refinement passes of ``pictorial._refine`` in one call (candidates, the three
-  kernels above, the choice), for rig cameras and the peak unary;
+- ``refine_passes``: all refinement passes of ``pictorial._refine`` in one call (candidates, projection,
+  peak unary, tree DP, choice), for rig cameras and the peak unary; the same arithmetic as the three
+  kernels above, frame by frame;
 - ``find_peaks``: ``heatmaps.peaks.find_peaks`` (peak after peak with a masked disk, log-parabola fits);
-- ``robust_points``: ``robust_start.robust_peaks``'s RANSAC over view pairs, inlier re-selection and
-  final normal-equation points (3x3 solves by LU with partial pivoting, as ``np.linalg.solve``).
+- ``robust_points``: ``robust_start.robust_peaks`` from the heatmap peaks: to ideal image pixels (inverse
+  affine, undistortion by the same fixed-point iteration, per point), RANSAC over view pairs, inlier
+  re-selection and final normal-equation points (3x3 solves by LU with partial pivoting).
 
 ``AVAILABLE`` is False when numba is not installed. Compiled with ``cache=True`` (numba's on-disk cache
-beside this file, or ``NUMBA_CACHE_DIR``). ``ready()`` starts compiling (or loading the cache) in a
-background thread on its first call and says whether that has finished; until then callers use the
-numpy forms, so no estimate waits for the compiler: in a fresh environment compiling takes a few
-seconds of one core once (``bench/bench_rpsm.py`` measures it), later processes load the cache in
-about 0.3 s. ``wait()`` blocks until the kernels are usable (tests, benchmarks).
+beside this file, or ``NUMBA_CACHE_DIR``). Kernels are compiled per group (``GROUPS``), lazily: the first
+``ready(name, ...)`` asks a background thread for those groups and says whether they are usable; until
+then callers use the numpy forms, so no estimate waits for the compiler. ``ready()`` without names means
+the groups an RPSM estimate through a rig uses (``PRODUCT``); ``refine_dp`` (the per-pass DP of views
+without a rig) is compiled only where it is asked for. ``wait()`` blocks until groups are usable
+(tests, benchmarks, nodes); ``bench/bench_rpsm.py`` measures the compile per group.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import math
 import threading
 import time
+from typing import NamedTuple
 
 import numpy as np
 
-#: numba is installed (it is imported, and the kernels compiled, only in ``ready()``'s background thread:
+#: numba is installed (it is imported, and the kernels compiled, only in the background thread:
 #: importing it costs a second of CPU that a node's start-up should not pay).
 AVAILABLE = importlib.util.find_spec("numba") is not None
-_KERNELS: list[str] = []  # the functions ``_jit`` marked, compiled in place by ``_compile_all``
+_KERNELS: list[str] = []  # the functions ``_jit`` marked, made dispatchers in place by ``_make_dispatchers``
 
-__all__ = ["AVAILABLE", "ready", "wait", "peak_log_score", "refine_dp", "project_rig", "refine_passes",
-           "robust_points", "find_peaks"]
+__all__ = ["AVAILABLE", "GROUPS", "PRODUCT", "ready", "wait", "peak_log_score", "refine_dp", "project_rig",
+           "refine_passes", "robust_points", "find_peaks", "rig_parameters"]
 
 
 def _c(array: np.ndarray, dtype: type = np.float64) -> np.ndarray:
@@ -47,13 +52,13 @@ def _c(array: np.ndarray, dtype: type = np.float64) -> np.ndarray:
 
 
 def _jit(function):
-    """Mark a kernel: ``_compile_all`` replaces it by its numba dispatcher (callees first resolved at compile)."""
+    """Mark a kernel: ``_make_dispatchers`` replaces it by its numba dispatcher (compiled at its first call)."""
     _KERNELS.append(function.__name__)
     return function
 
 
-def _compile_all() -> None:
-    """Import numba and replace every marked kernel by its dispatcher (compiled lazily, cached on disk)."""
+def _make_dispatchers() -> None:
+    """Import numba and replace every marked kernel by its dispatcher (nothing is compiled yet)."""
     import numba
 
     for name in _KERNELS:
@@ -159,175 +164,269 @@ def refine_dp(candidates: np.ndarray, log_unary: np.ndarray, parents: np.ndarray
 _MODELS = {"plumb_bob": 1, "h36m": 2}
 
 
+class RigArrays(NamedTuple):
+    """A rig for the kernels, packed so that a kernel takes two arrays, not seven.
+
+    cams (V, 25) per view: R (9), t (3), fx skew cx fy cy, the 5 distortion coefficients in the model's
+    order, the squared validity radius, 1.0 for an undistorted camera, the model (0 none, 1 plumb_bob,
+    2 h36m); P (V, 3, 4) the linear projection matrices.
+    """
+
+    cams: np.ndarray
+    P: np.ndarray
+
+
+def rig_parameters(rig) -> RigArrays:
+    """The arrays the kernels take, from a ``CameraRig`` (compute once per rig)."""
+    p = rig.stacked_parameters
+    model = np.zeros(len(rig))
+    for name, (views, _) in p["groups"].items():
+        model[views] = _MODELS[name]
+    k = np.stack([term[:, 0] for term in p["k"]], axis=-1)
+    cams = np.concatenate([p["R"].reshape(-1, 9), p["t"], k, p["dist"], p["valid_radius2"],
+                           p["undistorted"].astype(np.float64), model[:, None]], axis=1)
+    return RigArrays(np.ascontiguousarray(cams, np.float64), np.ascontiguousarray(rig.projection_matrices, np.float64))
+
+
 @_jit
-def _project_point(X, Y, Z, view, R, t, k, model, coeffs, radius2, undistorted):  # pragma: no cover - compiled
+def _distort(x, y, view, cams):  # pragma: no cover - compiled
+    """Normalized (x, y) through view's distortion (``camera._distort_xy``; unchanged for model 0)."""
+    model = cams[view, 24]
+    if model == 0.0:
+        return x, y
+    r2 = x * x + y * y
+    c0, c1, c2, c3, c4 = cams[view, 17], cams[view, 18], cams[view, 19], cams[view, 20], cams[view, 21]
+    if model == 1.0:  # plumb_bob: k1 k2 p1 p2 k3
+        radial = 1 + r2 * (c0 + r2 * (c1 + r2 * c4))
+        return (x * radial + 2 * c2 * x * y + c3 * (r2 + 2 * x * x),
+                y * radial + c2 * (r2 + 2 * y * y) + 2 * c3 * x * y)
+    scale = 1 + r2 * (c0 + r2 * (c1 + r2 * c2)) + c3 * y + c4 * x  # h36m: k1 k2 k3 p1 p2
+    return x * scale + c4 * r2, y * scale + c3 * r2
+
+
+@_jit
+def _project_point(X, Y, Z, view, cams):  # pragma: no cover - compiled
     """One world point -> image pixels of one view (NaN behind the camera or outside the valid radius)."""
-    cx_ = R[view, 0, 0] * X + R[view, 0, 1] * Y + R[view, 0, 2] * Z + t[view, 0]
-    cy_ = R[view, 1, 0] * X + R[view, 1, 1] * Y + R[view, 1, 2] * Z + t[view, 1]
-    cz_ = R[view, 2, 0] * X + R[view, 2, 1] * Y + R[view, 2, 2] * Z + t[view, 2]
+    cx_ = cams[view, 0] * X + cams[view, 1] * Y + cams[view, 2] * Z + cams[view, 9]
+    cy_ = cams[view, 3] * X + cams[view, 4] * Y + cams[view, 5] * Z + cams[view, 10]
+    cz_ = cams[view, 6] * X + cams[view, 7] * Y + cams[view, 8] * Z + cams[view, 11]
     x, y = cx_ / cz_, cy_ / cz_
     r2 = x * x + y * y
-    if not (cz_ > 0 and (r2 <= radius2[view] or undistorted[view])):
-        return np.nan, np.nan
-    c0, c1, c2, c3, c4 = coeffs[view, 0], coeffs[view, 1], coeffs[view, 2], coeffs[view, 3], coeffs[view, 4]
-    if model[view] == 1:  # plumb_bob: k1 k2 p1 p2 k3
-        radial = 1 + r2 * (c0 + r2 * (c1 + r2 * c4))
-        xd = x * radial + 2 * c2 * x * y + c3 * (r2 + 2 * x * x)
-        yd = y * radial + c2 * (r2 + 2 * y * y) + 2 * c3 * x * y
-        x, y = xd, yd
-    elif model[view] == 2:  # h36m: k1 k2 k3 p1 p2
-        scale = 1 + r2 * (c0 + r2 * (c1 + r2 * c2)) + c3 * y + c4 * x
-        x, y = x * scale + c4 * r2, y * scale + c3 * r2
-    return k[view, 0] * x + k[view, 1] * y + k[view, 2], k[view, 3] * y + k[view, 4]
+    if not (cz_ > 0 and (r2 <= cams[view, 22] or cams[view, 23] != 0.0)):
+        return math.nan, math.nan
+    x, y = _distort(x, y, view, cams)
+    return cams[view, 12] * x + cams[view, 13] * y + cams[view, 14], cams[view, 15] * y + cams[view, 16]
 
 
 @_jit
-def _project_rig(points, R, t, k, model, coeffs, radius2, undistorted, affine, identity):  # pragma: no cover
-    B, N = points.shape[0], points.shape[1]
-    V = R.shape[0]
-    u_out = np.empty((B, V, N))
-    v_out = np.empty((B, V, N))
-    for b in range(B):
-        for view in range(V):
-            for n in range(N):
-                u, v = _project_point(points[b, n, 0], points[b, n, 1], points[b, n, 2], view, R, t, k, model, coeffs,
-                                      radius2, undistorted)
-                if not identity:
-                    a00, a01, a02 = affine[b, view, 0, 0], affine[b, view, 0, 1], affine[b, view, 0, 2]
-                    a10, a11, a12 = affine[b, view, 1, 0], affine[b, view, 1, 1], affine[b, view, 1, 2]
-                    u, v = a00 * u + a01 * v + a02, a10 * u + a11 * v + a12
-                u_out[b, view, n] = u
-                v_out[b, view, n] = v
-    return u_out, v_out
+def _to_heatmap(u, v, affine, b, view):  # pragma: no cover - compiled
+    """Image pixels through the (B, V, 6) image -> heatmap affine of frame b (none when affine has B = 0)."""
+    if affine.shape[0] == 0:
+        return u, v
+    bb = b if affine.shape[0] > 1 else 0
+    a = affine[bb, view]
+    return a[0] * u + a[1] * v + a[2], a[3] * u + a[4] * v + a[5]
 
 
-def rig_parameters(rig) -> tuple[np.ndarray, ...]:
-    """The arrays ``project_rig`` takes, from a ``CameraRig`` (compute once per rig)."""
-    p = rig.stacked_parameters
-    grouped = np.zeros(len(rig), np.int64)
-    for name, (views, _) in p["groups"].items():
-        grouped[views] = _MODELS[name]
-    k = np.stack([term[:, 0] for term in p["k"]], axis=-1)
-    return (np.ascontiguousarray(p["R"], np.float64), np.ascontiguousarray(p["t"], np.float64), k, grouped,
-            np.ascontiguousarray(p["dist"], np.float64), p["valid_radius2"][:, 0].astype(np.float64),
-            p["undistorted"][:, 0].copy())
+@_jit
+def _project_rig(points, cams, affine, out):  # pragma: no cover - compiled
+    for b in range(points.shape[0]):
+        for view in range(cams.shape[0]):
+            for n in range(points.shape[1]):
+                u, v = _project_point(points[b, n, 0], points[b, n, 1], points[b, n, 2], view, cams)
+                u, v = _to_heatmap(u, v, affine, b, view)
+                out[b, view, n, 0] = u
+                out[b, view, n, 1] = v
 
 
-def project_rig(parameters: tuple[np.ndarray, ...], points: np.ndarray, affine: np.ndarray | None) -> np.ndarray:
+def _affine6(affine: np.ndarray | None) -> np.ndarray:
+    """(B, V, 2, 3) affines as the kernels' (B, V, 6); None (identity) as an empty (0, 1, 6)."""
+    if affine is None:
+        return np.zeros((0, 1, 6))
+    affine = np.asarray(affine, np.float64)
+    return _c(affine.reshape(affine.shape[0], affine.shape[1], 6))
+
+
+def project_rig(parameters: RigArrays, points: np.ndarray, affine: np.ndarray | None) -> np.ndarray:
     """(B, N, 3) world points -> (B, V, N, 2) heatmap px through ``rig_parameters`` and (B, V, 2, 3) affines."""
-    identity = affine is None
-    affine = np.zeros((1, 1, 2, 3)) if identity else _c(affine)
-    u, v = _project_rig(_c(points), *parameters, affine, identity)
-    return np.stack([u, v], axis=-1)
+    points = _c(points)
+    out = np.empty((points.shape[0], parameters.cams.shape[0], points.shape[1], 2))
+    _project_rig(points, parameters.cams, _affine6(affine), out)
+    return out
 
 
 @_jit
-def _refine_passes(joints, start, has_start, keep_current, base, cells, spreads, pu, pv, relative, base_var, weight,
-                   floor, R, t, k, model, coeffs, radius2, undistorted, affine, identity, parents, children, lo2, hi2,
-                   length, std, soft, root, score0):  # pragma: no cover - compiled
-    T = cells.shape[0]
-    B, J = joints.shape[0], joints.shape[1]
-    V, K = pu.shape[1], pu.shape[3]
-    history = np.empty((T, B, J, 3))
-    score = score0.copy()
-    current = joints.copy()
-    var = np.empty((B, V, J, K))
-    for step in range(T):
-        extra_start = step == 0 and has_start
-        C = base.shape[0] + (1 if keep_current else 0) + (1 if extra_start else 0)
-        cand = np.empty((B, J, C, 3))
-        for b in range(B):
-            for j in range(J):
-                for c in range(base.shape[0]):
+def _refine_passes(joints, start, base, cells, spreads, peaks, weight, cams, affine, edges, limbs, flags, floor,
+                   history, score):  # pragma: no cover - compiled
+    """flags: has_start, keep_current, soft, root. Writes history (T, B, J, 3) and score (B,) in place."""
+    T, B, J = cells.shape[0], joints.shape[0], joints.shape[1]
+    V, K, E, C0 = cams.shape[0], peaks.shape[3], edges.shape[0], base.shape[0]
+    has_start, keep, soft, root = flags[0] != 0, flags[1] != 0, flags[2] != 0, flags[3]
+    ninf = -math.inf
+    cand = np.empty((3, J, C0 + 2))  # coordinate-major: the DP's inner loop reads each plane contiguously
+    totals = np.empty((J, C0 + 2))
+    best = np.zeros((E, C0 + 2), np.int64)
+    values = np.empty(C0 + 2)
+    var = np.empty((V, J, K))
+    current = np.empty((J, 3))
+    choice = np.zeros(J, np.int64)
+    for b in range(B):
+        for j in range(J):
+            for a in range(3):
+                current[j, a] = joints[b, j, a]
+        for step in range(T):
+            C = C0
+            for j in range(J):  # the candidates: the lattice around the estimate (+ the estimate, the start)
+                for c in range(C0):
                     for a in range(3):
-                        cand[b, j, c, a] = current[b, j, a] + base[c, a] * cells[step]
-                c = base.shape[0]
-                if keep_current:
-                    for a in range(3):
-                        cand[b, j, c, a] = current[b, j, a]
-                    c += 1
-                if extra_start:
-                    for a in range(3):
-                        cand[b, j, c, a] = start[b, j, a]
-        u = np.empty((B, V, J, C))
-        v = np.empty((B, V, J, C))
-        for b in range(B):
-            for view in range(V):
+                        cand[a, j, c] = current[j, a] + base[c, a] * cells[step]
+            if keep:
                 for j in range(J):
-                    for c in range(C):
-                        x, y = _project_point(cand[b, j, c, 0], cand[b, j, c, 1], cand[b, j, c, 2], view, R, t, k,
-                                              model, coeffs, radius2, undistorted)
-                        if not identity:
-                            a00, a01, a02 = affine[b, view, 0, 0], affine[b, view, 0, 1], affine[b, view, 0, 2]
-                            a10, a11, a12 = affine[b, view, 1, 0], affine[b, view, 1, 1], affine[b, view, 1, 2]
-                            x, y = a00 * x + a01 * y + a02, a10 * x + a11 * y + a12
-                        u[b, view, j, c] = x
-                        v[b, view, j, c] = y
-        for b in range(B):
-            for view in range(V):
+                    for a in range(3):
+                        cand[a, j, C] = current[j, a]
+                C += 1
+            if step == 0 and has_start:
+                for j in range(J):
+                    for a in range(3):
+                        cand[a, j, C] = start[b, j, a]
+                C += 1
+            for view in range(V):  # the unary (``peak_log_score``): peaks' variances widened by this pass's spread
                 spread2 = spreads[step, b, view] * spreads[step, b, view]
                 for j in range(J):
-                    for kk in range(K):
-                        var[b, view, j, kk] = base_var[b, view, j, kk] + spread2
-        unary = _peak_log_score(pu, pv, relative, var, weight, u, v, floor)
-        choice, pass_score = _refine_dp(cand, unary, parents, children, lo2, hi2, length, std, soft, root)
-        for b in range(B):
-            if np.isfinite(pass_score[b]):  # no candidate set fits every limb: keep the previous estimate
-                score[b] = pass_score[b]
+                    for k in range(K):
+                        var[view, j, k] = peaks[b, view, j, k, 3] + spread2
+            for j in range(J):
+                for c in range(C):
+                    totals[j, c] = 0.0
+            for view in range(V):
+                for j in range(J):
+                    w = weight[b, view, j]
+                    if w == 0.0:
+                        continue
+                    for c in range(C):
+                        x, y = _project_point(cand[0, j, c], cand[1, j, c], cand[2, j, c], view, cams)
+                        x, y = _to_heatmap(x, y, affine, b, view)
+                        top = -floor
+                        if x == x and y == y:  # NaN (behind a camera): the floor
+                            for k in range(K):
+                                r = peaks[b, view, j, k, 2]
+                                if r == ninf:
+                                    continue
+                                dx, dy = x - peaks[b, view, j, k, 0], y - peaks[b, view, j, k, 1]
+                                value = r - (dx * dx + dy * dy) * (0.5 / var[view, j, k])
+                                if value > top:
+                                    top = value
+                        totals[j, c] += w * top
+            for e in range(E):  # the tree DP (``refine_dp``), deepest edge first
+                p, ch = edges[e, 0], edges[e, 1]
+                low, high, length, std = limbs[e, 0], limbs[e, 1], limbs[e, 2], limbs[e, 3]
+                for a in range(C):
+                    ax, ay, az = cand[0, p, a], cand[1, p, a], cand[2, p, a]
+                    for c in range(C):  # branch-free over the child's candidates, then the first maximum
+                        dx, dy, dz = ax - cand[0, ch, c], ay - cand[1, ch, c], az - cand[2, ch, c]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        value = totals[ch, c]
+                        if soft:
+                            q = (math.sqrt(d2) - length) / std
+                            value = -0.5 * (q * q) + value
+                        values[c] = value if (d2 >= low and d2 <= high) else ninf
+                    top, arg = ninf, 0
+                    for c in range(C):
+                        if values[c] > top:
+                            top, arg = values[c], c
+                    best[e, a] = arg
+                    totals[p, a] += top
+            top, arg = ninf, 0
+            for a in range(C):
+                if totals[root, a] > top:
+                    top, arg = totals[root, a], a
+            if top > ninf:  # no candidate set fits every limb: keep the previous estimate
+                score[b] = top
+                choice[root] = arg
+                for e in range(E - 1, -1, -1):  # shallowest first: the parent's choice is known
+                    choice[edges[e, 1]] = best[e, choice[edges[e, 0]]]
                 for j in range(J):
                     for a in range(3):
-                        current[b, j, a] = cand[b, j, choice[b, j], a]
-        for b in range(B):  # explicit loops: a slice assignment pulls numba's string-formatting errors in
+                        current[j, a] = cand[a, j, choice[j]]
             for j in range(J):
                 for a in range(3):
-                    history[step, b, j, a] = current[b, j, a]
-    return history, score
+                    history[step, b, j, a] = current[j, a]
 
 
 def refine_passes(joints: np.ndarray, start: np.ndarray | None, keep_current: bool, base: np.ndarray,
-                  cells: np.ndarray, spreads: np.ndarray, unary, rig: tuple[np.ndarray, ...], affine: np.ndarray | None,
+                  cells: np.ndarray, spreads: np.ndarray, unary, rig: RigArrays, affine: np.ndarray | None,
                   tree, limb_std: np.ndarray | None, root: int, score: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All passes: joints (B, J, 3), start (B, J, 3) or None, base (C, 3) lattice for a unit cell, cells (T,),
-    spreads (T, B, V) heatmap px, unary a ``PeakUnary``, rig ``rig_parameters``, tree ``max_product._RefineTree``.
+    spreads (T, B, V) heatmap px, unary a ``PeakUnary``, rig ``rig_parameters``, tree ``max_product._RefineTree``,
+    limb_std in the tree's edge order.
 
     Returns (history (T, B, J, 3), score (B,)).
     """
-    identity = affine is None
-    affine = np.zeros((1, 1, 2, 3)) if identity else _c(affine)
+    joints = _c(joints)
     soft = limb_std is not None
     std = np.asarray(limb_std, np.float64) if soft else np.ones(len(tree.parents))
-    has_start = start is not None
-    start = start if has_start else joints
-    return _refine_passes(_c(joints), _c(start), has_start, keep_current, _c(base), _c(cells), _c(spreads),
-                          _c(unary.pu), _c(unary.pv), _c(unary.relative), _c(unary.base_var), _c(unary.weight),
-                          float(unary.floor), *rig, affine, identity, _c(tree.parents, np.int64),
-                          _c(tree.children, np.int64), _c(tree.lo2.ravel()), _c(tree.hi2.ravel()), _c(tree.length),
-                          _c(std), soft, int(root), _c(score))
+    edges = np.stack([tree.parents, tree.children], axis=1).astype(np.int64)
+    limbs = np.stack([tree.lo2.ravel(), tree.hi2.ravel(), tree.length, std], axis=1).astype(np.float64)
+    flags = np.array([start is not None, keep_current, soft, root], np.int64)
+    history = np.empty((len(cells),) + joints.shape)
+    score = np.array(score, np.float64)  # a float32 t = 0 score must not round the passes' scores
+    _refine_passes(joints, joints if start is None else _c(start), _c(base), _c(cells), _c(spreads), unary.packed,
+                   _c(unary.weight), rig.cams, _affine6(affine), edges, limbs, flags, float(unary.floor), history,
+                   score)
+    return history, score
 
 
 @_jit
-def _normal_add(M, ideal, P, b, view, j, w):  # pragma: no cover - compiled
+def _ideal_points(uv, weight, inverse, cams, out):  # pragma: no cover - compiled
+    """(B, V, J, 2) heatmap px -> ideal-pinhole image px (``HeatmapViews.ideal_image_points``; NaN: no weight).
+
+    The undistortion is ``camera._undistort``'s fixed-point iteration, stopped per point (not when all are).
+    """
+    B, V, J = weight.shape
+    for b in range(B):
+        for view in range(V):
+            fx, skew, cx, fy, cy = cams[view, 12], cams[view, 13], cams[view, 14], cams[view, 15], cams[view, 16]
+            for j in range(J):
+                if not weight[b, view, j] > 0:
+                    out[b, view, j, 0] = math.nan
+                    out[b, view, j, 1] = math.nan
+                    continue
+                u, v = _to_heatmap(uv[b, view, j, 0], uv[b, view, j, 1], inverse, b, view)
+                yd = (v - cy) / fy
+                xd = (u - cx - skew * yd) / fx
+                x, y = xd, yd
+                if cams[view, 24] != 0.0:
+                    for _ in range(30):  # camera._UNDISTORT_ITERATIONS, tolerance 1e-15
+                        dx, dy = _distort(x, y, view, cams)
+                        step_x, step_y = xd - dx, yd - dy
+                        x, y = x + step_x, y + step_y
+                        if not (abs(step_x) > 1e-15 or abs(step_y) > 1e-15):
+                            break
+                out[b, view, j, 0] = fx * x + skew * y + cx
+                out[b, view, j, 1] = fy * y + cy
+
+
+@_jit
+def _normal_add(M, ideal, P, b, view, j, w, row):  # pragma: no cover - compiled
     """M (4, 4) += w A^T A of view's two unit-norm DLT rows for joint j (nothing where the point is NaN)."""
     u, v = ideal[b, view, j, 0], ideal[b, view, j, 1]
     if not (u == u and v == v):
         return
     for which in range(2):
         x = u if which == 0 else v
-        row = np.empty(4)
         norm = 0.0
         for i in range(4):
-            row[i] = x * P[b, view, 2, i] - P[b, view, which, i]
+            row[i] = x * P[view, 2, i] - P[view, which, i]
             norm += row[i] * row[i]
-        norm = max(np.sqrt(norm), 1e-12)
+        norm = max(math.sqrt(norm), 1e-12)
         for i in range(4):
             for m in range(4):
                 M[i, m] += w * (row[i] / norm) * (row[m] / norm)
 
 
 @_jit
-def _solve3(M, out):  # pragma: no cover - compiled
-    """Solve M[:3, :3] x = -M[:3, 3] into ``out`` (LU, partial pivoting); False if singular."""
-    A = np.empty((3, 4))
+def _solve3(M, A, out):  # pragma: no cover - compiled
+    """Solve M[:3, :3] x = -M[:3, 3] into ``out`` (LU, partial pivoting; A (3, 4) scratch); False if singular."""
     for i in range(3):
         for m in range(3):
             A[i, m] = M[i, m]
@@ -355,63 +454,65 @@ def _solve3(M, out):  # pragma: no cover - compiled
 
 
 @_jit
-def _view_errors(X, b, j, uv, weight, R, t, k, model, coeffs, radius2, undistorted, affine, identity, err):
-    """err[view] = heatmap-px distance of X's projection to the observation (inf: none)."""  # pragma: no cover
+def _view_errors(X, b, j, uv, weight, cams, affine, err):  # pragma: no cover - compiled
+    """err[view] = heatmap-px distance of X's projection to the observation (inf: none)."""
     for view in range(uv.shape[1]):
-        err[view] = np.inf
+        err[view] = math.inf
         if weight[b, view, j] <= 0 or not (X[0] == X[0]):
             continue
-        x, y = _project_point(X[0], X[1], X[2], view, R, t, k, model, coeffs, radius2, undistorted)
-        if not identity:
-            a00, a01, a02 = affine[b, view, 0, 0], affine[b, view, 0, 1], affine[b, view, 0, 2]
-            a10, a11, a12 = affine[b, view, 1, 0], affine[b, view, 1, 1], affine[b, view, 1, 2]
-            x, y = a00 * x + a01 * y + a02, a10 * x + a11 * y + a12
-        e = np.hypot(x - uv[b, view, j, 0], y - uv[b, view, j, 1])
+        x, y = _project_point(X[0], X[1], X[2], view, cams)
+        x, y = _to_heatmap(x, y, affine, b, view)
+        e = math.hypot(x - uv[b, view, j, 0], y - uv[b, view, j, 1])
         if e == e:
             err[view] = e
 
 
 @_jit
-def _weighted_point(ideal, P, weight, inl, b, j, out):  # pragma: no cover - compiled
+def _weighted_point(ideal, P, weight, inl, b, j, M, A, row, out):  # pragma: no cover - compiled
     """Write the normal-equation point of the views with weight * inlier > 0 into ``out``; False if < 2 or singular."""
-    M = np.zeros((4, 4))
+    for i in range(4):
+        for m in range(4):
+            M[i, m] = 0.0
     count = 0
-    for view in range(P.shape[1]):
+    for view in range(P.shape[0]):
         w = weight[b, view, j] * (1.0 if inl[view] else 0.0)
         if w > 0:
-            _normal_add(M, ideal, P, b, view, j, w)
+            _normal_add(M, ideal, P, b, view, j, w, row)
             count += 1
-    if count < 2 or not _solve3(M, out):
-        out[:] = np.nan
+    if count < 2 or not _solve3(M, A, out):
+        for i in range(3):
+            out[i] = math.nan
         return False
     return True
 
 
 @_jit
-def _robust_points(ideal, P, weight, uv, threshold, R, t, k, model, coeffs, radius2, undistorted, affine,
-                   identity):  # pragma: no cover - compiled
+def _robust_points(uv, weight, threshold, cams, P, affine, inverse, points, inliers, errors):  # pragma: no cover
     B, V, J = weight.shape
-    points = np.full((B, J, 3), np.nan)
-    inliers = np.zeros((B, V, J), np.bool_)
-    errors = np.full((B, V, J), np.inf)
+    ideal = np.empty((B, V, J, 2))
+    _ideal_points(uv, weight, inverse, cams, ideal)
     X = np.empty(3)
     err = np.empty(V)
     inl = np.zeros(V, np.bool_)
     again = np.zeros(V, np.bool_)
+    M = np.empty((4, 4))
+    A = np.empty((3, 4))
+    row = np.empty(4)
     for b in range(B):
         for j in range(J):
-            best_cost, found = np.inf, False
+            best_cost, found = math.inf, False
             for a in range(V):
                 for c in range(a + 1, V):
                     if weight[b, a, j] <= 0 or weight[b, c, j] <= 0:
                         continue
-                    M = np.zeros((4, 4))
-                    _normal_add(M, ideal, P, b, a, j, 1.0)
-                    _normal_add(M, ideal, P, b, c, j, 1.0)
-                    if not _solve3(M, X):
+                    for i in range(4):
+                        for m in range(4):
+                            M[i, m] = 0.0
+                    _normal_add(M, ideal, P, b, a, j, 1.0, row)
+                    _normal_add(M, ideal, P, b, c, j, 1.0, row)
+                    if not _solve3(M, A, X):
                         continue
-                    _view_errors(X, b, j, uv, weight, R, t, k, model, coeffs, radius2, undistorted, affine, identity,
-                                 err)
+                    _view_errors(X, b, j, uv, weight, cams, affine, err)
                     cost = 0.0
                     for view in range(V):
                         e = min(err[view], threshold)
@@ -422,8 +523,8 @@ def _robust_points(ideal, P, weight, uv, threshold, R, t, k, model, coeffs, radi
                             inl[view] = err[view] < threshold
             if not found:
                 continue
-            _weighted_point(ideal, P, weight, inl, b, j, X)
-            _view_errors(X, b, j, uv, weight, R, t, k, model, coeffs, radius2, undistorted, affine, identity, err)
+            _weighted_point(ideal, P, weight, inl, b, j, M, A, row, X)
+            _view_errors(X, b, j, uv, weight, cams, affine, err)
             n_inl, n_again = 0, 0
             for view in range(V):
                 again[view] = weight[b, view, j] > 0 and err[view] < threshold
@@ -432,23 +533,42 @@ def _robust_points(ideal, P, weight, uv, threshold, R, t, k, model, coeffs, radi
             if n_again >= n_inl:
                 for view in range(V):
                     inl[view] = again[view]
-            ok = _weighted_point(ideal, P, weight, inl, b, j, X)
-            _view_errors(X, b, j, uv, weight, R, t, k, model, coeffs, radius2, undistorted, affine, identity, err)
+            ok = _weighted_point(ideal, P, weight, inl, b, j, M, A, row, X)
+            _view_errors(X, b, j, uv, weight, cams, affine, err)
             for view in range(V):
                 errors[b, view, j] = err[view]
-                inliers[b, view, j] = ok and inl[view] and err[view] < np.inf
+                inliers[b, view, j] = ok and inl[view] and err[view] < math.inf
             if ok:
                 for a in range(3):
                     points[b, j, a] = X[a]
+
+
+def _inverse6(affine: np.ndarray | None) -> np.ndarray:
+    """Heatmap -> image affines (B, V, 6) of (B, V, 2, 3) image -> heatmap ones (closed-form 2x2 inverse)."""
+    if affine is None:
+        return np.zeros((0, 1, 6))
+    a = np.asarray(affine, np.float64)
+    det = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
+    i00, i01, i10, i11 = a[..., 1, 1] / det, -a[..., 0, 1] / det, -a[..., 1, 0] / det, a[..., 0, 0] / det
+    t0, t1 = a[..., 0, 2], a[..., 1, 2]
+    return np.stack([i00, i01, -(i00 * t0 + i01 * t1), i10, i11, -(i10 * t0 + i11 * t1)], axis=-1)
+
+
+def robust_points(uv: np.ndarray, weight: np.ndarray, threshold: float, rig: RigArrays,
+                  affine: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    """(points (B, J, 3), inliers (B, V, J), errors (B, V, J) heatmap px) as ``robust_start`` computes them.
+
+    uv : (B, V, J, 2) heatmap px of the strongest peaks (finite); weight : (B, V, J), 0 for no observation;
+    affine : (B, V, 2, 3) image -> heatmap, None for the identity.
+    """
+    weight = _c(weight)
+    B, V, J = weight.shape
+    points = np.full((B, J, 3), np.nan)
+    inliers = np.zeros((B, V, J), np.bool_)
+    errors = np.full((B, V, J), np.inf)
+    _robust_points(_c(uv), weight, float(threshold), rig.cams, rig.P, _affine6(affine), _c(_inverse6(affine)),
+                   points, inliers, errors)
     return points, inliers, errors
-
-
-def robust_points(ideal: np.ndarray, P: np.ndarray, weight: np.ndarray, uv: np.ndarray, threshold: float,
-                  rig: tuple[np.ndarray, ...], affine: np.ndarray | None) -> tuple[np.ndarray, ...]:
-    """(points (B, J, 3), inliers (B, V, J), errors (B, V, J) heatmap px) as ``robust_start`` computes them."""
-    identity = affine is None
-    affine = np.zeros((1, 1, 2, 3)) if identity else _c(affine)
-    return _robust_points(_c(ideal), _c(P), _c(weight), _c(uv), float(threshold), *rig, affine, identity)
 
 
 @_jit
@@ -518,69 +638,149 @@ def find_peaks(maps: np.ndarray, k: int, min_ratio: float, min_width: float) -> 
     return uv.reshape(B, V, J, k, 2), height.reshape(B, V, J, k), width.reshape(B, V, J, k)
 
 
-_warmed = threading.Event()
-_start_lock = threading.Lock()
+def _tiny_rig() -> RigArrays:
+    cams = np.zeros((2, 25))
+    cams[:, [0, 4, 8]] = 1.0
+    cams[:, 11], cams[:, 12], cams[:, 15], cams[:, 22] = 5.0, 500.0, 500.0, 1.0
+    cams[1, 24] = 2.0
+    P = np.zeros((2, 3, 4))
+    P[:, [0, 1, 2], [0, 1, 2]] = 1.0
+    return RigArrays(cams, P)
+
+
+class _TinyUnary:  # the attributes refine_passes reads from a PeakUnary
+    packed, weight, floor = np.zeros((1, 2, 1, 1, 4)), np.ones((1, 2, 1)), 4.5
+
+
+class _TinyTree:  # the attributes refine_passes reads from a max_product._RefineTree
+    parents = children = np.zeros(0, np.int64)
+    lo2 = hi2 = length = np.zeros(0)
+
+
+def _warm_project_rig() -> None:
+    for affine in (None, np.zeros((1, 2, 2, 3))):
+        project_rig(_tiny_rig(), np.zeros((1, 1, 3)), affine)
+
+
+def _warm_peak_log_score() -> None:
+    peaks = [np.zeros((1, 1, 1, 1)) for _ in range(4)]
+    peak_log_score(*peaks, np.ones((1, 1, 1)), np.zeros((1, 1, 1, 1, 2)), 4.5)
+
+
+def _warm_refine_dp() -> None:
+    tree = _TinyTree
+    for std in (None, np.zeros(0)):
+        refine_dp(np.zeros((1, 1, 1, 3)), np.zeros((1, 1, 1)), tree.parents, tree.children, tree.lo2, tree.hi2,
+                  tree.length, std, 0)
+
+
+def _warm_refine_passes() -> None:
+    for affine in (None, np.zeros((1, 2, 2, 3))):
+        refine_passes(np.zeros((1, 1, 3)), None, False, np.zeros((1, 3)), np.ones(1), np.zeros((1, 1, 2)), _TinyUnary,
+                      _tiny_rig(), affine, _TinyTree, None, 0, np.zeros(1))
+
+
+def _warm_robust_points() -> None:
+    for affine in (None, np.tile(np.eye(2, 3), (1, 2, 1, 1))):
+        robust_points(np.zeros((1, 2, 1, 2)), np.zeros((1, 2, 1)), 1.0, _tiny_rig(), affine)
+
+
+def _warm_find_peaks() -> None:
+    find_peaks(np.zeros((1, 1, 1, 3, 3), np.float32), 2, 0.3, 0.4)
+
+
+#: Kernel groups, each compiled (or loaded from the cache) by calling it once with tiny inputs of the types
+#: the callers pass (numba compiles once per argument types).
+GROUPS = {"find_peaks": _warm_find_peaks, "robust_points": _warm_robust_points,
+          "refine_passes": _warm_refine_passes, "project_rig": _warm_project_rig,
+          "peak_log_score": _warm_peak_log_score, "refine_dp": _warm_refine_dp}
+#: The groups an RPSM estimate through a rig uses, in the order it first needs them.
+PRODUCT = ("find_peaks", "robust_points", "project_rig", "peak_log_score", "refine_passes")
+
+_lock = threading.Lock()
+_wanted: list[str] = []  # groups asked for, in order; the worker compiles them one after the other
+_done = {name: threading.Event() for name in GROUPS}
+_failed: set[str] = set()
 _thread: threading.Thread | None = None
-_failed = False
-#: Seconds the background compile (or cache load) took, once finished.
+_next = 0  # the next of ``_wanted`` to compile
+_made = False  # the dispatchers exist
+_started: float | None = None
+#: Seconds each group's compile (or cache load) took in this process, in the order they ran; a group shares
+#: callees with the ones before it (``_project_point`` ...), which it then does not compile again.
+group_seconds: dict[str, float] = {}
+#: Seconds from the first request until every ``PRODUCT`` group was usable (import of numba included).
 warm_seconds: float | None = None
+import_seconds: float | None = None
 
 
-def _warm() -> None:
-    """Compile (or load from the cache) every kernel with tiny inputs of the types the callers pass."""
-    global warm_seconds, _failed
-    start = time.perf_counter()
-    try:
-        _compile_all()
-        f8, i8 = np.float64, np.int64
-        rig = (np.eye(3)[None], np.array([[0.0, 0.0, 5.0]]), np.array([[500.0, 0.0, 10.0, 500.0, 10.0]]),
-               np.zeros(1, i8), np.zeros((1, 5)), np.ones(1), np.ones(1, bool))
-        points = np.zeros((1, 1, 3))
-        project_rig(rig, points, None)
-        project_rig(rig, points, np.zeros((1, 1, 2, 3)))
-        peaks = [np.zeros((1, 1, 1, 1)) for _ in range(4)]
-        peak_log_score(*peaks, np.ones((1, 1, 1)), np.zeros((1, 1, 1, 1, 2)), 4.5)
-        tree = (np.zeros(0, i8), np.zeros(0, i8), np.zeros(0), np.zeros(0), np.zeros(0))
-        refine_dp(np.zeros((1, 1, 1, 3)), np.zeros((1, 1, 1)), *tree, None, 0)
-        refine_dp(np.zeros((1, 1, 1, 3)), np.zeros((1, 1, 1)), *tree, np.zeros(0), 0)
-
-        class _Unary:  # the attributes refine_passes reads from a PeakUnary
-            pu, pv, relative, base_var = peaks
-            weight, floor = np.ones((1, 1, 1)), 4.5
-
-        class _Tree:
-            parents, children, lo2, hi2, length = tree
-
-        find_peaks(np.zeros((1, 1, 1, 3, 3), np.float32), 2, 0.3, 0.4)
-        robust_points(np.zeros((1, 2, 1, 2)), np.zeros((1, 2, 3, 4)), np.zeros((1, 2, 1)), np.zeros((1, 2, 1, 2)),
-                      1.0, rig, None)
-        for std in (None, np.zeros(0)):
-            for affine in (None, np.zeros((1, 1, 2, 3))):
-                refine_passes(points, None, False, np.zeros((1, 3)), np.ones(1, f8), np.zeros((1, 1, 1)), _Unary,
-                              rig, affine, _Tree, std, 0, np.zeros(1))
-    except Exception:  # noqa: BLE001 - a broken numba install: the numpy path stays in use
-        _failed = True
-    finally:
-        warm_seconds = time.perf_counter() - start
-        _warmed.set()
+def _worker() -> None:
+    """Import numba (once), then compile the asked-for groups in order until none is left."""
+    global _made, import_seconds, _thread, _next, warm_seconds
+    if not _made:
+        try:
+            begin = time.perf_counter()
+            _make_dispatchers()
+            import_seconds = time.perf_counter() - begin
+            _made = True
+        except Exception:  # noqa: BLE001 - a broken numba install: the numpy path stays in use
+            _failed.update(GROUPS)
+            for event in _done.values():
+                event.set()
+            return
+    while True:
+        with _lock:
+            if _next == len(_wanted):
+                _thread = None  # a later request starts a new worker
+                return
+            name = _wanted[_next]
+            _next += 1
+        begin = time.perf_counter()
+        try:
+            GROUPS[name]()
+        except Exception:  # noqa: BLE001 - this group stays on its numpy form
+            _failed.add(name)
+        group_seconds[name] = time.perf_counter() - begin
+        _done[name].set()
+        if warm_seconds is None and all(_done[n].is_set() for n in PRODUCT):
+            warm_seconds = time.perf_counter() - _started
 
 
-def ready() -> bool:
-    """Whether the compiled kernels can be used now (the first call starts preparing them)."""
-    global _thread
+def _request(names: tuple[str, ...]) -> None:
+    global _thread, _started
+    with _lock:
+        new = [n for n in names if n not in _wanted]
+        if not new:
+            return
+        unknown = [n for n in new if n not in GROUPS]
+        if unknown:
+            raise ValueError(f"unknown kernel groups {unknown} (known: {sorted(GROUPS)})")
+        _wanted.extend(new)
+        if _started is None:
+            _started = time.perf_counter()
+        if _thread is None:
+            _thread = threading.Thread(target=_worker, name="rpsm-numba-warm", daemon=True)
+            _thread.start()
+
+
+def ready(*names: str) -> bool:
+    """Whether the kernel groups ``names`` (default ``PRODUCT``) are usable now; asks for them if not yet."""
     if not AVAILABLE:
         return False
-    if _thread is None:
-        with _start_lock:
-            if _thread is None:
-                _thread = threading.Thread(target=_warm, name="rpsm-numba-warm", daemon=True)
-                _thread.start()
-    return _warmed.is_set() and not _failed
+    names = names or PRODUCT
+    if all(_done[n].is_set() for n in names):
+        return not any(n in _failed for n in names)
+    _request(names)
+    return False
 
 
-def wait(timeout: float | None = None) -> bool:
-    """Block until the kernels are usable (starting them if needed); False without numba or on timeout."""
+def wait(timeout: float | None = None, names: tuple[str, ...] = PRODUCT) -> bool:
+    """Block until the groups ``names`` are usable (asking for them if needed); False without numba or on timeout."""
     if not AVAILABLE:
         return False
-    ready()
-    return _warmed.wait(timeout) and not _failed
+    _request(tuple(names))
+    deadline = None if timeout is None else time.monotonic() + timeout
+    for name in names:
+        left = None if deadline is None else max(0.0, deadline - time.monotonic())
+        if not _done[name].wait(left):
+            return False
+    return not any(n in _failed for n in names)

@@ -253,7 +253,7 @@ def refine_pass(
     """
     tree = _refine_tree(skeleton, tuple(np.asarray(lengths, dtype=np.float64).tolist()), float(epsilon))
     sorted_std = None if limb_std is None else np.asarray(limb_std, dtype=np.float64)[tree.order]
-    if compiled and ready():
+    if compiled and ready("refine_dp"):
         return refine_dp(candidates, log_unary, tree.parents, tree.children, tree.lo2.ravel(), tree.hi2.ravel(),
                          tree.length, sorted_std, skeleton.root)
     B, J, C = log_unary.shape

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from mvpose_ros.core.heatmaps.peaks import MapPeaks
@@ -37,6 +39,11 @@ class PeakUnary:
         self.pv = np.ascontiguousarray(peaks.uv[..., 1], dtype=np.float64)
         self.floor = float(floor)
         self.peak_var = peaks.width ** 2 + np.asarray(noise, np.float64)[:, :, None, None] ** 2
+
+    @cached_property
+    def packed(self) -> np.ndarray:
+        """(B, V, J, K, 4) pu, pv, relative, base_var side by side: one array for ``compiled.refine_passes``."""
+        return np.stack([self.pu, self.pv, self.relative, self.base_var], axis=-1)
 
     def evidence(self, uv: np.ndarray) -> np.ndarray:
         """(B, J) in [0, 1]: the fitted maps' mean value over usable views at (B, V, J, 1, 2) points.
@@ -83,7 +90,7 @@ class PeakUnary:
         B, M = uv.shape[0], uv.shape[-2]
         J = self.weight.shape[2]
         spread = np.broadcast_to(np.asarray(spread, np.float64), self.weight.shape[:2])
-        if self.compiled and compiled_kernels.ready():
+        if self.compiled and compiled_kernels.ready("peak_log_score"):
             var = self.base_var + spread[:, :, None, None] ** 2
             return compiled_kernels.peak_log_score(self.pu, self.pv, self.relative, var, self.weight, uv, self.floor)
         step = max(1, int(4_000_000 // max(1, self.weight.shape[1] * J * self.pu.shape[-1] * M)))

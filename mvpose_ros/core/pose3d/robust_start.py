@@ -109,13 +109,13 @@ def robust_peaks(views: HeatmapViews, frames: np.ndarray, peaks: MapPeaks, usabl
     uv = np.where((weight > 0)[..., None], peaks.uv[..., 0, :], np.nan)
     B, V, J = weight.shape
     threshold = threshold_share * size
+    rig = views.compiled_rig
+    if rig is not None and compiled.ready("robust_points"):  # undistortion included
+        affine = None if views.identity else views.affines(frames)
+        points, inliers, err = compiled.robust_points(np.nan_to_num(uv), weight, threshold, rig, affine)
+        return _start(points, inliers, err)
     ideal = views.ideal_image_points(uv, frames)
     P = views.projection_matrices(frames)
-    rig = views.compiled_rig
-    if rig is not None and compiled.ready():
-        affine = None if views.identity else views.affines(frames)
-        points, inliers, err = compiled.robust_points(ideal, P, weight, np.nan_to_num(uv), threshold, rig, affine)
-        return _start(points, inliers, err)
     pairs = np.array(list(combinations(range(V), 2)), dtype=np.intp).reshape(-1, 2)  # (H, 2)
     hypotheses = _pair_hypotheses(ideal, P, weight, pairs)  # (B, H, J, 3)
     err = _errors(views, frames, hypotheses.reshape(B, -1, 3), np.tile(uv, (1, 1, len(pairs), 1)))
