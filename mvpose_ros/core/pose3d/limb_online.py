@@ -14,12 +14,13 @@ is scored by how unlike the lengths held its confident limbs are (the mean over 
 9, z = (l - median) / spread: ~1 for the same person), and a one-sided cumulative sum of score -
 ``change_z`` (CUSUM) flags a run of unlike frames: when it passes ``change_sum`` the measurements restart
 from the frames since the sum last was 0 (another person's). On the detector-like rows of
-``bench_rpsm_accuracy.py`` one person's frames score 1.0 at the median and 4.8 at most (no restart in
-210 clips); another skeleton (15 % shorter limbs, or the paper suite's CMU after Bandai) scores 4-6 with
-5 px noise and is restarted from within 2-3 frames. Without this, a firm estimate (tolerance ~
-``rigid_std``) of one person pulls the next person's exact limbs cm off (``rpsm_accuracy.json``'s clips of
-three skeletons in one call: 17.9 mm on exact maps, 0.00 with it). A subtler change (7 % shorter limbs,
-1-3 cm, score ~2-3 with 5 px noise) goes unseen and costs ~2 mm.
+``bench_rpsm_accuracy.py`` one person's frames score 1.0 at the median and 4.8 at most (no restart over
+its 210 trackers of 20 frames); 15 % shorter limbs score 4-6 with 5 px noise (``test_rpsm_without_tracker``),
+and the paper suite's changes of skeleton (Bandai -> CMU -> H36M) restart at their first (exact maps) or
+second frame (5 px noise). Without this, a firm estimate (tolerance ~ ``rigid_std``) of one person pulls
+the next person's exact limbs cm off (``rpsm_accuracy.json``'s clips of three skeletons in one call:
+17.9 mm on exact maps, 0.00 with it). A subtler change (7 % shorter limbs, 1-3 cm, score ~2-3 with 5 px
+noise) goes unseen and costs ~2 mm.
 """
 
 from __future__ import annotations
