@@ -132,6 +132,7 @@ class PairFusion(nn.Module):
         self.pairs = view_pairs(self.num_views)
         self.combination = ViewCombination(self.num_views, combination, self_weight, other_weight)
         self.register_buffer("source_views", torch.tensor([v for _, v in self.pairs]), persistent=False)
+        self._concatenated = False  # the last _block_csr's data order is the pairs' concatenation
 
     @property
     def num_pixels(self) -> int:
@@ -164,7 +165,8 @@ class PairFusion(nn.Module):
             raise MvposeError(f"{self.kind} fusion needs one pattern per view pair ({len(self.pairs)})")
         hw = self.num_pixels
         device = self.source_views.device
-        if all(_sorted_pairs(t, s, hw) for t, s in zip(targets, sources)):
+        self._concatenated = all(_sorted_pairs(t, s, hw) for t, s in zip(targets, sources))
+        if self._concatenated:
             # Each pair sorted by (target, source) and pairs in row order: the concatenation is already CSR.
             counts = torch.cat([torch.bincount(t.long(), minlength=hw) for t in targets])
             crow = torch.zeros(len(counts) + 1, dtype=torch.int64)

@@ -35,6 +35,11 @@ __all__ = ["CameraFusion", "EpipolarFusion", "EpipolarBandFusion", "REDUCTIONS"]
 REDUCTIONS = ("max", "sum", "mean")
 
 
+def _int32_indices(band: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
+    """A band (source, target, distance) with int32 indices: 12 instead of 20 bytes per entry in the cache."""
+    return band[0].int(), band[1].int(), band[2]
+
+
 class CameraFusion(PairFusion):
     """Base of the fusions computed from heatmap-grid cameras (``set_cameras`` precomputes per pair)."""
 
@@ -189,6 +194,7 @@ class EpipolarBandFusion(CameraFusion):
         for name in ("crow", "col", "distance"):
             self.register_buffer(name, None, persistent=False)
         self._weight_cache: dict = {}
+        self._pair_bands: tuple | None = None
         if cameras is not None:
             self.set_cameras(cameras)
 
@@ -206,28 +212,42 @@ class EpipolarBandFusion(CameraFusion):
         if self._unchanged(cams):
             return
         bands = self._pair_operators((self.kind, self.band_px), cams,
-                                     lambda cu, cv, ideal: epipolar_band(cu, cv, self.band_px, ideal()))
+                                     lambda cu, cv, ideal: _int32_indices(epipolar_band(cu, cv, self.band_px,
+                                                                                        ideal())))
         self.crow, self.col, self.distance = self._block_csr(*zip(*bands))
         self._cache.clear()
         self._weight_cache.clear()
+        # Where the CSR order is the pairs' concatenation, inference weights are kept per pair as well.
+        self._pair_bands = (cams, [band[2] for band in bands]) if self._concatenated else None
         self._remember(cams)
 
     def weights(self) -> torch.Tensor:
         """(nnz,) band weights in CSR order, differentiable in sigma, scale and the profile.
 
-        Without autograd (inference) the weights are cached until a parameter or the cameras change.
+        Without autograd (inference) the weights are cached until a parameter or the cameras change, and
+        per pair (``operator_cache``, by the parameters' values) so that a pair whose crops repeat is not
+        weighted again.
         """
         if torch.is_grad_enabled():
-            return self._weights()
+            return self._weights(self.distance)
         params = (self.raw_sigma, self.log_scale, self.profile)
         key = (self.distance.data_ptr(), *(id(p) for p in params), *(p._version for p in params))
         if self._weight_cache.get("key") != key:
-            self._weight_cache.update(key=key, weights=self._weights())
+            self._weight_cache.update(key=key, weights=self._inference_weights())
         return self._weight_cache["weights"]
 
-    def _weights(self) -> torch.Tensor:
+    def _inference_weights(self) -> torch.Tensor:
+        if self._pair_bands is None:
+            return self._weights(self.distance)
+        cams, distances = self._pair_bands
+        tag = ("weights", self.band_px, float(self.raw_sigma), float(self.log_scale), tuple(self.profile.tolist()))
+        parts = [self.operator_cache.get(tag, cams[u], cams[v], lambda d=d: self._weights(d))
+                 for (u, v), d in zip(self.pairs, distances)]
+        return torch.cat(parts).to(self.distance.device)
+
+    def _weights(self, d: torch.Tensor) -> torch.Tensor:
         sigma = self.sigma
-        d = self.distance
+        d = d.to(self.raw_sigma.device)
         gauss = torch.exp(-0.5 * (d / sigma) ** 2) / (math.sqrt(2.0 * math.pi) * sigma)
         w = torch.exp(self.log_scale) * gauss
         if self.profile_bins > 0:

@@ -5,7 +5,7 @@ epipolar operators (``set_cameras``). Many sets repeat a view's crop (a person s
 snapped to a grid, views whose crop did not move), so the operators are kept per ordered pair (u, v),
 keyed by both cameras' full geometry (``camera_geometry_key``) and what else the operator depends on: a
 pair whose two crops did not change is reused even when the other views' crops did. Least recently used
-entries are dropped once the stored non-zeros pass ``max_entries`` (a 4-view 32x32 band set is ~2 M).
+entries are dropped once they hold more than ``max_bytes`` (a 4-view 32x32 band set with its weights is ~35 MB).
 """
 
 from __future__ import annotations
@@ -29,14 +29,14 @@ def camera_geometry_key(camera: Camera) -> tuple:
             np.asarray(camera.R).tobytes(), np.asarray(camera.t).tobytes(), np.asarray(camera.dist).tobytes())
 
 
-def _entries(value: object) -> int:
-    """Elements held by a tensor or a tuple of tensors (the cache's budget unit)."""
+def _nbytes(value: object) -> int:
+    """Bytes held by a tensor, a tuple of tensors or a dataclass of them (the cache's budget unit)."""
     if isinstance(value, torch.Tensor):
-        return int(value.numel())
+        return int(value.numel() * value.element_size())
     if isinstance(value, tuple | list):
-        return sum(_entries(v) for v in value)
+        return sum(_nbytes(v) for v in value)
     if dataclasses.is_dataclass(value):
-        return sum(_entries(getattr(value, f.name)) for f in dataclasses.fields(value))
+        return sum(_nbytes(getattr(value, f.name)) for f in dataclasses.fields(value))
     return 0
 
 
@@ -47,10 +47,10 @@ class PairOperatorCache:
     count lookups. Raises MvposeError for a budget < 0 (0 keeps nothing: every lookup builds).
     """
 
-    def __init__(self, max_entries: int = 8_000_000) -> None:
-        if int(max_entries) < 0:
-            raise MvposeError(f"pair operator cache: max_entries must be >= 0, got {max_entries!r}")
-        self.max_entries = int(max_entries)
+    def __init__(self, max_bytes: int = 128 * 2**20) -> None:
+        if int(max_bytes) < 0:
+            raise MvposeError(f"pair operator cache: max_bytes must be >= 0, got {max_bytes!r}")
+        self.max_bytes = int(max_bytes)
         self._items: OrderedDict[Hashable, tuple[object, int]] = OrderedDict()
         self._size = 0
         self.hits = self.misses = 0
@@ -67,11 +67,11 @@ class PairOperatorCache:
             return item[0]
         self.misses += 1
         value = build()
-        size = _entries(value)
-        if size <= self.max_entries:
+        size = _nbytes(value)
+        if size <= self.max_bytes:
             self._items[key] = (value, size)
             self._size += size
-            while self._size > self.max_entries:
+            while self._size > self.max_bytes:
                 _, (_, dropped) = self._items.popitem(last=False)
                 self._size -= dropped
         return value
