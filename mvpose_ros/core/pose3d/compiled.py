@@ -176,8 +176,22 @@ class RigArrays(NamedTuple):
     P: np.ndarray
 
 
+_RIGS: dict[int, tuple[object, RigArrays]] = {}  # id -> (rig, arrays): views are often rebuilt per frame
+
+
 def rig_parameters(rig) -> RigArrays:
-    """The arrays the kernels take, from a ``CameraRig`` (compute once per rig)."""
+    """The arrays the kernels take, from a ``CameraRig`` (kept for the last few rigs: rigs are immutable)."""
+    held = _RIGS.get(id(rig))
+    if held is not None and held[0] is rig:
+        return held[1]
+    arrays = _rig_arrays(rig)
+    if len(_RIGS) >= 8:
+        _RIGS.pop(next(iter(_RIGS)))
+    _RIGS[id(rig)] = (rig, arrays)
+    return arrays
+
+
+def _rig_arrays(rig) -> RigArrays:
     p = rig.stacked_parameters
     model = np.zeros(len(rig))
     for name, (views, _) in p["groups"].items():
@@ -701,6 +715,7 @@ _lock = threading.Lock()
 _wanted: list[str] = []  # groups asked for, in order; the worker compiles them one after the other
 _done = {name: threading.Event() for name in GROUPS}
 _failed: set[str] = set()
+_usable: set[str] = set()  # compiled and working
 _thread: threading.Thread | None = None
 _next = 0  # the next of ``_wanted`` to compile
 _made = False  # the dispatchers exist
@@ -740,6 +755,8 @@ def _worker() -> None:
         except Exception:  # noqa: BLE001 - this group stays on its numpy form
             _failed.add(name)
         group_seconds[name] = time.perf_counter() - begin
+        if name not in _failed:
+            _usable.add(name)
         _done[name].set()
         if warm_seconds is None and all(_done[n].is_set() for n in PRODUCT):
             warm_seconds = time.perf_counter() - _started
@@ -764,11 +781,13 @@ def _request(names: tuple[str, ...]) -> None:
 
 def ready(*names: str) -> bool:
     """Whether the kernel groups ``names`` (default ``PRODUCT``) are usable now; asks for them if not yet."""
+    if _usable.issuperset(names or PRODUCT):  # the common case, a few times per estimate
+        return True
     if not AVAILABLE:
         return False
     names = names or PRODUCT
     if all(_done[n].is_set() for n in names):
-        return not any(n in _failed for n in names)
+        return False  # done, and one of them failed
     _request(names)
     return False
 

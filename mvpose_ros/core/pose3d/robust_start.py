@@ -155,6 +155,9 @@ def pixels_per_metre(views: HeatmapViews, frames: np.ndarray, centre: np.ndarray
     """(B, V) heatmap pixels per metre around (B, 3) ``centre``: the mean image of three axis steps."""
     offsets = np.vstack([np.zeros(3), step * np.eye(3)])
     uv = views.project(centre[:, None, :] + offsets, frames)  # (B, V, 4, 2)
-    moved = np.linalg.norm(uv[:, :, 1:] - uv[:, :, :1], axis=-1)  # (B, V, 3)
-    scale = np.mean(moved, axis=-1) / step
-    return np.where(np.isfinite(scale), scale, np.nanmedian(np.where(np.isfinite(scale), scale, np.nan)))
+    du, dv = uv[:, :, 1:, 0] - uv[:, :, :1, 0], uv[:, :, 1:, 1] - uv[:, :, :1, 1]
+    scale = np.mean(np.sqrt(du * du + dv * dv), axis=-1) / step  # (B, V)
+    finite = np.isfinite(scale)
+    if finite.all():
+        return scale
+    return np.where(finite, scale, np.nanmedian(np.where(finite, scale, np.nan)))
