@@ -70,7 +70,9 @@ def synthetic(frames: int, folder: Path) -> dict:
             "run": {k: summary.get(k) for k in ("persons_mpjpe_mm", "id_switches", "missed_person_frames")},
             "single": {k: report[k] for k in SINGLE_KEYS}, "persons": report["persons"],
             "persons_per_frame_median": report["persons_per_frame_median"],
-            "people_match_gate_px": report["people_match_gate_px"], "swapped": swapped(folder / "rec_two"),
+            "people_match_gate_px": report["people_match_gate_px"],
+            "unmatched_detections_per_view": report["unmatched_detections_per_view"],
+            "swapped": swapped(folder / "rec_two"),
             "keypoints_2d_gt": {k: bag[k] for k in SINGLE_KEYS}}
 
 
@@ -84,7 +86,9 @@ def real(frames: int, folder: Path) -> dict:
     return {"clip": str(CLIP.relative_to(REPO.parent)), "frames": frames, "config": "config/graph_real_multi.yaml",
             "single": {k: report[k] for k in SINGLE_KEYS}, "persons": report["persons"],
             "persons_per_frame_median": report["persons_per_frame_median"],
-            "people_match_gate_px": report["people_match_gate_px"], "swapped": swapped(folder / "rec_clip")}
+            "people_match_gate_px": report["people_match_gate_px"],
+            "unmatched_detections_per_view": report["unmatched_detections_per_view"],
+            "swapped": swapped(folder / "rec_clip")}
 
 
 def main(frames: int = 100, real_frames: int = 100) -> dict:

@@ -54,6 +54,7 @@ def test_each_person_is_matched_to_their_own_detections_in_shuffled_views(rig, t
     sets = [_views(points[f], order, drop=(2,) if f == 0 else ()) for f in range(len(poses))]
     report = assess_people(ids, list(poses), sets, rig, joints=None)
     assert [p["track"] for p in report["persons"]] == [3, 7] and report["persons_per_frame_median"] == 2.0
+    assert set(report["unmatched_detections_per_view"].values()) == {0}
     for person in report["persons"]:
         assert person["frames"] == len(poses)
         assert person["reprojection_px_median"] < 1e-6 and person["loo_px_median"] < 1e-3
@@ -81,6 +82,7 @@ def test_a_person_far_from_every_detection_is_unmatched_not_mixed_in(rig, two_pe
                            gate_fraction=0.05)
     good, bad = report["persons"]
     assert good["reprojection_px_median"] < 1e-6 and sum(good["matched_frames_per_view"].values()) == 4 * len(poses)
+    assert list(report["unmatched_detections_per_view"].values()) == [len(poses)] * 4  # person 1's own, left
     # no detection of their own, and none borrowed from person 0: no figure (NaN), not a small one
     assert sum(bad["matched_frames_per_view"].values()) == 0 and math.isnan(bad["reprojection_px_median"])
     wide = assess_people(ids, list(moved), [_views(points[f], [[0, 1]] * 4) for f in range(len(poses))], rig,
@@ -146,6 +148,8 @@ def _quality(args, capsys) -> dict:
 def test_recorded_people_each_fit_their_own_detections(recording, capsys):
     report = _quality([recording / "rec"], capsys)
     assert report["persons_unavailable"] is None and report["persons_per_frame_median"] == 2.0
+    # left: the detections of the sets before an id is confirmed (tentative people are not published)
+    assert all(n <= 4 for n in report["unmatched_detections_per_view"].values())
     persons = report["persons"]
     assert [p["track"] for p in persons] == [0, 1]
     for person in persons:

@@ -59,7 +59,9 @@ def _print_persons(report: dict) -> None:
     if report["persons"] is None:
         print(f"people         n/a ({report['persons_unavailable']})")
         return
-    print(f"people         median {_num(report, 'persons_per_frame_median')} per set")
+    left = " / ".join(str(n) for n in report["unmatched_detections_per_view"].values())
+    print(f"people         median {_num(report, 'persons_per_frame_median')} per set, detections no one took "
+          f"per view {left}")
     for person in report["persons"]:
         per_view = person["reprojection_px_median_per_view"].values()
         views = " / ".join("n/a" if v is None else f"{v:.1f}" for v in per_view)

@@ -23,7 +23,8 @@ from mvpose_ros.core.evaluation.quality import LIMB_JOINTS, assess, confident_po
 from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["GATE_FRACTION", "PERSON_KEYS", "match_view", "person_evidence", "assess_person", "assess_people"]
+__all__ = ["GATE_FRACTION", "PERSON_KEYS", "match_view", "person_evidence", "unmatched_detections", "assess_person",
+           "assess_people"]
 
 #: Default match gate: a tenth of the larger image side (100 px at 1000 px).
 GATE_FRACTION = 0.1
@@ -59,6 +60,21 @@ def _check_set(f: int, ids: np.ndarray, poses: np.ndarray, views: Sequence[ViewP
                               f"(D, {poses.shape[1]}, 2) / (D, {poses.shape[1]})")
 
 
+def _matched_sets(ids, poses, people_2d, rig: CameraRig, gate_fraction: float, min_confidence: float):
+    """Per set: (index, ids (P,), poses (P, J, 3), views, [(P,) detection index per person or None per view])."""
+    if not 0.0 < gate_fraction:
+        raise MvposeError(f"the match gate must be a positive share of the image side, got {gate_fraction}")
+    if not len(ids) == len(poses) == len(people_2d):
+        raise MvposeError(f"{len(ids)} sets of ids, {len(poses)} of poses and {len(people_2d)} of 2D people differ")
+    gates = [gate_fraction * max(cam.width, cam.height) for cam in rig]
+    for f, (set_ids, set_poses, views) in enumerate(zip(ids, poses, people_2d)):
+        set_ids, set_poses = np.asarray(set_ids, dtype=int).ravel(), np.asarray(set_poses, dtype=np.float64)
+        _check_set(f, set_ids, set_poses, views, len(rig))
+        found = [None if view is None else match_view(set_poses, view[0], view[1], rig[v], gates[v], min_confidence)
+                 for v, view in enumerate(views)]
+        yield f, set_ids, set_poses, views, found
+
+
 def person_evidence(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray], people_2d: Sequence[Sequence[ViewPeople]],
                     rig: CameraRig, gate_fraction: float = GATE_FRACTION, min_confidence: float = 0.5) -> dict:
     """Each track's frames with its own detections: {track: {frames (F_t,) set indices, poses (F_t, J, 3),
@@ -66,30 +82,38 @@ def person_evidence(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray], peop
 
     ``ids[f]`` (P_f,) and ``poses[f]`` (P_f, J, 3) m: set f's people; ``people_2d[f][v]``: view v's 2D people.
     """
-    if not 0.0 < gate_fraction:
-        raise MvposeError(f"the match gate must be a positive share of the image side, got {gate_fraction}")
-    if not len(ids) == len(poses) == len(people_2d):
-        raise MvposeError(f"{len(ids)} sets of ids, {len(poses)} of poses and {len(people_2d)} of 2D people differ")
     V = len(rig)
-    gates = [gate_fraction * max(cam.width, cam.height) for cam in rig]
     rows: dict[int, list] = {}
-    for f, (set_ids, set_poses, views) in enumerate(zip(ids, poses, people_2d)):
-        set_ids, set_poses = np.asarray(set_ids, dtype=int).ravel(), np.asarray(set_poses, dtype=np.float64)
-        _check_set(f, set_ids, set_poses, views, V)
+    for f, set_ids, set_poses, views, found in _matched_sets(ids, poses, people_2d, rig, gate_fraction,
+                                                             min_confidence):
         J = set_poses.shape[1]
         points = np.full((len(set_ids), V, J, 2), np.nan)
         conf = np.zeros((len(set_ids), V, J))
-        for v, view in enumerate(views):
-            if view is None:
-                continue
-            found = match_view(set_poses, view[0], view[1], rig[v], gates[v], min_confidence)
-            hit = found >= 0
-            points[hit, v], conf[hit, v] = view[0][found[hit]], np.nan_to_num(view[1][found[hit]])
+        for v, (view, index) in enumerate(zip(views, found)):
+            if view is not None:
+                hit = index >= 0
+                points[hit, v], conf[hit, v] = view[0][index[hit]], np.nan_to_num(view[1][index[hit]])
         for p, track in enumerate(set_ids.tolist()):
             rows.setdefault(track, []).append((f, set_poses[p], points[p], conf[p]))
     return {track: {"frames": np.array([r[0] for r in got], dtype=int), "poses": np.stack([r[1] for r in got]),
                     "points": np.stack([r[2] for r in got]), "confidence": np.stack([r[3] for r in got])}
             for track, got in sorted(rows.items())}
+
+
+def unmatched_detections(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray],
+                         people_2d: Sequence[Sequence[ViewPeople]], rig: CameraRig,
+                         gate_fraction: float = GATE_FRACTION, min_confidence: float = 0.5) -> dict[str, int]:
+    """Per view, the detections (with a confident joint) that no published person took, over all sets: people
+    the graph left out (a tentative first set, a miss) or that are not people (spurious detections).
+    """
+    counts = np.zeros(len(rig), dtype=int)
+    for _, _, _, views, found in _matched_sets(ids, poses, people_2d, rig, gate_fraction, min_confidence):
+        for v, (view, index) in enumerate(zip(views, found)):
+            if view is not None:
+                real = (np.nan_to_num(view[1], nan=-1.0) >= min_confidence).any(axis=-1)
+                real[index[index >= 0]] = False
+                counts[v] += int(real.sum())
+    return {rig[v].name: int(counts[v]) for v in range(len(rig))}
 
 
 def assess_person(poses: np.ndarray, points: np.ndarray, confidence: np.ndarray, rig: CameraRig,
@@ -108,7 +132,8 @@ def assess_people(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray], people
                   rig: CameraRig, joints: Sequence[int] | None = LIMB_JOINTS, min_confidence: float = 0.5,
                   gate_fraction: float = GATE_FRACTION) -> dict:
     """``persons`` (one entry per track: track, frames, the ``PERSON_KEYS`` figures, matched_frames_per_view),
-    ``persons_per_frame_median`` (people per set, over all sets given) and ``people_match_gate_px`` per view.
+    ``persons_per_frame_median`` (people per set, over all sets given), ``people_match_gate_px`` and
+    ``unmatched_detections_per_view``.
     """
     tracks = person_evidence(ids, poses, people_2d, rig, gate_fraction, min_confidence)
     persons = [{"track": int(track), "frames": int(len(ev["frames"]))}
@@ -117,4 +142,6 @@ def assess_people(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray], people
     counts = [len(np.asarray(i).ravel()) for i in ids]
     return {"persons": persons,
             "persons_per_frame_median": float(np.median(counts)) if counts else float("nan"),
-            "people_match_gate_px": {cam.name: gate_fraction * max(cam.width, cam.height) for cam in rig}}
+            "people_match_gate_px": {cam.name: gate_fraction * max(cam.width, cam.height) for cam in rig},
+            "unmatched_detections_per_view": unmatched_detections(ids, poses, people_2d, rig, gate_fraction,
+                                                                  min_confidence)}
