@@ -17,20 +17,26 @@ Scene (``rpsm_scene``): real H36M S11 walking frames through the real H36M S11 c
 
 - ``vs_acb2ad8``: the whole estimate (4 views, 17 joints, 64x64 maps, one frame per call, as rpsm_node
   calls it) of this commit against commit acb2ad8's (``legacy_rpsm``: that commit's package loaded beside
-  this one), alternated frame by frame in this process; median wall and CPU ms, and their ratios; this
-  commit also with ``RpsmConfig(compiled=False)`` (the numpy reference path);
-- ``numba``: the background compile of the kernels in a fresh process with an empty cache, and the cache
-  load in a second fresh process (``compiled.warm_seconds``).
+  this one) and against ``SPEED_BASE`` (the commit before the issue-15 speed work on the kernels), alternated
+  frame by frame in this process; median wall and CPU ms, and their ratios; this commit also with
+  ``RpsmConfig(compiled=False)`` (the numpy reference path);
+- ``numba``: the background compile of the kernels an RPSM estimate uses (``compiled.PRODUCT``) in a fresh
+  process with an empty cache (per group in the order compiled, a later group reusing the callees of the
+  earlier ones), the cache load in a second fresh process, each group alone in a fresh process with an empty
+  cache (numba's import and first-compile set-up included), and ``SPEED_BASE``'s kernels the same way, per
+  kernel in the order its ``_warm`` compiled them.
 
-The machine is shared with other jobs: the load average is recorded, and wall times carry that noise
-(CPU times less so). Run: ``.venv/bin/python bench/bench_rpsm.py [--only-ratio]``. Writes
-``bench/results/rpsm_speed.json``.
+The machine is shared with other jobs: the load average (and ``uptime``) is recorded at the start and the
+end, and wall times carry that noise (CPU times less so). Run:
+``.venv/bin/python bench/bench_rpsm.py [--only-ratio]``. Writes ``bench/results/rpsm_speed.json``.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -90,8 +96,13 @@ def lift_case(poses: np.ndarray, method: str, workdir: Path) -> dict:
             "mpjpe_mm": report.get("mpjpe_mm")}
 
 
+#: The commit before the issue-15 work on the kernels' speed and compile time (its kernels are the baseline).
+SPEED_BASE = "8d9142d"
+_BASE_NAME = "mvpose_speed_base"
+
+
 def versus_acb2ad8(rig, maps, views, priors, frames: int) -> dict:
-    """Single-frame estimates of this commit and of acb2ad8, alternated; medians and ratios."""
+    """Single-frame estimates of this commit, of acb2ad8 and of ``SPEED_BASE``, alternated; medians and ratios."""
     import legacy_rpsm
 
     from mvpose_ros.core.pose3d import compiled
@@ -99,7 +110,12 @@ def versus_acb2ad8(rig, maps, views, priors, frames: int) -> dict:
 
     compiled.wait()
     old, old_views = legacy_rpsm.pictorial(), legacy_rpsm.views()
+    base = legacy_rpsm.load(SPEED_BASE, name=_BASE_NAME).__name__
+    base_pictorial, base_views = (importlib.import_module(f"{base}.core.{m}") for m in ("pose3d.pictorial",
+                                                                                         "heatmaps.views"))
+    importlib.import_module(f"{base}.core.pose3d.compiled").wait()
     tracker = LimbTracker(priors)
+    base_tracker = importlib.import_module(f"{base}.core.pose3d.limb_online").LimbTracker(priors)
     runs = {
         "this_commit": lambda i: estimate_psm(maps[i], HeatmapViews.from_rig(rig, views.to_heatmap[i]), priors,
                                               RpsmConfig(batch_size=1), tracker=tracker),
@@ -107,41 +123,139 @@ def versus_acb2ad8(rig, maps, views, priors, frames: int) -> dict:
                                                          priors, RpsmConfig(batch_size=1, compiled=False)),
         "acb2ad8": lambda i: old.estimate_psm(maps[i], old_views.HeatmapViews.from_rig(rig, views.to_heatmap[i]),
                                               priors, old.RpsmConfig(batch_size=1)),
+        SPEED_BASE: lambda i: base_pictorial.estimate_psm(
+            maps[i], base_views.HeatmapViews.from_rig(rig, views.to_heatmap[i]), priors,
+            base_pictorial.RpsmConfig(batch_size=1), tracker=base_tracker),
     }
     for run in runs.values():
         run(0)  # warm-up
     wall = {name: [] for name in runs}
     cpu = {name: [] for name in runs}
+    results = {name: [] for name in runs}
     for i in range(frames):
         for name, run in runs.items():
             w, c = time.perf_counter(), time.process_time()
-            run(i)
+            result = run(i)
             wall[name].append(time.perf_counter() - w)
             cpu[name].append(time.process_time() - c)
+            results[name].append(result.joints)
     out = {name: {"ms_per_frame": round(1000 * float(np.median(wall[name])), 3),
                   "cpu_ms_per_frame": round(1000 * float(np.median(cpu[name])), 3)} for name in runs}
     for name in ("this_commit", "this_commit_numpy_path"):
-        out[name]["ratio_acb2ad8_over_this"] = round(out["acb2ad8"]["ms_per_frame"] / out[name]["ms_per_frame"], 2)
-        out[name]["cpu_ratio_acb2ad8_over_this"] = round(
-            out["acb2ad8"]["cpu_ms_per_frame"] / out[name]["cpu_ms_per_frame"], 2)
+        for other in ("acb2ad8", SPEED_BASE):
+            out[name][f"ratio_{other}_over_this"] = round(out[other]["ms_per_frame"] / out[name]["ms_per_frame"], 2)
+            out[name][f"cpu_ratio_{other}_over_this"] = round(
+                out[other]["cpu_ms_per_frame"] / out[name]["cpu_ms_per_frame"], 2)
+    same = [np.nanmax(np.abs(a - b)) for a, b in zip(results["this_commit"], results[SPEED_BASE])]
+    out["max_joint_difference_to_" + SPEED_BASE + "_m"] = float(np.max(same))
     out["frames"] = frames
     out["target_ms"] = 5.0
     return out
 
 
+_GROUPS_CODE = """
+import json, sys, time
+from mvpose_ros.core.pose3d import compiled
+start, cpu = time.perf_counter(), time.process_time()
+names = tuple(sys.argv[1:]) or compiled.PRODUCT
+ok = compiled.wait(600, names)
+print(json.dumps({"ok": ok, "wall": time.perf_counter() - start, "cpu": time.process_time() - cpu,
+                  "import": compiled.import_seconds, "groups": compiled.group_seconds}))
+"""
+
+# SPEED_BASE's compiled module compiled everything in one ``_warm``; the same calls, each timed.
+_BASE_CODE = """
+import importlib, json, sys, time
+sys.path.insert(0, sys.argv[1])
+import legacy_rpsm
+import numpy as np
+name = legacy_rpsm.load(sys.argv[2], name=sys.argv[3]).__name__
+c = importlib.import_module(name + ".core.pose3d.compiled")
+start, cpu = time.perf_counter(), time.process_time()
+c._compile_all()
+times = {"import": time.perf_counter() - start}
+i8 = np.int64
+rig = (np.eye(3)[None], np.array([[0.0, 0.0, 5.0]]), np.array([[500.0, 0.0, 10.0, 500.0, 10.0]]),
+       np.zeros(1, i8), np.zeros((1, 5)), np.ones(1), np.ones(1, bool))
+points = np.zeros((1, 1, 3))
+peaks = [np.zeros((1, 1, 1, 1)) for _ in range(4)]
+tree = (np.zeros(0, i8), np.zeros(0, i8), np.zeros(0), np.zeros(0), np.zeros(0))
+class Unary:
+    pu, pv, relative, base_var = peaks
+    weight, floor = np.ones((1, 1, 1)), 4.5
+class Tree:
+    parents, children, lo2, hi2, length = tree
+steps = {
+    "project_rig": lambda: [c.project_rig(rig, points, a) for a in (None, np.zeros((1, 1, 2, 3)))],
+    "peak_log_score": lambda: c.peak_log_score(*peaks, np.ones((1, 1, 1)), np.zeros((1, 1, 1, 1, 2)), 4.5),
+    "refine_dp": lambda: [c.refine_dp(np.zeros((1, 1, 1, 3)), np.zeros((1, 1, 1)), *tree, s, 0)
+                          for s in (None, np.zeros(0))],
+    "find_peaks": lambda: c.find_peaks(np.zeros((1, 1, 1, 3, 3), np.float32), 2, 0.3, 0.4),
+    "robust_points": lambda: c.robust_points(np.zeros((1, 2, 1, 2)), np.zeros((1, 2, 3, 4)), np.zeros((1, 2, 1)),
+                                             np.zeros((1, 2, 1, 2)), 1.0, rig, None),
+    "refine_passes": lambda: [c.refine_passes(points, None, False, np.zeros((1, 3)), np.ones(1), np.zeros((1, 1, 1)),
+                                              Unary, rig, a, Tree, s, 0, np.zeros(1))
+                              for s in (None, np.zeros(0)) for a in (None, np.zeros((1, 1, 2, 3)))],
+}
+for key, step in steps.items():
+    begin = time.perf_counter()
+    step()
+    times[key] = time.perf_counter() - begin
+print(json.dumps({"wall": time.perf_counter() - start, "cpu": time.process_time() - cpu, "kernels": times}))
+"""
+
+
+def _fresh(code: str, *args: str, cache: str) -> dict:
+    """Run ``code`` in a fresh interpreter with numba's cache in ``cache``; its JSON line."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+    done = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, check=True,
+                          cwd=scene.ROOT, env=env)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _rounded(values: dict) -> dict:
+    return {k: round(v, 3) for k, v in values.items()}
+
+
 def numba_warm_times() -> dict:
-    """Background compile with an empty cache, then a cache load, each in a fresh process."""
-    code = ("import time; t = time.perf_counter(); from mvpose_ros.core.pose3d import compiled; compiled.wait(); "
-            "print(compiled.warm_seconds, time.perf_counter() - t)")
+    """Cold compile (empty cache) and cache load of the kernels, in fresh processes, now and at ``SPEED_BASE``."""
     with tempfile.TemporaryDirectory() as cache:
-        env = {**__import__("os").environ, "NUMBA_CACHE_DIR": cache}
-        times = []
-        for _ in range(2):
-            done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                                  cwd=scene.ROOT, env=env)
-            times.append([round(float(x), 2) for x in done.stdout.split()])
-    return {"cold_compile_seconds": times[0][0], "cached_load_seconds": times[1][0],
-            "note": "in a background thread: estimates use the numpy path until it is done"}
+        cold = _fresh(_GROUPS_CODE, cache=cache)
+        cached = _fresh(_GROUPS_CODE, cache=cache)
+    alone = {}
+    for group in ("find_peaks", "robust_points", "refine_passes", "project_rig", "peak_log_score", "refine_dp"):
+        with tempfile.TemporaryDirectory() as cache:
+            run = _fresh(_GROUPS_CODE, group, cache=cache)
+        alone[group] = {"seconds": round(run["wall"], 3), "cpu_seconds": round(run["cpu"], 3),
+                        "numba_import_seconds": round(run["import"], 3)}
+    bench_dir = str(Path(__file__).resolve().parent)
+    with tempfile.TemporaryDirectory() as cache:
+        base_cold = _fresh(_BASE_CODE, bench_dir, SPEED_BASE, _BASE_NAME, cache=cache)
+        base_cached = _fresh(_BASE_CODE, bench_dir, SPEED_BASE, _BASE_NAME, cache=cache)
+    return {
+        "cold_compile_seconds": round(cold["wall"], 3), "cold_compile_cpu_seconds": round(cold["cpu"], 3),
+        "numba_import_seconds": round(cold["import"], 3), "groups_seconds_in_order": _rounded(cold["groups"]),
+        "cached_load_seconds": round(cached["wall"], 3),
+        "groups_alone": alone,
+        SPEED_BASE: {"cold_compile_seconds": round(base_cold["wall"], 3),
+                     "cold_compile_cpu_seconds": round(base_cold["cpu"], 3),
+                     "kernels_seconds_in_order": _rounded(base_cold["kernels"]),
+                     "cached_load_seconds": round(base_cached["wall"], 3)},
+        "target_seconds": 2.0,
+        "note": "compiled.PRODUCT (what an RPSM estimate through a rig uses) in a background thread: estimates use "
+                "the numpy path until it is done; a group's time in order excludes the callees an earlier group "
+                "compiled (_project_point, _distort, ...); alone: a fresh process with an empty cache for that group "
+                "only (numba's import and first-compile set-up included); refine_dp is compiled only where asked for "
+                f"(views without a rig); {SPEED_BASE} compiled all its kernels at once (import = numba import).",
+    }
+
+
+def uptime() -> str:
+    """``uptime``'s line (the load the brief asks to note), or '' where there is none."""
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return ""
 
 
 def main() -> None:
@@ -159,7 +273,8 @@ def main() -> None:
     maps = scene.render(views, jitter_px=5.0, seed=2)
     priors = LimbPriors.default()
     report = {**scene.machine(), "benchmark": "rpsm_speed", "scene": "H36M S11 walking, S11 cameras, 4 views, "
-              "17 joints, 64x64 crop heatmaps (5 px jitter)", "load_average_start": scene.machine()["load_average"]}
+              "17 joints, 64x64 crop heatmaps (5 px jitter)", "load_average_start": scene.machine()["load_average"],
+              "uptime_start": uptime()}
 
     def estimator(config: RpsmConfig, solver=None):
         def run(idx: np.ndarray) -> None:
@@ -171,7 +286,7 @@ def main() -> None:
     report["numba"] = numba_warm_times()
     print(report["numba"], flush=True)
     if args.only_ratio:
-        report["load_average_end"] = scene.machine()["load_average"]
+        report["load_average_end"], report["uptime_end"] = scene.machine()["load_average"], uptime()
         Path(args.out).write_text(json.dumps(report, indent=1) + "\n")
         print(f"wrote {args.out}")
         return
@@ -231,7 +346,7 @@ def main() -> None:
                     "fps x dense seconds per frame")
     report["lift_1000_frames"] = lift
     report["targets"] = {"psm16_rpsm10_ms": 20, "psm32_ms": 300, "lift_rpsm_fps": 50}
-    report["load_average_end"] = scene.machine()["load_average"]
+    report["load_average_end"], report["uptime_end"] = scene.machine()["load_average"], uptime()
     Path(args.out).write_text(json.dumps(report, indent=1) + "\n")
     print(json.dumps(lift, indent=1))
     print(f"wrote {args.out}")

@@ -22,10 +22,13 @@ ROOT = Path(__file__).resolve().parents[1]
 COMMIT = "acb2ad8"
 
 
-def load(commit: str = COMMIT) -> ModuleType:
-    """The ``mvpose_legacy`` package of ``commit`` (extracted once per commit, then reused)."""
-    base = Path(tempfile.gettempdir()) / f"mvpose_legacy_{commit}"
-    package = base / "mvpose_legacy"
+def load(commit: str = COMMIT, name: str = "mvpose_legacy") -> ModuleType:
+    """The ``name`` package of ``commit`` (extracted once per commit, then reused).
+
+    Another name loads a second commit beside the first.
+    """
+    base = Path(tempfile.gettempdir()) / (f"mvpose_legacy_{commit}" if name == "mvpose_legacy" else f"{name}_{commit}")
+    package = base / name
     if not (package / "__init__.py").is_file():
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", commit, "mvpose_ros"],
                                  check=True, capture_output=True).stdout
@@ -33,13 +36,13 @@ def load(commit: str = COMMIT) -> ModuleType:
         with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
             tar.extractall(staging, filter="data")
         for source in (staging / "mvpose_ros").rglob("*.py"):
-            source.write_text(source.read_text().replace("mvpose_ros", "mvpose_legacy"))
+            source.write_text(source.read_text().replace("mvpose_ros", name))
         base.mkdir(parents=True, exist_ok=True)
         if not package.exists():
             (staging / "mvpose_ros").rename(package)
     if str(base) not in sys.path:
         sys.path.insert(0, str(base))
-    return importlib.import_module("mvpose_legacy")
+    return importlib.import_module(name)
 
 
 def pictorial() -> ModuleType:
