@@ -11,6 +11,10 @@ jittered by 5 px std in the image), ``corrupted`` (jitter plus an occluded joint
 frame, a left/right limb swap in one view in 20 % of frames, a spurious 1.2x peak for one joint in one
 view in 30 % of frames).
 
+``estimate_psm`` is called once per condition over all clips without a ``LimbTracker`` (it then makes one
+for the call, which restarts where the skeleton changes); ``grid3_t10_one_frame_per_call`` calls it frame
+by frame (the priors only), ``grid3_t10_tracker_per_clip`` with one tracker per clip (as the product paths).
+
 Limb priors: H36M training subjects (S1, S5, S7, S8; the shared file has no S6) from the bone-length
 file, never the test subjects. The H36M clips carry S1's bone lengths (a training subject), so for them
 the prior is close; the CMU and Bandai skeletons differ from H36M's by a few cm.
@@ -64,6 +68,18 @@ def triangulate_heatmaps(maps: np.ndarray, to_heatmap: np.ndarray, rig) -> np.nd
     return triangulate(apply_affine(invert_affine(to_heatmap), uv), rig, peak)
 
 
+def _call_patterns(maps, to_heatmap, rig, priors, bounds) -> dict[str, np.ndarray]:
+    """The default RPSM called as other callers do: one frame per call without a tracker (the priors only),
+    and one ``LimbTracker`` per clip (one person) as ``mvpose lift`` / ``eval`` / rpsm_node keep one.
+    """
+    frame_calls = np.stack([estimate_psm(maps[i], HeatmapViews.from_rig(rig, to_heatmap[i]), priors).joints
+                            for i in range(len(maps))])
+    per_clip = np.concatenate([estimate_psm(maps[a:b], HeatmapViews.from_rig(rig, to_heatmap[a:b]), priors,
+                                            tracker=LimbTracker(priors)).joints
+                               for a, b in zip(bounds[:-1], bounds[1:])])
+    return {"grid3_t10_one_frame_per_call": frame_calls, "grid3_t10_tracker_per_clip": per_clip}
+
+
 def paper_suite(args: argparse.Namespace) -> None:
     """The Table 2 suite of the module docstring (``--suite paper``)."""
     rig = scene.load_rig("S11")
@@ -86,6 +102,7 @@ def paper_suite(args: argparse.Namespace) -> None:
                 estimates[f"grid{grid}_t{t}"] = result.history[t]
         for name, variant in VARIANTS.items():  # the default (grid 3, 10 passes) with one option changed
             estimates[name] = estimate_psm(maps, HeatmapViews.from_rig(rig, views.to_heatmap), priors, variant).joints
+        estimates.update(_call_patterns(maps, views.to_heatmap, rig, priors, bounds))
         table[condition] = {name: round(1000 * mpjpe(est, poses), 2) for name, est in estimates.items()}
         per_joint[condition] = {
             name: [round(1000 * e, 1) for e in mpjpe_per_joint(estimates[name], poses)]
