@@ -41,6 +41,14 @@ def _noisy_maps(uv, affine, seed, size=64, sigma=2.0):
 
 
 @needs_numba
+def test_kernel_groups_compile_where_asked_for():
+    assert set(compiled.PRODUCT) < set(compiled.GROUPS) and "refine_dp" not in compiled.PRODUCT
+    assert compiled.ready() and set(compiled.PRODUCT) <= set(compiled.group_seconds)
+    with pytest.raises(ValueError, match="unknown kernel groups"):
+        compiled.ready("no_such_group")
+
+
+@needs_numba
 def test_compiled_projection_equals_numpy(scene):
     rig, poses, _, affine = scene
     points = poses[:3] + np.random.default_rng(0).normal(scale=0.3, size=poses[:3].shape)

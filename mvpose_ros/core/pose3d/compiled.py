@@ -785,10 +785,7 @@ def ready(*names: str) -> bool:
         return True
     if not AVAILABLE:
         return False
-    names = names or PRODUCT
-    if all(_done[n].is_set() for n in names):
-        return False  # done, and one of them failed
-    _request(names)
+    _request(names or PRODUCT)  # nothing new where they were asked for already (compiling, or failed)
     return False
 
 
