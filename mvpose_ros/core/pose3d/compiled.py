@@ -17,7 +17,9 @@ the calls, not the arithmetic. These loops do the same arithmetic in one call ea
   affine, undistortion by the same fixed-point iteration, per point), RANSAC over view pairs, inlier
   re-selection and final normal-equation points (3x3 solves by LU with partial pivoting).
 
-``AVAILABLE`` is False when numba is not installed. Compiled with ``cache=True`` (numba's on-disk cache
+The wrappers allocate every output and scratch array with numpy and the kernels only loop (an allocation
+inside a kernel compiles numpy's allocation code, ~0.5 s of CPU per process). ``AVAILABLE`` is False when
+numba is not installed. Compiled with ``cache=True`` (numba's on-disk cache
 beside this file, or ``NUMBA_CACHE_DIR``). Kernels are compiled per group (``GROUPS``), lazily: the first
 ``ready(name, ...)`` asks a background thread for those groups and says whether they are usable; until
 then callers use the numpy forms, so no estimate waits for the compiler. ``ready()`` without names means
@@ -66,11 +68,10 @@ def _make_dispatchers() -> None:
 
 
 @_jit
-def _peak_log_score(pu, pv, relative, var, weight, u, v, floor):  # pragma: no cover - compiled
+def _peak_log_score(pu, pv, relative, var, weight, u, v, floor, out):  # pragma: no cover - compiled
     B, V, J, K = pu.shape
     shared = u.shape[2] == 1
     M = u.shape[3]
-    out = np.zeros((B, J, M))
     for b in range(B):
         for view in range(V):
             for j in range(J):
@@ -91,7 +92,6 @@ def _peak_log_score(pu, pv, relative, var, weight, u, v, floor):  # pragma: no c
                             if value > best:
                                 best = value
                     out[b, j, m] += w * best
-    return out
 
 
 def peak_log_score(pu: np.ndarray, pv: np.ndarray, relative: np.ndarray, var: np.ndarray, weight: np.ndarray,
@@ -99,19 +99,16 @@ def peak_log_score(pu: np.ndarray, pv: np.ndarray, relative: np.ndarray, var: np
     """(B, J, M) unary of (B, V, 1|J, M, 2) points; arrays as held by ``PeakUnary`` (var with the spread)."""
     u = np.ascontiguousarray(uv[..., 0], dtype=np.float64)
     v = np.ascontiguousarray(uv[..., 1], dtype=np.float64)
-    return _peak_log_score(_c(pu), _c(pv), _c(relative), _c(var), _c(weight), u, v, float(floor))
+    out = np.zeros((pu.shape[0], pu.shape[2], u.shape[3]))  # buffers from numpy: no allocation compiled
+    _peak_log_score(_c(pu), _c(pv), _c(relative), _c(var), _c(weight), u, v, float(floor), out)
+    return out
 
 
 @_jit
-def _refine_dp(cand, unary, parents, children, lo2, hi2, length, std, soft, root):  # pragma: no cover
+def _refine_dp(cand, unary, parents, children, lo2, hi2, length, std, soft, root, choice, score, totals, best, child,
+               child_total):  # pragma: no cover - compiled
     B, J, C = unary.shape
     E = parents.shape[0]
-    choice = np.zeros((B, J), np.int64)
-    score = np.empty(B)
-    totals = np.empty((J, C))
-    best = np.zeros((E, C), np.int64)
-    child = np.empty((C, 3))
-    child_total = np.empty(C)
     for b in range(B):
         for j in range(J):
             for c in range(C):
@@ -134,7 +131,7 @@ def _refine_dp(cand, unary, parents, children, lo2, hi2, length, std, soft, root
                         continue
                     value = child_total[c]
                     if soft:
-                        q = (np.sqrt(d2) - length[e]) / std[e]
+                        q = (math.sqrt(d2) - length[e]) / std[e]
                         value = -0.5 * (q * q) + value
                     if value > top:
                         top, arg = value, c
@@ -148,7 +145,6 @@ def _refine_dp(cand, unary, parents, children, lo2, hi2, length, std, soft, root
         choice[b, root] = arg
         for e in range(E - 1, -1, -1):  # shallowest first: the parent's choice is known
             choice[b, children[e]] = best[e, choice[b, parents[e]]]
-    return choice, score
 
 
 def refine_dp(candidates: np.ndarray, log_unary: np.ndarray, parents: np.ndarray, children: np.ndarray,
@@ -157,8 +153,12 @@ def refine_dp(candidates: np.ndarray, log_unary: np.ndarray, parents: np.ndarray
     """``refine_pass`` on edges already sorted deepest first (its ``_RefineTree``); limb_std in that order."""
     soft = limb_std is not None
     std = np.asarray(limb_std, np.float64) if soft else np.ones(len(parents))
-    return _refine_dp(_c(candidates), _c(log_unary), _c(parents, np.int64), _c(children, np.int64), _c(lo2), _c(hi2),
-                      _c(length), _c(std), soft, int(root))
+    B, J, C = log_unary.shape
+    choice, score = np.zeros((B, J), np.int64), np.empty(B)
+    _refine_dp(_c(candidates), _c(log_unary), _c(parents, np.int64), _c(children, np.int64), _c(lo2), _c(hi2),
+               _c(length), _c(std), soft, int(root), choice, score, np.empty((J, C)),
+               np.zeros((len(parents), C), np.int64), np.empty((C, 3)), np.empty(C))
+    return choice, score
 
 
 _MODELS = {"plumb_bob": 1, "h36m": 2}
@@ -271,19 +271,16 @@ def project_rig(parameters: RigArrays, points: np.ndarray, affine: np.ndarray | 
 
 @_jit
 def _refine_passes(joints, start, base, cells, spreads, peaks, weight, cams, affine, edges, limbs, flags, floor,
-                   history, score):  # pragma: no cover - compiled
-    """flags: has_start, keep_current, soft, root. Writes history (T, B, J, 3) and score (B,) in place."""
+                   history, score, cand, totals, best, values, var, current, choice):  # pragma: no cover - compiled
+    """flags: has_start, keep_current, soft, root. Writes history (T, B, J, 3) and score (B,) in place.
+
+    cand (3, J, C + 2) coordinate-major (the DP's inner loop reads each plane contiguously), totals (J, C + 2),
+    best (E, C + 2) int, values (C + 2,), var (V, J, K), current (J, 3), choice (J,) int: scratch.
+    """
     T, B, J = cells.shape[0], joints.shape[0], joints.shape[1]
     V, K, E, C0 = cams.shape[0], peaks.shape[3], edges.shape[0], base.shape[0]
     has_start, keep, soft, root = flags[0] != 0, flags[1] != 0, flags[2] != 0, flags[3]
     ninf = -math.inf
-    cand = np.empty((3, J, C0 + 2))  # coordinate-major: the DP's inner loop reads each plane contiguously
-    totals = np.empty((J, C0 + 2))
-    best = np.zeros((E, C0 + 2), np.int64)
-    values = np.empty(C0 + 2)
-    var = np.empty((V, J, K))
-    current = np.empty((J, 3))
-    choice = np.zeros(J, np.int64)
     for b in range(B):
         for j in range(J):
             for a in range(3):
@@ -384,9 +381,12 @@ def refine_passes(joints: np.ndarray, start: np.ndarray | None, keep_current: bo
     flags = np.array([start is not None, keep_current, soft, root], np.int64)
     history = np.empty((len(cells),) + joints.shape)
     score = np.array(score, np.float64)  # a float32 t = 0 score must not round the passes' scores
-    _refine_passes(joints, joints if start is None else _c(start), _c(base), _c(cells), _c(spreads), unary.packed,
+    packed = unary.packed
+    (_, V, J, K, _), C, E = packed.shape, len(base) + 2, len(edges)
+    _refine_passes(joints, joints if start is None else _c(start), _c(base), _c(cells), _c(spreads), packed,
                    _c(unary.weight), rig.cams, _affine6(affine), edges, limbs, flags, float(unary.floor), history,
-                   score)
+                   score, np.empty((3, J, C)), np.empty((J, C)), np.zeros((E, C), np.int64), np.empty(C),
+                   np.empty((V, J, K)), np.empty((J, 3)), np.zeros(J, np.int64))
     return history, score
 
 
@@ -489,7 +489,7 @@ def _weighted_point(ideal, P, weight, inl, b, j, M, A, row, out):  # pragma: no 
             M[i, m] = 0.0
     count = 0
     for view in range(P.shape[0]):
-        w = weight[b, view, j] * (1.0 if inl[view] else 0.0)
+        w = weight[b, view, j] * inl[view]
         if w > 0:
             _normal_add(M, ideal, P, b, view, j, w, row)
             count += 1
@@ -501,17 +501,15 @@ def _weighted_point(ideal, P, weight, inl, b, j, M, A, row, out):  # pragma: no 
 
 
 @_jit
-def _robust_points(uv, weight, threshold, cams, P, affine, inverse, points, inliers, errors):  # pragma: no cover
+def _robust_points(uv, weight, threshold, cams, P, affine, inverse, points, inliers, errors, ideal, X, err, inl, again,
+                   M, A, row):  # pragma: no cover - compiled
+    """Writes points, inliers, errors.
+
+    inliers (B, V, J) 1.0 / 0.0; ideal (B, V, J, 2), X (3,), err (V,), inl (V,), again (V,) (1.0 / 0.0), M (4, 4),
+    A (3, 4), row (4,): scratch (float only: bool arrays cost compile time).
+    """
     B, V, J = weight.shape
-    ideal = np.empty((B, V, J, 2))
     _ideal_points(uv, weight, inverse, cams, ideal)
-    X = np.empty(3)
-    err = np.empty(V)
-    inl = np.zeros(V, np.bool_)
-    again = np.zeros(V, np.bool_)
-    M = np.empty((4, 4))
-    A = np.empty((3, 4))
-    row = np.empty(4)
     for b in range(B):
         for j in range(J):
             best_cost, found = math.inf, False
@@ -534,14 +532,14 @@ def _robust_points(uv, weight, threshold, cams, P, affine, inverse, points, inli
                     if cost < best_cost:  # first minimum, as np.argmin
                         best_cost, found = cost, True
                         for view in range(V):
-                            inl[view] = err[view] < threshold
+                            inl[view] = 1.0 if err[view] < threshold else 0.0
             if not found:
                 continue
             _weighted_point(ideal, P, weight, inl, b, j, M, A, row, X)
             _view_errors(X, b, j, uv, weight, cams, affine, err)
-            n_inl, n_again = 0, 0
+            n_inl, n_again = 0.0, 0.0
             for view in range(V):
-                again[view] = weight[b, view, j] > 0 and err[view] < threshold
+                again[view] = 1.0 if (weight[b, view, j] > 0 and err[view] < threshold) else 0.0
                 n_inl += inl[view]
                 n_again += again[view]
             if n_again >= n_inl:
@@ -551,7 +549,7 @@ def _robust_points(uv, weight, threshold, cams, P, affine, inverse, points, inli
             _view_errors(X, b, j, uv, weight, cams, affine, err)
             for view in range(V):
                 errors[b, view, j] = err[view]
-                inliers[b, view, j] = ok and inl[view] and err[view] < math.inf
+                inliers[b, view, j] = 1.0 if (ok and inl[view] > 0 and err[view] < math.inf) else 0.0
             if ok:
                 for a in range(3):
                     points[b, j, a] = X[a]
@@ -578,11 +576,12 @@ def robust_points(uv: np.ndarray, weight: np.ndarray, threshold: float, rig: Rig
     weight = _c(weight)
     B, V, J = weight.shape
     points = np.full((B, J, 3), np.nan)
-    inliers = np.zeros((B, V, J), np.bool_)
+    inliers = np.zeros((B, V, J))
     errors = np.full((B, V, J), np.inf)
     _robust_points(_c(uv), weight, float(threshold), rig.cams, rig.P, _affine6(affine), _c(_inverse6(affine)),
-                   points, inliers, errors)
-    return points, inliers, errors
+                   points, inliers, errors, np.empty((B, V, J, 2)), np.empty(3), np.empty(V), np.zeros(V), np.zeros(V),
+                   np.empty((4, 4)), np.empty((3, 4)), np.empty(4))
+    return points, inliers > 0, errors
 
 
 @_jit
@@ -590,7 +589,7 @@ def _log_parabola(left, centre, right, min_var):  # pragma: no cover - compiled
     """Offset, variance and log gain of a Gaussian through three samples (``heatmaps.peaks``)."""
     if not (left > 0 and right > 0 and centre > 0):
         return 0.0, min_var, 0.0
-    ll, lc, lr = np.log(left), np.log(centre), np.log(right)
+    ll, lc, lr = math.log(left), math.log(centre), math.log(right)
     curvature = ll - 2.0 * lc + lr
     if not curvature < 0:
         return 0.0, min_var, 0.0
@@ -599,14 +598,9 @@ def _log_parabola(left, centre, right, min_var):  # pragma: no cover - compiled
 
 
 @_jit
-def _find_peaks(flat, H, W, k, min_ratio, min_width):  # pragma: no cover - compiled
+def _find_peaks(flat, H, W, k, min_ratio, min_width, uv, height, width, prow, pcol, prad2):  # pragma: no cover
+    """Writes uv (N, k, 2), height (N, k), width (N, k) (zeros in); prow, pcol (k,) int, prad2 (k,): scratch."""
     N = flat.shape[0]
-    uv = np.zeros((N, k, 2))
-    height = np.zeros((N, k))
-    width = np.zeros((N, k))
-    prow = np.zeros(k, np.int64)
-    pcol = np.zeros(k, np.int64)
-    prad2 = np.zeros(k)
     min_var = min_width * min_width
     for i in range(N):
         for n in range(k):
@@ -634,21 +628,23 @@ def _find_peaks(flat, H, W, k, min_ratio, min_width):  # pragma: no cover - comp
             found = centre > 0 and best > 0
             if n > 0:
                 found = found and centre >= min_ratio * height[i, 0] and centre >= max(max(left, right), max(up, down))
-            sigma = np.sqrt(0.5 * (var_u + var_v))
+            sigma = math.sqrt(0.5 * (var_u + var_v))
             width[i, n] = sigma
             if found:
                 uv[i, n, 0], uv[i, n, 1] = col + du, row + dv
-                height[i, n] = centre * np.exp(gain_u + gain_v)
+                height[i, n] = centre * math.exp(gain_u + gain_v)
             radius = min(max(2.0 * sigma, 2.0), max(H, W))
             prow[n], pcol[n], prad2[n] = row, col, radius * radius
-    return uv, height, width
 
 
 def find_peaks(maps: np.ndarray, k: int, min_ratio: float, min_width: float) -> tuple[np.ndarray, ...]:
     """(uv (B, V, J, K, 2), height, width) of (B, V, J, H, W) float32 maps, as ``heatmaps.peaks.find_peaks``."""
     B, V, J, H, W = maps.shape
     flat = _c(maps, np.float32).reshape(B * V * J, H * W)
-    uv, height, width = _find_peaks(flat, H, W, int(k), float(min_ratio), float(min_width))
+    N = len(flat)
+    uv, height, width = np.zeros((N, k, 2)), np.zeros((N, k)), np.zeros((N, k))
+    _find_peaks(flat, H, W, int(k), float(min_ratio), float(min_width), uv, height, width, np.zeros(k, np.int64),
+                np.zeros(k, np.int64), np.zeros(k))
     return uv.reshape(B, V, J, k, 2), height.reshape(B, V, J, k), width.reshape(B, V, J, k)
 
 
