@@ -3,6 +3,7 @@
 Real shipped H36M S9 cameras (with their distortion) and the builtin motion; the second person is the first
 scaled by 0.85 about the pelvis (every limb 15 % shorter, 1.5-7 cm). A tracker that kept the first person's
 firm lengths pulled the second's exact joints cm off (issue 15: 17.9 mm on the paper suite's exact maps).
+Also: the batched paths an evaluator takes (the PSM with a tracker, heatmap triangulation) equal per-set calls.
 """
 
 import numpy as np
@@ -87,3 +88,35 @@ def test_limb_tracker_without_the_change_test_keeps_the_first_person():
     tracker.update(motion[:40], support)
     tracker.update(other, support)
     assert tracker.restarts == 0 and tracker.counts.min() == 80
+
+
+def test_psm_with_a_tracker_in_one_batch_equals_frame_by_frame_calls():
+    rig, poses, uv, affine = _two_people(13, 10, 6)
+    maps = _maps(uv, affine, 5.0)
+    config, priors = RpsmConfig(passes=0), LimbPriors.default()
+    batch = estimate_psm(maps, HeatmapViews.from_rig(rig, affine), priors, config, tracker=LimbTracker(priors))
+    tracker = LimbTracker(priors)
+    single = [estimate_psm(maps[f], HeatmapViews.from_rig(rig, affine[f]), priors, config, tracker=tracker)
+              for f in range(len(maps))]
+    np.testing.assert_allclose(batch.joints, np.stack([s.joints for s in single]), atol=1e-12)
+    np.testing.assert_allclose(batch.std, np.stack([s.std for s in single]), rtol=1e-9)
+    assert np.ptp(batch.std[:, 3]) > 0  # the tolerance changes over the frames (the priors, then measured)
+
+
+def test_batched_heatmap_triangulation_equals_the_per_set_call():
+    from mvpose_ros.core.geometry.camera import CameraRig
+    from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
+    from mvpose_ros.core.pose3d.estimate import estimate_pose, triangulate_heatmaps
+
+    rig = load_shipped_rig("h36m_S9")
+    poses = load_motion("builtin").joints[::40][:5]
+    grids = [heatmap_camera(camera, 80, 80) for camera in rig]
+    maps = np.stack([render_ground_truth(pose, grids, 2.0) for pose in poses])  # (F, V, J, h, w)
+    maps[1, 2] = np.nan  # a view missing in frame 1
+    maps[3, :, 4] = 0.0  # a joint no view saw in frame 3
+    joints, confidence = triangulate_heatmaps(maps, CameraRig(tuple(grids)), RpsmConfig())
+    for f in range(len(poses)):
+        one, one_confidence = estimate_pose(maps[f], grids, "triangulation", RpsmConfig(), None)
+        np.testing.assert_allclose(joints[f], one, atol=1e-9, equal_nan=True)
+        np.testing.assert_allclose(np.clip(confidence[f], 0, 1), one_confidence, atol=1e-6)
+    assert np.all(np.isnan(joints[3, 4])) and np.all(np.isfinite(joints[1]))

@@ -4,7 +4,7 @@
 dict, optionally ``visibility`` (V, J) and ``keypoints_2d`` (V, J, 2), e.g. ``io.bag_reader.BagFrame``)
 and the rig, renders each set's heatmaps the way fusion_node does (``heatmap_sources.render_ground_truth``
 on the same grids, or its seeded corruption ``heatmap_corruption``; or at the bag's 2D keypoints) and
-lifts them with the same core calls as rpsm_node (``heatmap_pose.estimate_pose`` for triangulation,
+lifts them with the same core calls as rpsm_node (``estimate.triangulate_heatmaps`` for triangulation,
 ``pictorial.estimate_psm`` batched for the PSM and RPSM: per frame it gives the same numbers as the
 per-set call). No DDS. A real 2D stage (``blazepose``, ``network``) is passed in as ``stage``: the graph's
 2D-stage choice lives above the core (``stages.heatmap_sources.SetHeatmapSource``), and it runs on each
@@ -29,7 +29,7 @@ from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.core.heatmaps.corruption import Corruption, render_corrupted, render_points_corrupted
 from mvpose_ros.core.heatmaps.grid import heatmap_camera
 from mvpose_ros.core.heatmaps.maps import argmax_subpixel
-from mvpose_ros.core.pose3d.estimate import estimate_pose
+from mvpose_ros.core.pose3d.estimate import triangulate_heatmaps
 from mvpose_ros.core.pose3d.limb_online import LimbTracker
 from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm
 from mvpose_ros.core.skeleton import H36M17, Skeleton
@@ -169,6 +169,7 @@ class _Accumulator:
             self.grids = [stage.grid_camera(camera) for camera in rig]
         else:
             self.grids = [heatmap_camera(camera, w, h) for camera in rig]
+        self.grid_rig = CameraRig(tuple(self.grids))
         self.parts: dict[str, list[np.ndarray]] = {}
         self.seconds = dict.fromkeys(("heatmaps",) + tuple(options.methods), 0.0)
         # One person's limb lengths, online over the frames in order, as rpsm_node keeps them (same numbers).
@@ -225,8 +226,7 @@ class _Accumulator:
         for method in o.methods:
             start = time.perf_counter()
             if method == "triangulation":
-                joints = np.stack([estimate_pose(m, self.grids, method, o.config, self.priors, self.skeleton)[0]
-                                   for m in maps])
+                joints = triangulate_heatmaps(maps, self.grid_rig, o.config)[0]  # the chunk at once
             else:
                 config = replace(o.config, passes=0) if method == "psm" else o.config
                 result = estimate_psm(maps, self.grids, self.priors, config, self.skeleton, tracker=self.limbs[method])

@@ -21,21 +21,25 @@ from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["POSE_METHODS", "PoseEstimate", "estimate_pose", "estimate_pose_std"]
+__all__ = ["POSE_METHODS", "PoseEstimate", "estimate_pose", "estimate_pose_std", "triangulate_heatmaps"]
 
 #: Values of rpsm_node's ``method`` parameter.
 POSE_METHODS = ("triangulation", "psm", "rpsm")
 
 
-def _triangulate_peaks(maps: np.ndarray, rig: CameraRig, config: RpsmConfig) -> tuple[np.ndarray, ...]:
-    finite = np.all(np.isfinite(maps), axis=(-2, -1))  # (V, J): a NaN map = view missing for that joint
-    uv, peak = argmax_subpixel(maps, config.peak_method)  # (V, J, 2), (V, J); maps with NaN get weight 0
+def triangulate_heatmaps(maps: np.ndarray, rig: CameraRig, config: RpsmConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(..., V, J, h, w) heatmaps -> (joints (..., J, 3) metres, confidence (..., J)): each map's sub-pixel peak,
+    peak-weighted DLT through ``rig`` (the heatmap-grid cameras). Batched over leading frame axes in one call
+    (an evaluator's chunk costs what one frame does); per frame it equals rpsm_node's triangulation.
+    """
+    finite = np.all(np.isfinite(maps), axis=(-2, -1))  # (..., V, J): a NaN map = view missing for that joint
+    uv, peak = argmax_subpixel(maps, config.peak_method)  # (..., V, J, 2), (..., V, J); NaN maps get weight 0
     weight = np.where(finite, np.clip(peak, 0.0, None), 0.0)
     uv = np.where((weight > 0)[..., None], uv, np.nan)
     joints = triangulate(uv, rig, weight)
-    used = np.sum(weight > 0, axis=0)
+    used = np.sum(weight > 0, axis=-2)
     with np.errstate(invalid="ignore", divide="ignore"):
-        confidence = np.where(used > 0, np.sum(weight, axis=0) / np.maximum(used, 1), 0.0)
+        confidence = np.where(used > 0, np.sum(weight, axis=-2) / np.maximum(used, 1), 0.0)
     return joints, confidence
 
 
@@ -76,7 +80,7 @@ def estimate_pose_std(maps: np.ndarray, cameras: Sequence[Camera] | CameraRig, m
     rig = cameras if isinstance(cameras, CameraRig) else CameraRig(tuple(cameras))
     std = np.full(skeleton.num_joints, np.nan)
     if method == "triangulation":
-        joints, confidence = _triangulate_peaks(maps, rig, config)
+        joints, confidence = triangulate_heatmaps(maps, rig, config)
     else:
         config = replace(config, passes=0) if method == "psm" else config
         result = estimate_psm(maps, rig, priors, config, skeleton, tracker=tracker)

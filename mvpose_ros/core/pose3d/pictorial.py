@@ -336,8 +336,9 @@ def estimate_psm(
     out = PsmResult(history[-1], np.zeros((F, J), np.float32), np.full(F, -np.inf), np.full((F, 3), np.nan), history,
                     np.full((F, J), np.nan), np.zeros((F, J), np.int64))
     # With a tracker, frame by frame: each frame's limbs join the estimate before that frame is solved, so a
-    # batch gives exactly what the same frames one call at a time (a node) give with the same tracker.
-    step = 1 if tracker is not None else config.batch_size
+    # batch gives exactly what the same frames one call at a time (a node) give with the same tracker. The
+    # PSM (no passes) only takes each frame's limb tolerance for its std, so it still solves in batches.
+    step = 1 if tracker is not None and config.passes > 0 else config.batch_size
     with torch_threads(config.torch_threads):
         for start in range(0, F, step):
             _estimate_frames(problem, maps, np.arange(start, min(F, start + step)), out)
@@ -364,8 +365,13 @@ def _estimate_frames(p: _Problem, maps: np.ndarray, frames: np.ndarray, out: Psm
     root = start.root(p.skeleton.root)
     out.root[frames] = root
     ok = np.all(np.isfinite(root), axis=-1)
+    per_frame_std = None  # (B, E): each frame's limb tolerance, where a tracker's batch (the PSM) is solved at once
     if p.tracker is not None:
-        p.tracker.update(start.points, start.support)
+        if len(frames) == 1:
+            p.tracker.update(start.points, start.support)
+        else:  # in frame order, each frame's tolerance as after its own update (what single-frame calls give)
+            per_frame_std = np.stack([_tracked_std(p.tracker, start.points[i:i + 1], start.support[i:i + 1])
+                                      for i in range(len(frames))])
     if not np.any(ok):
         return
     lengths, limb_std = p.lengths, p.limb_std
@@ -403,7 +409,15 @@ def _estimate_frames(p: _Problem, maps: np.ndarray, frames: np.ndarray, out: Psm
         evidence, var = unary.view_log_likelihood(uv)
         out.scores[solved] = np.where(finite, unary.evidence(uv), 0.0)
         inlier = unary.weight * (evidence[..., 0] > -unary.floor + 1e-9) / var[..., 0]  # (b, V, J)
+        if per_frame_std is not None and limb_std is not None:
+            limb_std = sub(per_frame_std)
         out.std[solved] = np.where(finite, joint_std(p.views, solved, final, inlier, p.skeleton, limb_std),
                                    np.nan)
     else:
         out.scores[solved] = np.where(finite, unary.sampler.mean(uv, config.refine_interpolation)[..., 0], 0.0)
+
+
+def _tracked_std(tracker: LimbTracker, points: np.ndarray, support: np.ndarray) -> np.ndarray:
+    """(E,) the tracker's limb tolerance once one frame's (1, J, 3) ``points`` have joined it."""
+    tracker.update(points, support)
+    return tracker.estimate().std

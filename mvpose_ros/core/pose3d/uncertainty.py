@@ -36,7 +36,9 @@ def _limb_ends(skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
 
 def joint_std(views: HeatmapViews, frames: np.ndarray, joints: np.ndarray, weight: np.ndarray, skeleton: Skeleton,
               limb_std: np.ndarray | None) -> np.ndarray:
-    """(B, J) per-axis std of (B, J, 3) ``joints``; weight (B, V, J): w_v / s_v^2 of agreeing views, else 0."""
+    """(B, J) per-axis std of (B, J, 3) ``joints``; weight (B, V, J): w_v / s_v^2 of agreeing views, else 0;
+    limb_std (E,) or per frame (B, E), metres, or None (no limb terms).
+    """
     B, J = joints.shape[:2]
     uv = views.project((joints[:, :, None, :] + _STEPS).reshape(B, J * 6, 3), frames).reshape(B, -1, J, 6, 2)
     jac = (uv[:, :, :, :3] - uv[:, :, :, 3:]) / (2 * _STEP_M)  # (B, V, J, 3 axes, 2 px)
@@ -46,7 +48,8 @@ def joint_std(views: HeatmapViews, frames: np.ndarray, joints: np.ndarray, weigh
         edges, ends = _limb_ends(skeleton)
         bone = joints[:, edges[:, 1]] - joints[:, edges[:, 0]]  # (B, E, 3)
         unit = bone / np.maximum(np.linalg.norm(bone, axis=-1, keepdims=True), 1e-9)
-        term = unit[..., :, None] * unit[..., None, :] / (np.asarray(limb_std)[None, :, None, None] ** 2)
+        sigma = np.broadcast_to(np.asarray(limb_std, dtype=np.float64), (B, len(edges)))[:, :, None, None]
+        term = unit[..., :, None] * unit[..., None, :] / sigma ** 2
         hessian += (ends @ term.reshape(B, len(edges), 9)).reshape(B, J, 3, 3)  # both ends of every limb
     cov = np.linalg.inv(hessian)
     return np.sqrt(np.trace(cov, axis1=-2, axis2=-1) / 3.0)
