@@ -4,11 +4,14 @@ The stages people_2d_node and people_node run per set, called here directly on t
 (one thread, no DDS), each timed on its own: per camera the JPEG decode (full size, and the reduced-
 size decode ``IMREAD_REDUCED_COLOR_2`` for comparison), the person detector (whole frame and tiles),
 the landmark model per person crop, the conversion of a camera's people to its ``people_2d`` message
-and back (``people_msgs``, CDR serialization both ways); then per set the association, the per-person
-3D stage with tracking and filter (``PeopleEstimator``), and the set assembly of people_node
-(``StampAssembler`` on a set's parts). Two configurations: ``config/graph_real_multi.yaml`` as it is
-(``baseline``) and with the given overrides (``--detect-every``, ``--tile-every``, ``--reduce``).
-``ms_per_set`` is the sum over a set's cameras; ``calls_per_set`` how often each model ran.
+and back (``people_msgs``, CDR serialization both ways); then per set the association and the per-person
+3D stage with tracking and filter (``PeopleEstimator``); sync and DDS are not timed here (their CPU per
+process is in ``bench_people_speed.py``). Configurations: ``config/graph_real_multi.yaml`` as it is
+(``config``), the same with full-size decode (``full_size_decode``: the 2D stage before
+``decode_reduction``), and, when given, the overrides (``changed``: ``--detect-every``, ``--tile-every``,
+``--reduce``).
+``ms_per_set`` is the sum over a set's cameras (``per_camera_ms_per_set`` each camera's, with its
+people per set); ``calls_per_set`` how often each model ran; one thread, wall time.
 
 Run: ``.venv/bin/python bench/bench_people_profile.py [--bag BAG] [--out NAME]``; without a bag the clip
 is converted first. Writes ``bench/results/people_profile.json``.
@@ -68,8 +71,8 @@ def read_clip(bag: Path) -> tuple[object, list[list[tuple[int, bytes]]]]:
 class _Timed:
     """Wraps a detector or landmark model: the same calls, each one's wall time added to ``seconds[name]``."""
 
-    def __init__(self, inner, method: str, seconds: dict, name: str) -> None:
-        self._inner, self._method, self._seconds, self._name = inner, method, seconds, name
+    def __init__(self, inner, method: str, seconds: dict, name: str, camera: dict) -> None:
+        self._inner, self._method, self._seconds, self._name, self._camera = inner, method, seconds, name, camera
 
     def __getattr__(self, attr):
         target = getattr(self._inner, attr)
@@ -83,8 +86,11 @@ class _Timed:
             finally:
                 tile = args[1] if len(args) > 1 else kwargs.get("tile")
                 key = "tile" if self._name == "detector" and tile is not None else self._name
-                self._seconds[key] += time.perf_counter() - tic
+                spent = time.perf_counter() - tic
+                self._seconds[key] += spent
                 self._seconds[f"{key}_calls"] += 1
+                self._camera["seconds"][self._camera["cam"]][key] += spent
+                self._camera["seconds"][self._camera["cam"]][f"{key}_calls"] += 1
 
         return timed
 
@@ -113,9 +119,10 @@ def profile(rig, frames, detect_every: int, tile_every: int, reduce: int, thread
 
     two_d, three_d = _graph_values()
     seconds: dict = defaultdict(float)
+    camera = {"cam": 0, "seconds": [defaultdict(float) for _ in rig]}
     detector = _Timed(PersonDetector(two_d.get("min_detection_score", 0.5), max_people=10, num_threads=threads),
-                      "detect", seconds, "detector")
-    landmarks = _Timed(LandmarkModel(num_threads=threads), "run", seconds, "landmarks")
+                      "detect", seconds, "detector", camera)
+    landmarks = _Timed(LandmarkModel(num_threads=threads), "run", seconds, "landmarks", camera)
     trackers = [MultiPersonPose(detect_every=detect_every, max_people=two_d["max_people"], tile_every=tile_every,
                                 detector=detector, landmark_model=landmarks) for _ in rig]
     values = {s.name: s.default for s in RPSM_PARAMS}
@@ -128,14 +135,17 @@ def profile(rig, frames, detect_every: int, tile_every: int, reduce: int, thread
     for stamps_jpegs in frames:
         points, confs = [], []
         for v, (stamp, jpeg) in enumerate(stamps_jpegs):
+            camera["cam"] = v
             tic = time.perf_counter()
             image = decode_compressed(jpeg, "jpeg", f"cam_{v}")
             seconds["decode_full"] += time.perf_counter() - tic
+            camera["seconds"][v]["decode_full"] += time.perf_counter() - tic
             tic = time.perf_counter()
-            _ = decode_reduced(jpeg, 2)
+            _ = decode_compressed(jpeg, "jpeg", f"cam_{v}", reduction=2)
             seconds["decode_reduced_2"] += time.perf_counter() - tic
+            camera["seconds"][v]["decode_reduced_2"] += time.perf_counter() - tic
             if reduce > 1:
-                image = decode_reduced(jpeg, reduce)
+                image = decode_compressed(jpeg, "jpeg", f"cam_{v}", reduction=reduce)
             tic = time.perf_counter()
             people = trackers[v](image)
             seconds["tracker_total"] += time.perf_counter() - tic
@@ -146,6 +156,8 @@ def profile(rig, frames, detect_every: int, tile_every: int, reduce: int, thread
             raw = serialize_message(people_2d_message(pts, cf, ns_to_stamp(stamp), f"cam_{v}"))
             back = people_2d_to_numpy(deserialize_message(raw, PoseArray), f"/cam_{v}/people_2d", J)
             seconds["message_roundtrip"] += time.perf_counter() - tic
+            camera["seconds"][v]["message_roundtrip"] += time.perf_counter() - tic
+            camera["seconds"][v]["people"] += len(people)
             points.append(back[0])
             confs.append(back[1])
             people_per_view.append(len(people))
@@ -160,18 +172,13 @@ def profile(rig, frames, detect_every: int, tile_every: int, reduce: int, thread
     calls = {k[:-6]: v / n for k, v in seconds.items() if k.endswith("_calls")}
     timed["3d_and_tracking_after_association"] = timed["people_estimator_total"] - timed["association"]
     timed["tracker_other"] = timed["tracker_total"] - sum(timed.get(k, 0.0) for k in ("detector", "tile", "landmarks"))
+    per_camera = {f"cam_{v}": {k: (v_ / n if k.endswith("_calls") or k == "people" else 1e3 * v_ / n)
+                               for k, v_ in sorted(cam.items())} for v, cam in enumerate(camera["seconds"])}
     return {"detect_every": detect_every, "tile_every": tile_every, "reduce": reduce, "sets": n,
+            "per_camera_ms_per_set": per_camera,
             "ms_per_set": timed, "calls_per_set": calls,
             "ms_per_call": {k: timed[k] / calls[k] for k in calls if calls[k]},
             "view_people_per_set": float(np.sum(people_per_view) / n)}
-
-
-def decode_reduced(jpeg: bytes, factor: int) -> np.ndarray:
-    """JPEG bytes -> RGB at 1/factor size (libjpeg's DCT scaling)."""
-    import cv2
-
-    flag = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4}[factor]
-    return cv2.cvtColor(cv2.imdecode(np.frombuffer(jpeg, np.uint8), flag), cv2.COLOR_BGR2RGB)
 
 
 def main() -> int:
@@ -186,7 +193,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(args.bag) if args.bag else convert_clip(Path(tmp) / "clip")
         rig, frames = read_clip(bag)
-    configs = {"baseline": (two_d["detect_every"], two_d["tile_every"], 1)}
+    configs = {"full_size_decode": (two_d["detect_every"], two_d["tile_every"], 1),
+               "config": (two_d["detect_every"], two_d["tile_every"], two_d.get("decode_reduction", 1))}
     if args.detect_every or args.tile_every is not None or args.reduce > 1:
         configs["changed"] = (args.detect_every or two_d["detect_every"],
                               two_d["tile_every"] if args.tile_every is None else args.tile_every, args.reduce)

@@ -1,25 +1,32 @@
 """Speed of the people graph on the shared real 4-camera clip (1088x1920 JPEG), every node its own process.
 
 A camera emulator process publishes the clip's CompressedImages and CameraInfos (the bag's own CDR
-bytes, restamped with the wall clock at publication: the capture stamp) at an offered rate. The graph
+bytes, restamped with the wall clock at publication: the capture stamp), in one of two modes:
+``offered``, at a fixed rate (the targets' rates: is it kept, at what latency), and ``closed_loop``, a set
+as soon as fewer than 2 are without a pose back (as replay_node's in-flight window: the graph's own
+pace, no queue building up, so the rate is what the graph sustains and the latency its own). The graph
 is sync_node -> people_2d_node (one process for all cameras, or one per camera group) -> people_node
 (RPSM, tracking, filter), Fast DDS shared-memory profile, as ``ros2 run`` starts them; parameters from
 ``config/graph_real_multi.yaml``. Latency = receipt of ``/human_pose_3d`` in this process minus the
 capture stamp; the sustained rate is (poses - 1) / (last - first arrival) after 10 warm-up sets;
-``cpu_ms_per_set`` is each process's CPU (all threads) per set sent, so on 2 cores the graph can sustain
-at most 2000 / their sum sets/s. Two people: the clip as it is (the tile search finds the bystander at
-the side of cam_0 / cam_1: 6 person crops per set); one person: ``tile_every: 0`` (the whole-frame
-detector does not see the bystander: 4 crops per set), ``people_per_set_median`` says what was tracked.
+``cpu_ms_per_set`` is each process's CPU (all threads) per set sent, ``cpu_ms_per_pose_graph`` the graph
+processes' per pose out, so on 2 cores the graph can sustain at most 2000 / that sets/s. Two people: the clip
+as it is (the tile search finds the bystander at the side of cam_0 / cam_1: 6 person crops per set); one
+person: ``tile_every: 0`` (the whole-frame detector does not see the bystander: 4 crops per set),
+``people_per_set_median`` says what was tracked.
 
 Configurations, each run in the same invocation: ``today`` = the 2D stage as before this benchmark
 (full-size decode, one 2D process for the 4 cameras); ``reduced`` = half-size JPEG decode, one 2D
 process; ``reduced_2proc`` = the same split over two 2D processes ({cam_0, cam_2} and {cam_1, cam_3}:
-each sees one performer twice and the bystander once); ``ratio_to_today`` compares sustained rates.
+3 of the 6 crops each); ``ratio_to_today`` compares sustained rates of one mode and number of people.
+On a loaded host more processes also take a larger share of the CPU from the other work (the scheduler
+shares per thread), which flatters the 2-process ratio there.
 Targets (issue 16 item 9, 2 cores): two people >= 8 sets/s at a median latency <= 250 ms, one person
 >= 12 sets/s. Other work on the host depresses absolute figures: ``load_average_1min`` is recorded
 before and after every run.
 
-Run: ``.venv/bin/python bench/bench_people_speed.py [--bag BAG] [--sets 100] [--configs ...] [--people 2 1]``.
+Run: ``.venv/bin/python bench/bench_people_speed.py [--bag BAG] [--sets 100] [--modes ...] [--configs ...]
+[--people 2 1]``.
 Writes ``bench/results/people_speed.json``.
 """
 
@@ -47,6 +54,10 @@ OUT = REPO / "bench" / "results" / "people_speed.json"
 CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
 RIG = "pose2sim_single"
 WARM = 10
+#: Closed loop: a set without a pose this long after it went out is taken as lost (s).
+_LOST_S = 5.0
+#: Closed loop: sets in flight (2: the 2D and the 3D stage each work on one).
+WINDOW = 2
 #: Offered rate per number of people: the issue's targets.
 RATES = {2: 8.0, 1: 12.0}
 #: (2D process camera groups, people_2d_node overrides) of each configuration.
@@ -75,13 +86,21 @@ def clip_messages(bag: Path) -> list[list[tuple[str, str, bytes]]]:
     return [list(frame) for frame in zip(*(per_topic[t] for t in sorted(per_topic)))]
 
 
-def emulate(bag: Path, rate: float, count: int) -> int:
-    """The cameras, as their own process: ``count`` sets of the clip at ``rate`` Hz; prints the stamps as JSON."""
+def emulate(bag: Path, rate: float, count: int, window: int = 0) -> int:
+    """The cameras, as their own process: ``count`` sets of the clip at ``rate`` Hz; prints the stamps as JSON.
+
+    window > 0: closed loop instead, as replay_node's in-flight window: a set goes out as soon as fewer than
+    ``window`` sets are without a pose back (one lost for ``_LOST_S`` s stops counting), so the graph runs
+    as fast as it can without a queue building up.
+    """
     import rclpy
+    from geometry_msgs.msg import PoseArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import CameraInfo, CompressedImage
 
     from mvpose_ros.ros.image_cdr import restamp
+    from mvpose_ros.ros.node_shell import make_executor
+    from mvpose_ros.ros.sync import stamp_ns
 
     frames = clip_messages(bag)
     context = rclpy.Context()
@@ -95,11 +114,21 @@ def emulate(bag: Path, rate: float, count: int) -> int:
         if time.monotonic() > deadline:
             raise RuntimeError("the graph never subscribed to every camera topic")
         time.sleep(0.05)
+    back: set[int] = set()
+    node.create_subscription(PoseArray, "/human_pose_3d", lambda m: back.add(stamp_ns(m)), qos)
+    executor = make_executor(context)
+    executor.add_node(node)
     time.sleep(2.0)  # let every endpoint match
     sent, start, cpu = [], time.monotonic(), time.process_time()
+    out: dict[int, float] = {}
     for k in range(count):
-        time.sleep(max(0.0, start + k / rate - time.monotonic()))
+        if window:
+            while sum(1 for s, t in out.items() if s not in back and time.monotonic() - t < _LOST_S) >= window:
+                executor.spin_once(timeout_sec=0.002)
+        else:
+            time.sleep(max(0.0, start + k / rate - time.monotonic()))
         ns = time.time_ns()
+        out[ns] = time.monotonic()
         for topic, _, raw in frames[k % len(frames)]:
             pubs[topic].publish(restamp(raw, ns))
         sent.append(ns)
@@ -130,8 +159,10 @@ def graph_processes(groups: list[list[str]], overrides: dict, env: dict) -> list
             for module, name, values in runs]
 
 
-def measure(bag: Path, groups, overrides: dict, rate: float, count: int) -> dict:
-    """One run: start the graph, offer ``count`` sets at ``rate``, gather latency, rate and CPU per process."""
+def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window: int = 0) -> dict:
+    """One run: start the graph, offer ``count`` sets at ``rate`` (or closed loop with ``window`` sets in
+    flight), gather latency, rate and CPU per process.
+    """
     import rclpy
     from geometry_msgs.msg import PoseArray
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -170,7 +201,8 @@ def measure(bag: Path, groups, overrides: dict, rate: float, count: int) -> dict
                 errors = [p.stderr.read() if p.poll() is not None else "" for p in procs]
                 raise RuntimeError(f"the graph did not start: {errors}")
         emulator = subprocess.Popen([sys.executable, __file__, "--emulate", str(bag), "--rate", str(rate),
-                                     "--sets", str(count)], env=env, cwd=REPO, stdout=subprocess.PIPE, text=True)
+                                     "--sets", str(count), "--window", str(window)], env=env, cwd=REPO,
+                                    stdout=subprocess.PIPE, text=True)
         pids = dict(zip(names, (p.pid for p in procs))) | {"bench": os.getpid()}
         cpu_start = {name: cpu_seconds(pid) for name, pid in pids.items()}
         last = time.monotonic()
@@ -202,12 +234,14 @@ def measure(bag: Path, groups, overrides: dict, rate: float, count: int) -> dict
     arrivals = sorted(got[s] for s in warm if s in got)
     span = (arrivals[-1] - arrivals[0]) / 1e9 if len(arrivals) > 1 else float("nan")
     counts = [people[s] for s in warm if s in people]
-    return {"offered_rate": rate, "sets_sent": len(sent), "poses_out": len(got), "sets_dropped": len(sent) - len(got),
+    return {"offered_rate": None if window else rate, "in_flight_window": window or None, "sets_sent": len(sent),
+            "poses_out": len(got), "sets_dropped": len(sent) - len(got),
             "sustained_sets_per_s": (len(arrivals) - 1) / span if len(arrivals) > 1 else None,
             "latency_ms_median": float(np.median(latency)) if latency else None,
             "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
             "people_per_set_median": float(np.median(counts)) if counts else None,
-            "cpu_ms_per_set": cpu, "cpu_ms_per_set_graph": sum(v for k, v in cpu.items() if k != "emulator"),
+            "cpu_ms_per_set": cpu, "cpu_ms_per_pose_graph": sum(v for k, v in cpu.items() if k != "emulator")
+            * len(sent) / max(1, len(got)), "cpu_ms_per_set_graph": sum(v for k, v in cpu.items() if k != "emulator"),
             "load_average_1min": [load_before, os.getloadavg()[0]]}
 
 
@@ -220,9 +254,11 @@ def main() -> int:
     parser.add_argument("--out", default=str(OUT))
     parser.add_argument("--emulate")
     parser.add_argument("--rate", type=float)
+    parser.add_argument("--window", type=int, default=0)
+    parser.add_argument("--modes", nargs="+", default=["closed_loop", "offered"], choices=["closed_loop", "offered"])
     args = parser.parse_args()
     if args.emulate:
-        return emulate(Path(args.emulate), args.rate, args.sets)
+        return emulate(Path(args.emulate), args.rate, args.sets, args.window)
     from bench_people_profile import convert_clip
 
     uptime = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
@@ -230,20 +266,22 @@ def main() -> int:
               "uptime_before": uptime, "sets": args.sets, "warm_up_sets": WARM, "runs": {}}
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(args.bag) if args.bag else convert_clip(Path(tmp) / "clip")
-        for n in args.people:
-            runs = result["runs"].setdefault(f"{n}_people", {})
-            for name in args.configs:
-                groups, overrides = CONFIGS[name]
-                overrides = overrides | ({"tile_every": 0} if n == 1 else {})
-                runs[name] = measure(bag, groups, overrides, RATES[n], args.sets) | {
-                    "processes_2d": len(groups), "camera_groups": groups, "people_2d_overrides": overrides}
-                print(n, name, {k: runs[name][k] for k in ("sustained_sets_per_s", "latency_ms_median",
-                                                           "sets_dropped", "cpu_ms_per_set_graph")}, flush=True)
-            if "today" in runs:
+        for mode in args.modes:
+            for n in args.people:
+                runs = result["runs"].setdefault(mode, {}).setdefault(f"{n}_people", {})
+                for name in args.configs:
+                    groups, overrides = CONFIGS[name]
+                    overrides = overrides | ({"tile_every": 0} if n == 1 else {})
+                    window = WINDOW if mode == "closed_loop" else 0
+                    runs[name] = measure(bag, groups, overrides, RATES[n], args.sets, window) | {
+                        "processes_2d": len(groups), "camera_groups": groups, "people_2d_overrides": overrides}
+                    print(mode, n, name, {k: runs[name][k] for k in ("sustained_sets_per_s", "latency_ms_median",
+                                                                     "sets_dropped", "cpu_ms_per_pose_graph",
+                                                                     "load_average_1min")}, flush=True)
+                today = runs.get("today", {}).get("sustained_sets_per_s")
                 for run in runs.values():
-                    if run is not runs["today"] and run["sustained_sets_per_s"] and \
-                            runs["today"]["sustained_sets_per_s"]:
-                        run["ratio_to_today"] = run["sustained_sets_per_s"] / runs["today"]["sustained_sets_per_s"]
+                    if today and run is not runs["today"] and run["sustained_sets_per_s"]:
+                        run["ratio_to_today"] = run["sustained_sets_per_s"] / today
     result["uptime_after"] = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     write_result(Path(args.out), result)
     return 0
