@@ -111,6 +111,8 @@ people_2d_node:
     min_detection_score: 0.5
     min_pose_score: 0.5
     min_height: 0.1        # blazepose_multi: a new person's share of the image height
+    decode_reduction: 1    # blazepose_multi: JPEGs decoded at 1/N size (1, 2, 4, 8); keypoints in full-size px
+    num_threads: 1         # blazepose_multi: LiteRT threads (1: one core per process; split cameras over processes)
     min_cameras: 1
     set_timeout: 0.5
     camera_timeout: 1.0
