@@ -166,7 +166,7 @@ class LimbTracker:
         self._median, self._scale = np.full(len(n), np.nan), np.full(len(n), np.nan)
         tested = n[some] >= _MIN_HELD
         if np.any(some):
-            values = self._ring[some]
+            values = self._ring[some, :max(1, min(int(self._next.max()), self._ring.shape[1]))]  # the filled part
             median = row_nanmedian(values)
             spread = _MAD_TO_STD * row_nanmedian(np.abs(values - median[:, None]))
             error2 = np.maximum((_MEDIAN_EFFICIENCY * spread) ** 2 / n[some], 1e-8)
