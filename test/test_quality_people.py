@@ -10,7 +10,14 @@ import pytest
 import yaml
 
 from mvpose_ros.cli import main
-from mvpose_ros.core.evaluation.people_quality import assess_people, assess_person, match_view, person_evidence
+from mvpose_ros.core.evaluation.people_quality import (
+    assess_people,
+    assess_person,
+    match_view,
+    mirror_index,
+    person_evidence,
+)
+from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.pose_bag import write_pose_bag
 from mvpose_ros.io.synthetic import (
@@ -63,7 +70,26 @@ def test_each_person_is_matched_to_their_own_detections_in_shuffled_views(rig, t
         assert list(person["matched_frames_per_view"].values()) == [len(poses), len(poses), len(poses) - 1,
                                                                     len(poses)]
     # the index of each person's detection in a shuffled view
-    assert match_view(poses[0], points[0, 1][[1, 0]], np.ones((2, 17)), rig[1], 50.0, 0.5).tolist() == [1, 0]
+    index, swapped = match_view(poses[0], points[0, 1][[1, 0]], np.ones((2, 17)), rig[1], 50.0, 0.5)
+    assert index.tolist() == [1, 0] and not swapped.any()
+
+
+def test_a_left_right_swapped_detection_is_still_the_persons_and_counts_as_error(rig, two_people):
+    poses, points = two_people
+    flipped = points.copy()
+    flipped[3:6, 1, 0] = points[3:6, 1, 0][:, mirror_index()]  # view 1 swaps person 0's sides in sets 3-5
+    ids = [np.array([0, 1])] * len(poses)
+    report = assess_people(ids, list(poses), [_views(flipped[f], [[1, 0]] * 4) for f in range(len(poses))], rig,
+                           joints=None)
+    person = report["persons"][0]
+    assert person["matched_frames_per_view"][rig[1].name] == len(poses)  # not left out
+    assert person["left_right_swapped_per_view"][rig[1].name] == 3 and report["persons"][1][
+        "left_right_swapped_per_view"] == {cam.name: 0 for cam in rig}
+    assert set(report["unmatched_detections_per_view"].values()) == {0}
+    one = assess_people(ids[:4], list(poses[:4]), [_views(flipped[f], [[1, 0]] * 4) for f in range(3, 7)], rig,
+                        joints=None)["persons"][0]
+    assert one["reprojection_px_median_per_view"][rig[1].name] > 10.0  # 3 of 4 sets swapped: their error shows
+    assert mirror_index()[H36M17.index("l_wrist")] == H36M17.index("r_wrist") and mirror_index()[0] == 0
 
 
 def test_a_person_judged_against_the_other_persons_detections_scores_large(rig, two_people):

@@ -13,8 +13,9 @@ by header stamp. The 2D evidence (``--detections``):
 
 A recording of the people graph also gets ``persons``: per track (``/humans_3d/ids``) the same figures
 against that person's own detections (each view's ``people_2d`` matched to the set's people by optimal
-assignment on reprojection distance, gated at ``--people-gate`` x the larger image side), and
-``persons_per_frame_median``; ``persons_unavailable`` says what a recording lacks for them.
+assignment on reprojection distance, as labelled or left-right mirrored, gated at ``--people-gate`` x the
+larger image side), ``persons_per_frame_median`` and ``unmatched_detections_per_view``;
+``persons_unavailable`` says what a recording lacks for them.
 
 Figures: see ``core.evaluation.quality`` (the bags are read by ``io.evidence``). ``--out DIR`` writes
 per-view overlays of a few frames (reprojected skeleton over the image, detections joined to it by red
@@ -68,7 +69,8 @@ def _print_persons(report: dict) -> None:
         print(f"  track {person['track']:<4} {person['frames']} sets, reprojection "
               f"{_num(person, 'reprojection_px_median')} px (per view {views}), "
               f"bone std {_num(person, 'bone_length_std_mm_median')} mm, "
-              f"LOO {_num(person, 'loo_px_median')} px")
+              f"LOO {_num(person, 'loo_px_median')} px, left-right swapped "
+              f"{' / '.join(str(n) for n in person['left_right_swapped_per_view'].values())}")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -16,7 +16,7 @@ import numpy as np
 from mvpose_ros.core.people.tracking import assign, pose_distances
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["match_people", "PeopleScore"]
+__all__ = ["match_people", "match_costs", "PeopleScore"]
 
 #: Finite stand-in for a forbidden pair in the assignment (metres).
 _FORBIDDEN = 1.0e6
@@ -24,10 +24,19 @@ _FORBIDDEN = 1.0e6
 
 def match_people(truth: np.ndarray, estimates: np.ndarray, gate_m: float) -> np.ndarray:
     """Index into ``estimates`` (P, J, 3) of each ground-truth person (G, J, 3) (-1: none within ``gate_m``)."""
-    G, P = len(truth), len(estimates)
+    if len(truth) == 0 or len(estimates) == 0:
+        return np.full(len(truth), -1)
+    return match_costs(pose_distances(truth, estimates), gate_m)
+
+
+def match_costs(dist: np.ndarray, gate_m: float) -> np.ndarray:
+    """Column of each row of a (G, P) distance matrix (inf allowed) in the optimal assignment; -1: none under
+    ``gate_m`` (leaving a row or column alone costs the gate).
+    """
+    dist = np.asarray(dist, dtype=np.float64)
+    G, P = dist.shape
     if G == 0 or P == 0:
         return np.full(G, -1)
-    dist = pose_distances(truth, estimates)  # (G, P) m
     allowed = dist <= gate_m
     cost = np.full((G + P, P + G), _FORBIDDEN)
     cost[:G, :P] = np.where(allowed, dist, _FORBIDDEN)

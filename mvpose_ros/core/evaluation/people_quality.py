@@ -3,13 +3,14 @@
 A people-graph recording holds, per set, the confirmed people (ids and J joints each) and, per view, the
 2D people the association was given (in no order, without identities), but not which detection the graph
 gave to which person. Each view's detections are therefore matched to the set's people by optimal
-assignment (``match_people``: the Hungarian method, mean px over the joints finite in both) between each
-person's reprojection and the confident detections, a pair allowed under a gate of ``gate_fraction`` of
-the view's larger image side. A person with no detection under the gate in a view counts as not seen
-there (``matched_frames_per_view`` says how often each view saw them): a person placed far from every
-detection shows as unmatched views, not as a large error. Each person's own detections then go through
-``assess`` (reprojection, bone-length stability, leave-one-view-out), so another person in the same image
-never enters their figures.
+assignment (``match_costs``: the Hungarian method) on the mean px, over the joints finite in both, between
+each person's reprojection and the confident detections, as labelled or mirrored left-right, whichever is
+closer (a detector's left-right swap is still that person's detection, and then counts as error); a pair
+is allowed under a gate of ``gate_fraction`` of the view's larger image side. A person with no detection
+under the gate in a view counts as not seen there (``matched_frames_per_view`` says how often each view
+saw them): a person placed far from every detection shows as unmatched views, not as a large error. Each
+person's own detections then go through ``assess`` (reprojection, bone-length stability,
+leave-one-view-out), so another person in the same image never enters their figures.
 """
 
 from __future__ import annotations
@@ -18,13 +19,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from mvpose_ros.core.evaluation.people_metrics import match_people
+from mvpose_ros.core.evaluation.people_metrics import match_costs
 from mvpose_ros.core.evaluation.quality import LIMB_JOINTS, assess, confident_points
 from mvpose_ros.core.geometry.camera import Camera, CameraRig
+from mvpose_ros.core.people.tracking import pose_distances
+from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["GATE_FRACTION", "PERSON_KEYS", "match_view", "person_evidence", "unmatched_detections", "assess_person",
-           "assess_people"]
+__all__ = ["GATE_FRACTION", "PERSON_KEYS", "mirror_index", "match_view", "person_evidence", "unmatched_detections",
+           "assess_person", "assess_people"]
 
 #: Default match gate: a tenth of the larger image side (100 px at 1000 px).
 GATE_FRACTION = 0.1
@@ -36,17 +39,34 @@ PERSON_KEYS = ("reprojection_px_median", "reprojection_px_median_per_view", "bon
 ViewPeople = tuple[np.ndarray, np.ndarray] | None
 
 
+def mirror_index(skeleton: Skeleton = H36M17) -> np.ndarray:
+    """(J,) joint order of ``skeleton`` with left and right swapped (``l_*`` <-> ``r_*``)."""
+    names = list(skeleton.joint_names)
+    swap = {"l_": "r_", "r_": "l_"}
+    return np.array([names.index(swap[n[:2]] + n[2:]) if n[:2] in swap else j for j, n in enumerate(names)])
+
+
 def match_view(poses: np.ndarray, detections: np.ndarray, confidence: np.ndarray, camera: Camera,
-               gate_px: float, min_confidence: float) -> np.ndarray:
-    """(P,) index into ``detections`` (D, J, 2) of each person of ``poses`` (P, J, 3) in ``camera``; -1: none
-    within ``gate_px`` (mean px over the joints projected and confidently detected).
+               gate_px: float, min_confidence: float, skeleton: Skeleton = H36M17) -> tuple[np.ndarray, np.ndarray]:
+    """(P,) index into ``detections`` (D, J, 2) of each person of ``poses`` (P, J, 3) in ``camera`` (-1: none
+    within ``gate_px``) and (P,) whether their detection fits better with left and right swapped.
+
+    The distance is the mean px over the joints projected and confidently detected, the smaller of the
+    detection as labelled and mirrored: a detector's left-right swap (common for a person seen from behind)
+    is still that person's detection; the figures then use it as labelled, so the swap shows as error.
     """
-    if len(poses) == 0:
-        return np.zeros(0, dtype=int)
-    if len(detections) == 0:
-        return np.full(len(poses), -1)
+    P = len(poses)
+    if P == 0 or len(detections) == 0:
+        return np.full(P, -1), np.zeros(P, dtype=bool)
     observed = confident_points(detections, confidence, min_confidence)
-    return match_people(camera.project(np.asarray(poses, dtype=np.float64)), observed, gate_px)
+    projected = camera.project(np.asarray(poses, dtype=np.float64))
+    straight = pose_distances(projected, observed)  # (P, D) px
+    swapped = pose_distances(projected, observed[:, mirror_index(skeleton)])
+    index = match_costs(np.minimum(straight, swapped), gate_px)
+    rows = np.flatnonzero(index >= 0)
+    flipped = np.zeros(P, dtype=bool)
+    flipped[rows] = swapped[rows, index[rows]] < straight[rows, index[rows]]
+    return index, flipped
 
 
 def _check_set(f: int, ids: np.ndarray, poses: np.ndarray, views: Sequence[ViewPeople], V: int) -> None:
@@ -61,7 +81,7 @@ def _check_set(f: int, ids: np.ndarray, poses: np.ndarray, views: Sequence[ViewP
 
 
 def _matched_sets(ids, poses, people_2d, rig: CameraRig, gate_fraction: float, min_confidence: float):
-    """Per set: (index, ids (P,), poses (P, J, 3), views, [(P,) detection index per person or None per view])."""
+    """Per set: (index, ids (P,), poses (P, J, 3), views, per view None or ``match_view``'s (index, swapped))."""
     if not 0.0 < gate_fraction:
         raise MvposeError(f"the match gate must be a positive share of the image side, got {gate_fraction}")
     if not len(ids) == len(poses) == len(people_2d):
@@ -78,7 +98,8 @@ def _matched_sets(ids, poses, people_2d, rig: CameraRig, gate_fraction: float, m
 def person_evidence(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray], people_2d: Sequence[Sequence[ViewPeople]],
                     rig: CameraRig, gate_fraction: float = GATE_FRACTION, min_confidence: float = 0.5) -> dict:
     """Each track's frames with its own detections: {track: {frames (F_t,) set indices, poses (F_t, J, 3),
-    points (F_t, V, J, 2) NaN where no detection matched, confidence (F_t, V, J)}}.
+    points (F_t, V, J, 2) NaN where no detection matched, confidence (F_t, V, J), swapped (F_t, V): the
+    detection fits better with left and right swapped (``match_view``)}}.
 
     ``ids[f]`` (P_f,) and ``poses[f]`` (P_f, J, 3) m: set f's people; ``people_2d[f][v]``: view v's 2D people.
     """
@@ -89,14 +110,16 @@ def person_evidence(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray], peop
         J = set_poses.shape[1]
         points = np.full((len(set_ids), V, J, 2), np.nan)
         conf = np.zeros((len(set_ids), V, J))
-        for v, (view, index) in enumerate(zip(views, found)):
+        swapped = np.zeros((len(set_ids), V), dtype=bool)
+        for v, (view, match) in enumerate(zip(views, found)):
             if view is not None:
+                index, swapped[:, v] = match
                 hit = index >= 0
                 points[hit, v], conf[hit, v] = view[0][index[hit]], np.nan_to_num(view[1][index[hit]])
         for p, track in enumerate(set_ids.tolist()):
-            rows.setdefault(track, []).append((f, set_poses[p], points[p], conf[p]))
-    return {track: {"frames": np.array([r[0] for r in got], dtype=int), "poses": np.stack([r[1] for r in got]),
-                    "points": np.stack([r[2] for r in got]), "confidence": np.stack([r[3] for r in got])}
+            rows.setdefault(track, []).append((f, set_poses[p], points[p], conf[p], swapped[p]))
+    keys = ("frames", "poses", "points", "confidence", "swapped")
+    return {track: {key: np.stack([r[k] for r in got]) for k, key in enumerate(keys)}
             for track, got in sorted(rows.items())}
 
 
@@ -108,8 +131,9 @@ def unmatched_detections(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray],
     """
     counts = np.zeros(len(rig), dtype=int)
     for _, _, _, views, found in _matched_sets(ids, poses, people_2d, rig, gate_fraction, min_confidence):
-        for v, (view, index) in enumerate(zip(views, found)):
+        for v, (view, match) in enumerate(zip(views, found)):
             if view is not None:
+                index = match[0]
                 real = (np.nan_to_num(view[1], nan=-1.0) >= min_confidence).any(axis=-1)
                 real[index[index >= 0]] = False
                 counts[v] += int(real.sum())
@@ -131,13 +155,15 @@ def assess_person(poses: np.ndarray, points: np.ndarray, confidence: np.ndarray,
 def assess_people(ids: Sequence[np.ndarray], poses: Sequence[np.ndarray], people_2d: Sequence[Sequence[ViewPeople]],
                   rig: CameraRig, joints: Sequence[int] | None = LIMB_JOINTS, min_confidence: float = 0.5,
                   gate_fraction: float = GATE_FRACTION) -> dict:
-    """``persons`` (one entry per track: track, frames, the ``PERSON_KEYS`` figures, matched_frames_per_view),
+    """``persons`` (one entry per track: track, frames, the ``PERSON_KEYS`` figures, matched_frames_per_view,
+    left_right_swapped_per_view: sets whose matched detection fits better mirrored),
     ``persons_per_frame_median`` (people per set, over all sets given), ``people_match_gate_px`` and
     ``unmatched_detections_per_view``.
     """
     tracks = person_evidence(ids, poses, people_2d, rig, gate_fraction, min_confidence)
     persons = [{"track": int(track), "frames": int(len(ev["frames"]))}
                | assess_person(ev["poses"], ev["points"], ev["confidence"], rig, joints, min_confidence)
+               | {"left_right_swapped_per_view": {rig[v].name: int(ev["swapped"][:, v].sum()) for v in range(len(rig))}}
                for track, ev in tracks.items()]
     counts = [len(np.asarray(i).ravel()) for i in ids]
     return {"persons": persons,
