@@ -5,6 +5,12 @@
 #   mvpose run --config config/graph_real_multi.yaml --bag clip_bag --record clip_out --json
 # Sections not given here take their defaults (mvpose_ros/ros/people_params.py); `mvpose run` sets the
 # cameras from the bag. Needs the blazepose extra (mediapipe's models, ai-edge-litert).
+# `mvpose run` is one process (one core). As separate processes, the 2D stage scales by camera subsets: start
+# one people_2d_node per group, each with its own name and `cameras`, e.g.
+#   ros2 run mvpose_ros people_2d_node --ros-args -r __node:=people_2d_a -p "cameras:=[cam_0, cam_2]" ...
+#   ros2 run mvpose_ros people_2d_node --ros-args -r __node:=people_2d_b -p "cameras:=[cam_1, cam_3]" ...
+# (these sections' other values as -p, or a parameter file section per node name); people_node merges their
+# set reports (bench/bench_people_speed.py runs it so).
 sync_node:
   ros__parameters:
     camera_timeout: 10.0   # s: the in-process graph is one thread; a set's 2D work stalls the others
