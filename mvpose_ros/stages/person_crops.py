@@ -10,9 +10,10 @@ zero outside the crop, so the 3D stage works as with any other source. Where the
 - ``DetectorBoxes``: BlazePose's person detector (``core.detectors.pose_detector``, LiteRT) on each view,
   the best-scoring person's crop (centred on the hip centre, as BlazePose crops for its landmark model);
   a view with no detection keeps its last box, or the whole image.
-- ``TrackedBoxes``: the previous set's 3D pose projected into each view (training's box rule); the set's
-  own crop heatmaps, triangulated robustly (``triangulate_robust``), give the next pose. Detector boxes
-  until a pose is tracked, and again when it is lost (too few joints agree across views).
+- ``TrackedBoxes``: the detector's boxes moved with the previous set's 3D pose, projected into each view;
+  the set's own crop heatmaps, triangulated robustly (``triangulate_robust``), give the next pose. The
+  detector runs on the first set, every ``redetect_every`` sets, and when the pose is lost (too few
+  joints agree across views).
 - ``GroundTruthBoxes`` (evaluation only, ``stages.evaluation_stage``): the paper's H36M protocol.
 
 Boxes are snapped to a grid (side to steps of 2^(1/16), centre to ``box_step`` heatmap pixels of that
@@ -27,7 +28,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from mvpose_ros.core.fusion.inputs import CropSpec, person_boxes
+from mvpose_ros.core.fusion.inputs import CropSpec
 from mvpose_ros.core.fusion.operator_cache import camera_geometry_key
 from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.core.geometry.triangulation import triangulate_robust
@@ -103,43 +104,76 @@ class DetectorBoxes:
 
 
 class TrackedBoxes:
-    """Boxes around the previous set's 3D pose, projected into each view (see the module docstring).
+    """Boxes that follow the person's tracked 3D pose between detections (see the module docstring).
 
-    margin: box side over the projected joints' extent (training's 1.25); min_joints: fewest joints the
-    views must agree on (robust triangulation, inliers within ``threshold`` x the median box side) for the
-    pose to be kept, else the next set is detected again. ``detector``: the boxes of the first set.
+    A detected set's boxes are tied to the pose triangulated from its own crop heatmaps: per view, the box
+    centre's offset from the projected anchor (the pelvis, else the median of the joints) and its side,
+    both scaled by the anchor's depth. Later sets move each box with the anchor of the previous set's
+    pose. Tying the box to one joint, not to the extent of the joints found, matters: joints hidden by an
+    occluder drop out of the triangulation, and a box around the rest would cut them off and stay cut.
+    The pose keeps joints the views agree on (robust triangulation, inliers within ``threshold`` x the
+    median box side, within ``body_radius`` metres of the joints' median); with fewer than ``min_joints``
+    the next set is detected again, as is every ``redetect_every``-th set (0: only when lost), so a box
+    follows changes of posture. ``detector`` places the boxes of detected sets.
     """
 
-    def __init__(self, detector: DetectorBoxes, margin: float = 1.25, min_joints: int = 10,
-                 threshold: float = 0.08) -> None:
-        self.detector, self.margin, self.min_joints = detector, float(margin), int(min_joints)
-        self.threshold = float(threshold)
-        self.pose: np.ndarray | None = None  # (J, 3) world metres, NaN where no views agreed
-        self._sides: np.ndarray | None = None
+    def __init__(self, detector: DetectorBoxes, min_joints: int = 8, threshold: float = 0.08,
+                 body_radius: float = 1.1, redetect_every: int = 10) -> None:
+        self.detector, self.min_joints = detector, int(min_joints)
+        self.threshold, self.body_radius = float(threshold), float(body_radius)
+        self.redetect_every = int(redetect_every)
+        self.pose: np.ndarray | None = None  # (J, 3) world metres of the last set, NaN where no views agreed
+        self._anchor: tuple | None = None  # (offsets (V, 2) px per metre of depth, sides x depth (V,))
+        self._boxes: tuple | None = None  # (centres, sides) of the last set
+        self._detected_now = False
+        self._since_detection = 0
         self.tracked = self.detected = 0
 
+    @staticmethod
+    def _anchor_point(pose: np.ndarray) -> np.ndarray:
+        finite = np.isfinite(pose).all(-1)
+        return pose[0] if finite[0] else np.median(pose[finite], axis=0)
+
     def __call__(self, cameras: Sequence[Camera], images: Sequence[np.ndarray], ground_truth=None) -> tuple:
-        """(centres (V, 2), sides (V,)) image px: the tracked pose's boxes, or the detector's."""
-        if self.pose is not None:
-            uv = np.stack([c.project(self.pose) for c in cameras])  # (V, J, 2)
-            if np.isfinite(uv).all(-1).any(-1).all():
+        """(centres (V, 2), sides (V,)) image px: boxes moved with the tracked pose, or the detector's."""
+        due = self.redetect_every > 0 and self._since_detection >= self.redetect_every
+        self._detected_now = self.pose is None or self._anchor is None or due
+        if not self._detected_now:
+            anchor = self._anchor_point(self.pose)
+            uv, depth = zip(*(c.project(anchor[None], return_depth=True) for c in cameras))
+            uv, depth = np.concatenate(uv), np.concatenate(depth)
+            if np.isfinite(uv).all() and np.all(depth > 0):
+                offsets, sides = self._anchor
                 self.tracked += 1
-                centres, sides = person_boxes(uv, self.margin, 32.0)
-                self._sides = sides
-                return centres, sides
+                self._since_detection += 1
+                self._boxes = (uv + offsets / depth[:, None], sides / depth)
+                return self._boxes
+            self._detected_now = True
         self.detected += 1
-        centres, sides = self.detector(cameras, images)
-        self._sides = sides
-        return centres, sides
+        self._since_detection = 0
+        self._boxes = self.detector(cameras, images)
+        return self._boxes
 
     def observe(self, cameras: Sequence[Camera], uv: np.ndarray, confidence: np.ndarray) -> None:
         """The set's joints: (V, J, 2) image px peaks of its crop heatmaps and (V, J) peak values -> next pose."""
         weight = np.where(np.isfinite(uv).all(-1), np.clip(confidence, 0.0, None), 0.0)
-        threshold = self.threshold * float(np.median(self._sides)) if self._sides is not None else 20.0
+        threshold = self.threshold * float(np.median(self._boxes[1])) if self._boxes is not None else 20.0
         points, inliers = triangulate_robust(np.where(weight[..., None] > 0, uv, np.nan), CameraRig(tuple(cameras)),
                                              weight, threshold_px=max(threshold, 1.0))
         agreed = np.isfinite(points).all(-1) & (inliers.sum(0) >= 2)
+        if agreed.any():
+            centre = np.median(points[agreed], axis=0)
+            agreed &= np.linalg.norm(np.where(agreed[:, None], points, centre) - centre, axis=-1) <= self.body_radius
         self.pose = np.where(agreed[:, None], points, np.nan) if agreed.sum() >= self.min_joints else None
+        if self.pose is None:
+            self._anchor = None
+        elif self._detected_now and self._boxes is not None:  # tie the detected boxes to this pose's anchor
+            anchor = self._anchor_point(self.pose)
+            proj, depth = zip(*(c.project(anchor[None], return_depth=True) for c in cameras))
+            proj, depth = np.concatenate(proj), np.concatenate(depth)
+            centres, sides = self._boxes
+            ok = np.isfinite(proj).all() and np.all(depth > 0)
+            self._anchor = ((centres - proj) * depth[:, None], sides * depth) if ok else None
 
 
 class CropNetwork:
