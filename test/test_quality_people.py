@@ -218,6 +218,17 @@ def test_quality_text_lists_each_track(recording, capsys):
     assert main(["quality", str(recording / "rec"), "--people-gate", "0"]) == 2
 
 
+def test_out_draws_each_person_over_the_played_images(recording, tmp_path, capsys):
+    out = tmp_path / "figs"
+    assert main(["quality", str(recording / "rec"), "--input", str(recording / "two"), "--out", str(out)]) == 0
+    capsys.readouterr()
+    people = sorted(p.name for p in out.glob("people_f*.png"))
+    assert len(people) == 3 * 4 and len(list(out.glob("overlay_f*.png"))) == 3 * 4  # 3 sets x 4 cameras
+    assert set(json.loads((out / "quality.json").read_text())["figures"]) >= set(people)
+    assert main(["quality", str(recording / "rec"), "--out", str(tmp_path / "none")]) == 0  # no images: none
+    assert not list((tmp_path / "none").glob("*.png"))
+
+
 def _copy_without(src, dst, drop: str, change=None):
     """The recording ``src`` rewritten to ``dst`` without the topics matching ``drop``; ``change(topic, msg)``
     may alter each message (in place).

@@ -25,7 +25,7 @@ from mvpose_ros.errors import MvposeError
 from mvpose_ros.io.detections import LazyDetector
 from mvpose_ros.io.image_codec import decode_compressed
 
-__all__ = ["POSE_TOPIC", "OVERLAY_FRAMES", "open_bag", "load_rig_from_bags", "read_evidence"]
+__all__ = ["POSE_TOPIC", "OVERLAY_FRAMES", "open_bag", "load_rig_from_bags", "read_images", "read_evidence"]
 
 POSE_TOPIC = "/human_pose_3d"
 #: Frames whose images ``read_evidence`` keeps by default (for overlays).
@@ -173,6 +173,15 @@ def _frame_arrays(found: dict, poses: dict, kept: dict, V: int, J: int) -> dict:
     images = {stamps.index(s): [kept[s].get(u) for u in range(V)] for s in kept if s in stamps}
     return {"stamps": np.asarray(stamps, dtype=np.int64), "poses": pose_array, "points": points,
             "confidence": conf, "images": images}
+
+
+def read_images(bags: list[Path], V: int, stamps: set[int]) -> dict[int, dict[int, np.ndarray]]:
+    """The RGB images {stamp: {view: (H, W, 3)}} of ``stamps``, each camera from the first bag with its images."""
+    from mvpose_ros.io.bag_schema import typestore
+
+    ts = typestore()
+    _, _, image_topics = _small_messages(bags, V, ts)
+    return _image_pass(image_topics, ts, False, {}, set(stamps), {})
 
 
 def read_evidence(bag: Path, input_bag: Path | None, rig_path: Path | None, detections: str = "auto",

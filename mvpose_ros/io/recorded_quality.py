@@ -3,7 +3,8 @@
 
 A recording of the people graph (``/humans_3d/poses`` + ``/humans_3d/ids`` + ``/cam_<i>/people_2d``,
 read by ``io.people_evidence``) also gets ``persons``: each track judged against its own detections
-(``core.evaluation.people_quality``). With ``detections='auto'`` its ``/human_pose_3d`` (the
+(``core.evaluation.people_quality``; with ``out``, per-person overlays where the bags hold the images:
+``people_f<set>_<camera>.png``). With ``detections='auto'`` its ``/human_pose_3d`` (the
 longest-tracked person) is judged the same way, against the 2D people matched to it ('people_2d'),
 not against ``/cam_<i>/keypoints_2d_gt``, which in a scene of several people holds person 0 only.
 """
@@ -21,7 +22,7 @@ from mvpose_ros.core.evaluation.quality import LIMB_JOINTS, assess, json_ready
 from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.errors import MvposeError
-from mvpose_ros.io.evidence import OVERLAY_FRAMES, POSE_TOPIC, load_rig_from_bags, read_evidence
+from mvpose_ros.io.evidence import OVERLAY_FRAMES, POSE_TOPIC, load_rig_from_bags, read_evidence, read_images
 from mvpose_ros.io.people_evidence import read_people_evidence
 
 __all__ = ["DETECTION_SOURCES", "assess_recording"]
@@ -53,6 +54,25 @@ def _persons_report(people: dict, rig: CameraRig, joints: Sequence[int] | None, 
                      "people_2d_views": [rig[v].name for v in people["views_2d"]]}
 
 
+def _with_people_figures(out: Path, bags: list[Path], rig: CameraRig, people: dict, evidence: dict,
+                         gate_fraction: float, min_confidence: float) -> list[str]:
+    """People overlays of ``OVERLAY_FRAMES`` sets where the bags hold their images (``--record-images`` or the
+    played bag); for the 'people_2d' source also fills ``evidence['images']`` for the one-person overlays.
+    """
+    from mvpose_ros.core.evaluation.people_figures import write_people_figures
+
+    stamps = [int(s) for s in people["stamps"]]
+    busy = [s for s, ids in zip(stamps, people["ids"]) if len(ids)] or stamps  # sets with somebody in them
+    picks = [busy[i] for i in np.linspace(0, len(busy) - 1, min(OVERLAY_FRAMES, len(busy))).astype(int)]
+    images = read_images(bags, len(rig), set(picks)) if picks else {}
+    views = {s: [images[s].get(v) for v in range(len(rig))] for s in picks if s in images}
+    if evidence["source"] == "people_2d":
+        single = {int(s): f for f, s in enumerate(evidence["stamps"])}
+        evidence["images"] = {single[s]: v for s, v in views.items() if s in single}
+    tracks = person_evidence(people["ids"], people["poses"], people["people_2d"], rig, gate_fraction, min_confidence)
+    return write_people_figures(out, rig, tracks, {stamps.index(s): v for s, v in views.items()})
+
+
 def assess_recording(bag: Path, input_bag: Path | None = None, rig_path: Path | None = None,
                      detections: str = "auto", cache: Path | None = None, joints: str = "limbs",
                      min_confidence: float = 0.5, out: Path | None = None,
@@ -64,7 +84,8 @@ def assess_recording(bag: Path, input_bag: Path | None = None, rig_path: Path | 
     """
     if detections not in DETECTION_SOURCES:
         raise MvposeError(f"detections must be one of {list(DETECTION_SOURCES)}, got '{detections}'")
-    rig = load_rig_from_bags([bag] + ([input_bag] if input_bag is not None else []), rig_path)
+    bags = [bag] + ([input_bag] if input_bag is not None else [])
+    rig = load_rig_from_bags(bags, rig_path)
     people = read_people_evidence(bag, len(rig), H36M17.num_joints)
     own_2d = people["missing"] is None and len(people["views_2d"]) == len(rig) and len(people["single_stamps"])
     if detections == "people_2d" and not own_2d:
@@ -88,6 +109,8 @@ def assess_recording(bag: Path, input_bag: Path | None = None, rig_path: Path | 
         from mvpose_ros.core.evaluation.quality_figures import write_quality_figures
 
         out.mkdir(parents=True, exist_ok=True)
-        report["figures"] = write_quality_figures(out, evidence)
+        people_figures = ([] if people["missing"] is not None else
+                          _with_people_figures(out, bags, rig, people, evidence, gate_fraction, min_confidence))
+        report["figures"] = write_quality_figures(out, evidence) + people_figures
         (out / "quality.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
