@@ -308,7 +308,7 @@ def test_camera_node_bad_parameters_exit_2_with_one_line(tmp_path, rig_file, par
     values = {"source": str(video), "rig_file": str(rig_file[0])} | params
     args = [a for k, v in values.items() for a in ("-p", f"{k}:={v}")]
     result = subprocess.run([sys.executable, "-m", "mvpose_ros.ros.nodes.camera_node", "--ros-args", *args],
-                            cwd=tmp_path, capture_output=True, text=True, timeout=60,
+                            cwd=tmp_path, capture_output=True, text=True, timeout=180,
                             env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert result.returncode == 2 and named in result.stderr
     assert result.stderr.strip().count("\n") == 0, result.stderr

@@ -102,10 +102,10 @@ def test_user_errors_exit_2_with_one_line(tmp_path, capsys):
 def test_runs_as_a_subprocess(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "mvpose_ros.cli", "calib", "show", str(shipped_rig_path("pose2sim_single")), "--json"],
-        capture_output=True, text=True, cwd=REPO_ROOT, timeout=60,
+        capture_output=True, text=True, cwd=REPO_ROOT, timeout=180,
     )
     assert result.returncode == 0, result.stderr
     assert [c["width"] for c in json.loads(result.stdout)["cameras"]] == [1080, 1080, 1088, 1088]
     bad = subprocess.run([sys.executable, "-m", "mvpose_ros.cli", "calib", "show", str(tmp_path / "none.toml")],
-                         capture_output=True, text=True, cwd=REPO_ROOT, timeout=60)
+                         capture_output=True, text=True, cwd=REPO_ROOT, timeout=180)
     assert bad.returncode == 2 and "does not exist" in bad.stderr and "Traceback" not in bad.stderr

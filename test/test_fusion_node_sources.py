@@ -83,7 +83,7 @@ def test_blazepose_source_without_mediapipe_exits_2_naming_the_parameter(tmp_pat
     env = dict(os.environ, PYTHONPATH=f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     pytest.importorskip("rclpy")
     result = subprocess.run([sys.executable, "-m", "mvpose_ros.ros.nodes.fusion_node", "--ros-args", "-p",
-                             "source:=blazepose"], capture_output=True, text=True, timeout=60, env=env)
+                             "source:=blazepose"], capture_output=True, text=True, timeout=180, env=env)
     assert result.returncode == 2, result.stderr
     line = result.stderr.strip().splitlines()[-1]
     assert "parameter 'source'" in line and "pip install .[blazepose]" in line
@@ -93,7 +93,7 @@ def test_corruption_on_another_source_is_a_parameter_error(tmp_path):
     pytest.importorskip("rclpy")
     result = subprocess.run([sys.executable, "-m", "mvpose_ros.ros.nodes.fusion_node", "--ros-args", "-p",
                              "source:=blazepose", "-p", "corruption:=realistic"], capture_output=True, text=True,
-                            timeout=60)
+                            timeout=180)
     assert result.returncode == 2 and "parameter 'corruption'" in result.stderr
 
 

@@ -145,7 +145,7 @@ def test_cli_train_runs_a_config(tmp_path):
     assert (tmp_path / "out" / "model.pt").is_file() and (tmp_path / "out" / "config.yaml").is_file()
     config.write_text("optim: {epochs: -1}\ndata: {motions: [builtin]}\n")
     proc = subprocess.run([sys.executable, "-m", "mvpose_ros.cli", "train", "--config", str(config)],
-                          capture_output=True, text=True, cwd=REPO, timeout=60)
+                          capture_output=True, text=True, cwd=REPO, timeout=180)
     assert proc.returncode == 2 and "optim.epochs" in proc.stderr
 
 

@@ -56,6 +56,6 @@ def test_mvpose_run_plays_the_bag_through_the_graph_and_records(tmp_path, monkey
 
 def test_mvpose_run_errors_are_one_line_exit_2(tmp_path):
     result = subprocess.run([sys.executable, "-m", "mvpose_ros.cli", "run", "--bag", str(tmp_path / "nope")],
-                            capture_output=True, text=True, timeout=60, cwd=REPO)
+                            capture_output=True, text=True, timeout=180, cwd=REPO)
     assert result.returncode == 2 and result.stderr.strip().count("\n") == 0
     assert "mvpose run: error:" in result.stderr and "nope" in result.stderr

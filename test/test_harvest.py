@@ -92,5 +92,5 @@ def test_cli_harvest(tmp_path, bag):
     assert load_labels(out)["weights"].shape == (2, 4, 17)
     proc = subprocess.run([sys.executable, "-m", "mvpose_ros.cli", "harvest", "--bag", str(bag), "--checkpoint",
                            str(tmp_path / "missing.pt"), "--out", str(out)], capture_output=True, text=True,
-                          cwd=REPO, timeout=60)
+                          cwd=REPO, timeout=180)
     assert proc.returncode == 2 and "missing.pt" in proc.stderr

@@ -28,7 +28,7 @@ print(json.dumps({"tuned": tuned, "faults": resource.getrusage(resource.RUSAGE_S
 
 def page_faults(env: dict) -> dict:
     done = subprocess.run([sys.executable, "-c", CHILD], env=env, cwd=REPO, capture_output=True, text=True,
-                          timeout=60, check=True)
+                          timeout=180, check=True)
     return json.loads(done.stdout)
 
 

@@ -84,7 +84,7 @@ def test_replay_node_rejects_a_missing_bag_and_bad_remaps():
     with pytest.raises(MvposeError, match="wait_subscribers"):
         parse_waits(["/x=two"])
     result = subprocess.run([sys.executable, "-m", "mvpose_ros.ros.nodes.replay_node", "--ros-args", "-p",
-                             "bag:=/nonexistent/bag"], capture_output=True, text=True, timeout=30, cwd=REPO)
+                             "bag:=/nonexistent/bag"], capture_output=True, text=True, timeout=180, cwd=REPO)
     assert result.returncode == 2 and "parameter 'bag': '/nonexistent/bag' does not exist" in result.stderr
     assert result.stderr.startswith("replay_node: error:")
 

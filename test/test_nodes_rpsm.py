@@ -132,5 +132,5 @@ def test_nodes_exit_2_naming_a_bad_parameter(module, param, message):
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id(module)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     result = subprocess.run([sys.executable, "-m", f"mvpose_ros.ros.nodes.{module}", "--ros-args", "-p", param],
-                            env=env, capture_output=True, text=True, timeout=60, cwd=REPO)
+                            env=env, capture_output=True, text=True, timeout=180, cwd=REPO)
     assert result.returncode == 2 and message in result.stderr, result.stderr

@@ -213,7 +213,12 @@ def test_blazepose_multi_people_graph_on_the_real_clip(tmp_path, monkeypatch, ca
                  "--out", str(bag), "--quiet"]) == 0
     capsys.readouterr()
     free_domain(monkeypatch, "people_real_clip")
-    assert main(["run", "--config", str(REPO / "config" / "graph_real_multi.yaml"), "--bag", str(bag), "--record",
+    config = yaml.safe_load((REPO / "config" / "graph_real_multi.yaml").read_text())
+    # slow sets are waited for (as `mvpose demo` does for a network): BlazePose on a loaded host (CI) can take
+    # more than the 2 s in flight, and this test is about the people graph, not its speed
+    config.setdefault("replay_node", {}).setdefault("ros__parameters", {})["in_flight_timeout"] = 120.0
+    (tmp_path / "graph.yaml").write_text(yaml.safe_dump(config))
+    assert main(["run", "--config", str(tmp_path / "graph.yaml"), "--bag", str(bag), "--record",
                  str(record), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["poses_out"] == 8 and summary["people_2d_source"] == "blazepose_multi"

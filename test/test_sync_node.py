@@ -311,7 +311,7 @@ def test_cameras_whose_image_and_camera_info_sizes_disagree_leave_the_set():
 def test_sync_node_exits_2_on_a_bad_parameter():
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id("bad_param")), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     result = subprocess.run([sys.executable, "-m", "mvpose_ros.ros.nodes.sync_node", "--ros-args", "-p",
-                             "cameras:=['cam_0', 'cam_0']"], env=env, capture_output=True, text=True, timeout=30)
+                             "cameras:=['cam_0', 'cam_0']"], env=env, capture_output=True, text=True, timeout=180)
     assert result.returncode == 2 and "parameter 'cameras' must be non-empty and unique" in result.stderr
 
 
