@@ -145,7 +145,7 @@ class NetworkSource:
         """The heatmap-grid camera of an image camera (the whole image resized)."""
         return heatmap_camera(camera, *self.heatmap_size)
 
-    def _fusion_layer(self, views: int):
+    def fusion_layer(self, views: int):
         """The layer that fuses ``views`` views' heatmaps in this mode, or None (per view)."""
         if self.fusion == "learned":
             fusion = self.model.fusion
@@ -167,7 +167,7 @@ class NetworkSource:
         from mvpose_ros.core.fusion.region_fusion import RegionCrossViewFusion
 
         x = normalize_images(np.asarray(pixels))  # (V, 3, H, W)
-        layer = self._fusion_layer(len(grids))
+        layer = self.fusion_layer(len(grids))
         with torch.no_grad():
             maps = self.model.backbone(x)
             if layer is None:
