@@ -9,18 +9,18 @@ handed to the pairwise term is that posterior spread plus ``rigid_std`` (joint c
 points on a real body). With few or no confident frames the estimate is the priors.
 
 A tracker follows one person, but its caller may not know when the person changes (a node's rig, or
-``estimate_psm`` without a tracker, which makes one per call, given clips of several people). Each frame
-is scored by how unlike the lengths held its confident limbs are (the mean over them of z^2, clipped at
-9, z = (l - median) / spread: ~1 for the same person), and a one-sided cumulative sum of score -
-``change_z`` (CUSUM) flags a run of unlike frames: when it passes ``change_sum`` the measurements restart
-from the frames since the sum last was 0 (another person's). On the detector-like rows of
-``bench_rpsm_accuracy.py`` one person's frames score 1.0 at the median and 4.8 at most (no restart over
-its 210 trackers of 20 frames); 15 % shorter limbs score 4-6 with 5 px noise (``test_rpsm_without_tracker``),
-and the paper suite's changes of skeleton (Bandai -> CMU -> H36M) restart at their first (exact maps) or
-second frame (5 px noise). Without this, a firm estimate (tolerance ~ ``rigid_std``) of one person pulls
-the next person's exact limbs cm off (``rpsm_accuracy.json``'s clips of three skeletons in one call:
-17.9 mm on exact maps, 0.00 with it). A subtler change (7 % shorter limbs, 1-3 cm, score ~2-3 with 5 px
-noise) goes unseen and costs ~2 mm.
+``estimate_psm`` without a tracker, which makes one per call, given clips of several people). Each frame is
+scored by how unlike the lengths held its confident limbs are (the mean over them of z^2, clipped at 9, z =
+(l - median) / spread: ~1 for the same person), and a one-sided cumulative sum of score - ``change_z``
+(CUSUM) flags a run of unlike frames: when it passes ``change_sum`` the measurements restart from the frames
+since the sum last was 0 (another person's). On the detector-like rows of ``bench_rpsm_accuracy.py`` one
+person's frames score 1.0 at the median and 4.8 at most (4 rows, 56 trackers of 20 frames: no restart; every
+row's MPJPE unchanged); 15 % shorter limbs score 4-6 with 5 px noise (``test_rpsm_without_tracker``), and
+the paper suite's changes of skeleton (Bandai -> CMU -> H36M) restart at their first (exact maps) or second
+frame (5 px noise). Without this, a firm estimate (tolerance ~ ``rigid_std``) of one person pulls the next
+person's exact limbs cm off (``rpsm_accuracy.json``'s clips of three skeletons in one call: 17.9 mm on exact
+maps, 0.00 with it). A subtler change (7 % shorter limbs, 1-3 cm, score ~2-3 with 5 px noise) goes unseen
+and costs ~2 mm.
 """
 
 from __future__ import annotations
