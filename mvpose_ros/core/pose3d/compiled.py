@@ -42,6 +42,7 @@ import numpy as np
 #: importing it costs a second of CPU that a node's start-up should not pay).
 AVAILABLE = importlib.util.find_spec("numba") is not None
 _KERNELS: list[str] = []  # the functions ``_jit`` marked, made dispatchers in place by ``_make_dispatchers``
+_INNER: list[str] = []  # those of them only kernels call
 
 __all__ = ["AVAILABLE", "GROUPS", "PRODUCT", "ready", "wait", "peak_log_score", "refine_dp", "project_rig",
            "refine_passes", "robust_points", "find_peaks", "rig_parameters"]
@@ -59,12 +60,19 @@ def _jit(function):
     return function
 
 
+def _jit_inner(function):
+    """Mark a helper only kernels call: compiled without a CPython wrapper (less to compile)."""
+    _INNER.append(function.__name__)
+    return _jit(function)
+
+
 def _make_dispatchers() -> None:
     """Import numba and replace every marked kernel by its dispatcher (nothing is compiled yet)."""
     import numba
 
     for name in _KERNELS:
-        globals()[name] = numba.njit(cache=True, nogil=True, error_model="numpy")(globals()[name])
+        options = {"no_cpython_wrapper": True} if name in _INNER else {}
+        globals()[name] = numba.njit(cache=True, nogil=True, error_model="numpy", **options)(globals()[name])
 
 
 @_jit
@@ -202,7 +210,7 @@ def _rig_arrays(rig) -> RigArrays:
     return RigArrays(np.ascontiguousarray(cams, np.float64), np.ascontiguousarray(rig.projection_matrices, np.float64))
 
 
-@_jit
+@_jit_inner
 def _distort(x, y, view, cams):  # pragma: no cover - compiled
     """Normalized (x, y) through view's distortion (``camera._distort_xy``; unchanged for model 0)."""
     model = cams[view, 24]
@@ -218,7 +226,7 @@ def _distort(x, y, view, cams):  # pragma: no cover - compiled
     return x * scale + c4 * r2, y * scale + c3 * r2
 
 
-@_jit
+@_jit_inner
 def _project_point(X, Y, Z, view, cams):  # pragma: no cover - compiled
     """One world point -> image pixels of one view (NaN behind the camera or outside the valid radius)."""
     cx_ = cams[view, 0] * X + cams[view, 1] * Y + cams[view, 2] * Z + cams[view, 9]
@@ -232,7 +240,7 @@ def _project_point(X, Y, Z, view, cams):  # pragma: no cover - compiled
     return cams[view, 12] * x + cams[view, 13] * y + cams[view, 14], cams[view, 15] * y + cams[view, 16]
 
 
-@_jit
+@_jit_inner
 def _to_heatmap(u, v, affine, b, view):  # pragma: no cover - compiled
     """Image pixels through the (B, V, 6) image -> heatmap affine of frame b (none when affine has B = 0)."""
     if affine.shape[0] == 0:
@@ -390,7 +398,7 @@ def refine_passes(joints: np.ndarray, start: np.ndarray | None, keep_current: bo
     return history, score
 
 
-@_jit
+@_jit_inner
 def _ideal_points(uv, weight, inverse, cams, out):  # pragma: no cover - compiled
     """(B, V, J, 2) heatmap px -> ideal-pinhole image px (``HeatmapViews.ideal_image_points``; NaN: no weight).
 
@@ -420,7 +428,7 @@ def _ideal_points(uv, weight, inverse, cams, out):  # pragma: no cover - compile
                 out[b, view, j, 1] = fy * y + cy
 
 
-@_jit
+@_jit_inner
 def _normal_add(M, ideal, P, b, view, j, w, row):  # pragma: no cover - compiled
     """M (4, 4) += w A^T A of view's two unit-norm DLT rows for joint j (nothing where the point is NaN)."""
     u, v = ideal[b, view, j, 0], ideal[b, view, j, 1]
@@ -438,7 +446,7 @@ def _normal_add(M, ideal, P, b, view, j, w, row):  # pragma: no cover - compiled
                 M[i, m] += w * (row[i] / norm) * (row[m] / norm)
 
 
-@_jit
+@_jit_inner
 def _solve3(M, A, out):  # pragma: no cover - compiled
     """Solve M[:3, :3] x = -M[:3, 3] into ``out`` (LU, partial pivoting; A (3, 4) scratch); False if singular."""
     for i in range(3):
@@ -467,7 +475,7 @@ def _solve3(M, A, out):  # pragma: no cover - compiled
     return True
 
 
-@_jit
+@_jit_inner
 def _view_errors(X, b, j, uv, weight, cams, affine, err):  # pragma: no cover - compiled
     """err[view] = heatmap-px distance of X's projection to the observation (inf: none)."""
     for view in range(uv.shape[1]):
@@ -481,7 +489,7 @@ def _view_errors(X, b, j, uv, weight, cams, affine, err):  # pragma: no cover - 
             err[view] = e
 
 
-@_jit
+@_jit_inner
 def _weighted_point(ideal, P, weight, inl, b, j, M, A, row, out):  # pragma: no cover - compiled
     """Write the normal-equation point of the views with weight * inlier > 0 into ``out``; False if < 2 or singular."""
     for i in range(4):
@@ -584,7 +592,7 @@ def robust_points(uv: np.ndarray, weight: np.ndarray, threshold: float, rig: Rig
     return points, inliers > 0, errors
 
 
-@_jit
+@_jit_inner
 def _log_parabola(left, centre, right, min_var):  # pragma: no cover - compiled
     """Offset, variance and log gain of a Gaussian through three samples (``heatmaps.peaks``)."""
     if not (left > 0 and right > 0 and centre > 0):
