@@ -2,7 +2,8 @@
 
     mvpose eval --dataset {h36m,totalcapture,generic} BAG_OR_DIR [--method triangulate|psm|rpsm|all]
                 [--corruption none|realistic] [--heatmap-size N] [--sigma S] [--passes T] [--bins N]
-                [--source ground_truth|keypoints|blazepose|network] [--checkpoint PT] [--crop ground_truth|whole]
+                [--source ground_truth|keypoints|blazepose|network] [--checkpoint PT]
+                [--crop ground_truth|detector|tracked|whole] [--fusion none|sum|max|learned] [--box-step PX]
                 [--split train|test] [--max-frames N] [--out DIR] [--json] [--quiet]
 
 BAG_OR_DIR is one bag (a rosbag2 folder in the mvpose layout) or a folder searched for bags. The 2D
@@ -12,13 +13,18 @@ corrupted like a real detector (``--corruption realistic``: jitter, an occluded 
 and a spurious peak; seeded by the capture stamp); ``keypoints``: at the bag's 2D keypoints. A real 2D
 stage on the bag's images (raw ``image_raw`` or ``image_raw/compressed``): ``blazepose`` (MediaPipe) or
 ``network`` (a fusion checkpoint, default the shipped model, on person crops placed by the ground truth
-as in the paper's Human3.6M protocol, or ``--crop whole`` images as fusion_node runs it live). The 3D
-stage is rpsm_node's (same core calls).
+as in the paper's Human3.6M protocol; ``--crop detector`` / ``tracked`` places them without ground truth,
+as fusion_node's ``crop`` parameter does: BlazePose's person detector, or the pose tracked from the
+previous frames; ``--crop whole`` resizes the whole image). ``--fusion`` fuses the views' heatmaps: the
+checkpoint's learned layer (network default), none (blazepose default), or the epipolar Sum / Max, on the
+network's own (crop) grids. The 3D stage is rpsm_node's (same core calls).
 
 h36m: MPJPE per action in Table 1's columns (action names from ``/dataset/metadata``); totalcapture:
 W2, FS3, A3 for subjects 1-3 and 4-5 (subject/action from the metadata, else the bag name, e.g.
 ``s4_acting3``); generic: per action label. Every dataset also gets MPJPE after RPSM passes
-t = 0, 1, 3, 5, 10 and the 2D stage's JDR per joint group. ``--split train|test`` keeps only the frames of
+t = 0, 1, 3, 5, 10 and the 2D stage's JDR per joint group: ``jdr_percent`` over the joints visible in each
+view, ``jdr_percent_occluded`` over those inside the image but hidden there (the bag's visibility, e.g. a
+rendered occluder), ``jdr_joint_views`` how many each counts. ``--split train|test`` keeps only the frames of
 the dataset's standard split (``core.evaluation.splits``). --out writes report.md, report.json and
 PNG plots; --json prints the summary as one JSON object.
 """

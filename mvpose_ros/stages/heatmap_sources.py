@@ -5,8 +5,9 @@ heatmap stacks (J, h, w) on each view's heatmap grid (``core.heatmaps.grid.heatm
 
 ``ground_truth`` renders the ground-truth joints (``core.heatmaps.grid.render_ground_truth``, optionally
 corrupted): it exercises the 3D stage alone. ``network`` runs a project checkpoint
-(``core.fusion``: pose ResNet + cross-view fusion) on the whole images resized to its input size (no
-person detector: fine when the person fills much of the view; crops are future work).
+(``core.fusion``: pose ResNet + cross-view fusion: its learned layer, none, or the epipolar Sum / Max) on
+the whole images resized to its input size, or on person crops placed by BlazePose's person detector or
+the tracked pose (``stages.person_crops``).
 ``blazepose`` runs MediaPipe BlazePose on each view (``core.detectors.blazepose.BlazePoseHeatmapSource``;
 ``image_rgb8`` brings the decoded image to RGB first). ``EpipolarFuser`` applies the training-free
 epipolar fusion (``core.fusion.EpipolarFusion``) on top of any source. ``SetHeatmapSource`` is the

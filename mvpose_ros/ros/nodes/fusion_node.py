@@ -9,7 +9,8 @@ subscribe to the images at all: a set
 is the cameras its ``sync/sets`` report lists, each with its camera_info (the sync node then stops
 re-publishing images nobody takes, which halves the image copies of the graph). Runs the heatmap
 source (``stages.heatmap_sources``: ground_truth, optionally with the seeded ``corruption`` of
-``core.heatmaps.corruption``, the offline evaluation's draws; network with ``checkpoint``;
+``core.heatmaps.corruption``, the offline evaluation's draws; network with ``checkpoint``, on the whole
+image or on person crops (``crop``: detector | tracked, ``stages.person_crops``), fused by ``network_fusion``;
 blazepose: MediaPipe on each decoded image), optionally epipolar fusion (``epipolar``: sum | max |
 mean), and publishes per view ``<cam>/heatmaps`` (32FC<J>), ``<cam>/heatmaps/camera_info`` (the
 image camera resized to the heatmap grid) and ``<cam>/heatmaps/preview`` (rgb8, rendered only while
