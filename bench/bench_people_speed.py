@@ -9,11 +9,11 @@ is sync_node -> people_2d_node (one process for all cameras, or one per camera g
 (RPSM, tracking, filter), Fast DDS shared-memory profile, as ``ros2 run`` starts them; parameters from
 ``config/graph_real_multi.yaml``. Latency = receipt of ``/human_pose_3d`` in this process minus the
 capture stamp; the sustained rate is (poses - 1) / (last - first arrival) after 10 warm-up sets;
-``cpu_ms_per_set`` is each process's CPU (all threads) per set sent, ``cpu_ms_per_pose_graph`` the graph
-processes' per pose out, so on 2 cores the graph can sustain at most 2000 / that sets/s. Two people: the clip
-as it is (the tile search finds the bystander at the side of cam_0 / cam_1: 6 person crops per set); one
-person: ``tile_every: 0`` (the whole-frame detector does not see the bystander: 4 crops per set),
-``people_per_set_median`` says what was tracked.
+``cpu_ms_per_set`` is each process's CPU (all threads) per set sent (``bench``: the latency probe),
+``cpu_ms_per_pose_graph`` the graph processes' per pose out, so on 2 cores the graph can sustain at most 2000
+/ that sets/s. Two people: the clip as it is (the tile search finds the bystander at the side of cam_0 /
+cam_1: 6 person crops per set); one person: ``tile_every: 0`` (the whole-frame detector does not see the
+bystander: 4 crops per set), ``people_per_set_median`` says what was tracked.
 
 Configurations, each run in the same invocation: ``today`` = the 2D stage as before this benchmark
 (full-size decode, one 2D process for the 4 cameras); ``reduced`` = half-size JPEG decode, one 2D
@@ -240,8 +240,8 @@ def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window:
             "latency_ms_median": float(np.median(latency)) if latency else None,
             "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
             "people_per_set_median": float(np.median(counts)) if counts else None,
-            "cpu_ms_per_set": cpu, "cpu_ms_per_pose_graph": sum(v for k, v in cpu.items() if k != "emulator")
-            * len(sent) / max(1, len(got)), "cpu_ms_per_set_graph": sum(v for k, v in cpu.items() if k != "emulator"),
+            "cpu_ms_per_set": cpu, "cpu_ms_per_pose_graph": sum(v for k, v in cpu.items() if k in names)
+            * len(sent) / max(1, len(got)), "cpu_ms_per_set_graph": sum(v for k, v in cpu.items() if k in names),
             "load_average_1min": [load_before, os.getloadavg()[0]]}
 
 
