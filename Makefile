@@ -30,7 +30,7 @@ $(STAMP): $(VENV)/bin/python setup.py setup.cfg package.xml Makefile
 	$(if $(filter 1,$(BLAZEPOSE)),$(PIP) install $(PIP_QUIET) --no-deps mediapipe==0.10.14)
 	$(PIP) install $(PIP_QUIET) -e ".[$(EXTRAS)]"
 	# compile the RPSM's numba kernels into their on-disk cache once here, not in the first node that runs
-	$(VENV)/bin/python -c "from mvpose_ros.core.pose3d import compiled; compiled.wait(600)"
+	$(VENV)/bin/python -c "from mvpose_ros.core.pose3d import compiled; compiled.wait(600, tuple(compiled.GROUPS))"
 	touch $@
 
 $(TEST_STAMP): $(STAMP)
