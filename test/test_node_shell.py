@@ -2,10 +2,7 @@
 
 import os
 import signal
-import subprocess
-import sys
 import time
-import zlib
 from pathlib import Path
 
 import pytest
@@ -14,8 +11,6 @@ pytest.importorskip("rclpy", reason="rclpy is not installed")
 
 from mvpose_ros.errors import MvposeError  # noqa: E402
 from mvpose_ros.ros.node_shell import EXECUTOR_ENV, make_executor  # noqa: E402
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 def cpu_seconds(pid: int) -> float:
@@ -32,28 +27,36 @@ def test_executor_choice_is_validated(monkeypatch):
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc for CPU times")
 @pytest.mark.parametrize("executor, sig", [("events", signal.SIGTERM), ("events", signal.SIGINT),
                                            ("single", signal.SIGTERM)])
-def test_an_idle_node_sleeps_and_stops_on_a_signal(executor, sig):
-    domain = 1 + zlib.crc32(f"node-shell-{executor}-{sig}-{os.getpid()}".encode()) % 101
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               **{EXECUTOR_ENV: executor})
-    proc = subprocess.Popen([sys.executable, "-m", "mvpose_ros.ros.nodes.rpsm_node", "--ros-args", "-p",
-                             "rig_file:=h36m_S9"], env=env, cwd=REPO, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+def test_an_idle_node_sleeps_and_stops_on_a_signal(executor, sig, tmp_path):
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from ros_harness import RosDomain, start_node
+    from std_msgs.msg import String
+
+    ros = RosDomain(f"node-shell-{executor}-{sig}")
+    status = []
+    ros.node.create_subscription(String, "/human_pose_3d/status", status.append, QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    log = tmp_path / "rpsm.log"
+    proc = start_node("rpsm_node", ["-p", "rig_file:=h36m_S9"], dict(ros.env, **{EXECUTOR_ENV: executor}), log)
     try:
-        # Start-up (imports, rig, executor) takes seconds of CPU, more on a loaded host: a fixed wait before
-        # measuring once read start-up as busy-waiting. Measure 2-s windows until two in a row are idle; a
-        # busy-waiting executor is never idle, however long it is given, so the check still catches it.
+        # Spinning once its status timer has published: imports, rig and start-up are done. Start-up took more
+        # than a fixed 6 s on a loaded host (read as busy-waiting), and a process blocked on reading torch from
+        # disk is idle too, so neither a fixed wait nor idle CPU alone tells that the node runs.
+        assert ros.spin_until(lambda: status or proc.poll() is not None, 180) and proc.poll() is None, log.read_text()
+        # Then 2-s windows until two in a row are idle; a busy-waiting executor is never idle, however long it
+        # is given, so the check still catches it.
         windows, deadline = [], time.monotonic() + 90
         while time.monotonic() < deadline and not (len(windows) >= 2 and max(windows[-2:]) < 0.5):
-            assert proc.poll() is None, proc.stdout.read()
+            assert proc.poll() is None, log.read_text()
             before = cpu_seconds(proc.pid)
             time.sleep(2.0)
             windows.append(cpu_seconds(proc.pid) - before)
         assert len(windows) >= 2 and max(windows[-2:]) < 0.5, \
             f"rpsm_node never idled: CPU s per 2-s window {[round(w, 2) for w in windows]} (busy-waiting executor?)"
         proc.send_signal(sig)
-        assert proc.wait(timeout=30) == 0, proc.stdout.read()
+        assert proc.wait(timeout=30) == 0, log.read_text()
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        ros.close()
