@@ -81,7 +81,11 @@ def markdown(summary: dict, title: str = "3D pose evaluation", notes: Sequence[s
     if summary.get("jdr_percent"):
         jdr = summary["jdr_percent"]
         lines += ["", "## JDR (%) of the 2D stage (Table 3 layout)", ""]
-        lines += _table(list(jdr), [[_cell(v) for v in jdr.values()]])
+        rows = [["visible"] + [_cell(v) for v in jdr.values()]]
+        occluded = summary.get("jdr_percent_occluded") or {}
+        if any(v is not None for v in occluded.values()):  # joints hidden in that view (e.g. by an occluder)
+            rows.append(["occluded"] + [_cell(occluded.get(k)) for k in jdr])
+        lines += _table(["joints"] + list(jdr), rows)
     joints = list(next(iter(methods.values()))["per_joint_mm"])
     lines += ["", "## MPJPE per joint (mm)", ""]
     lines += _table(["Joint"] + list(methods), [[j] + [_cell(methods[m]["per_joint_mm"][j]) for m in methods]
