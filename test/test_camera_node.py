@@ -124,13 +124,14 @@ class Listener:
     def __init__(self, name, cam):
         pytest.importorskip("rclpy", reason="rclpy is not installed")
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from ros_harness import RosDomain
         from sensor_msgs.msg import CameraInfo, CompressedImage
         from std_msgs.msg import String
-        from test_sync_node import open_free_domain
 
         from mvpose_ros.ros.sync import stamp_ns
 
-        self.did, self.context, self.node, self.executor = open_free_domain(name)
+        self.ros = RosDomain(name)
+        self.node = self.ros.node
         self.images, self.infos, self.status = [], [], []
         qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -147,27 +148,20 @@ class Listener:
                                       lambda m: self.status.append(json.loads(m.data)), latched)
 
     def spin_until(self, done, timeout):
-        deadline = time.monotonic() + timeout
-        while not done() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-        return done()
+        return self.ros.spin_until(done, timeout, step=0.02)
 
     def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.context.try_shutdown()
+        self.ros.close()
 
 
 def start_camera_node(listener, params):
-    from test_sync_node import REPO
+    """camera_node on the listener's domain; its output in a pipe (``stop`` returns it)."""
+    from ros_harness import REPO
 
-    from mvpose_ros.ros.qos import shm_profile_path
-
-    env = dict(os.environ, ROS_DOMAIN_ID=str(listener.did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
     args = [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
     return subprocess.Popen([sys.executable, "-m", "mvpose_ros.ros.nodes.camera_node", "--ros-args", *args],
-                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            cwd=REPO, env=listener.ros.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
 
 
 def stop(process):
@@ -302,7 +296,7 @@ def test_camera_node_process_survives_a_stalled_http_stream(tmp_path):
                                            ({"camera": "9bad"}, "9bad")])
 def test_camera_node_bad_parameters_exit_2_with_one_line(tmp_path, rig_file, params, named):
     pytest.importorskip("rclpy", reason="rclpy is not installed")
-    from test_sync_node import REPO
+    from ros_harness import REPO
 
     video = write_video(tmp_path / "v.avi", 2, (100, 100))
     values = {"source": str(video), "rig_file": str(rig_file[0])} | params

@@ -67,15 +67,12 @@ def publish_cameras(plan):
 def test_sync_node_forwards_jpeg_bytes_and_names_a_corrupt_one(tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.serialization import deserialize_message
-    from test_sync_node import REPO, open_free_domain, stop
-
-    from mvpose_ros.ros.qos import shm_profile_path
+    from ros_harness import REPO, RosDomain, start_node, stop
 
     cams = ["cam_0", "cam_1", "cam_2"]
     plan = {"cameras": cams, "frames": 20, "period": 0.03, "bad": {"cam_2": [6]}}
-    did, context, node, executor = open_free_domain("compressed_sync")
-    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
+    ros = RosDomain("compressed_sync")
+    node = ros.node
     got = {"images": {c: [] for c in cams}, "sets": [], "status": [], "diagnostics": []}
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
     for cam in cams:
@@ -87,31 +84,22 @@ def test_sync_node_forwards_jpeg_bytes_and_names_a_corrupt_one(tmp_path):
     node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: got["diagnostics"].extend(m.status), qos)
     params = {"cameras": cams, "slop": 0.005, "camera_timeout": 5.0, "input_qos": "reliable", "status_period": 0.1,
               "image_transport": "compressed"}
-    args = [sys.executable, "-m", "mvpose_ros.ros.nodes.sync_node", "--ros-args"]
-    args += [a for k, v in params.items() for a in ("-p", f"{k}:={json.dumps(v)}")]
-    log = open(tmp_path / "sync.log", "w+")
-    sync = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    args = [a for k, v in params.items() for a in ("-p", f"{k}:={json.dumps(v)}")]
+    sync = start_node("sync_node", args, ros.env, tmp_path / "sync.log")
     publisher = None
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not node.count_publishers("/sync/sets") and sync.poll() is None:
-            executor.spin_once(timeout_sec=0.05)
+        ros.spin_until(lambda: node.count_publishers("/sync/sets") or sync.poll() is not None, 60)
         assert node.count_publishers("/sync/sets"), (tmp_path / "sync.log").read_text()
-        publisher = subprocess.Popen([sys.executable, __file__, json.dumps(plan)], env=env, cwd=REPO,
-                                     stdout=log, stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.02)
-            if publisher.poll() is not None and got["status"] and got["status"][-1]["sets_emitted"] == 19:
-                break
-        assert publisher.poll() == 0, (tmp_path / "sync.log").read_text()
+        publisher = subprocess.Popen([sys.executable, __file__, json.dumps(plan)], env=ros.env, cwd=REPO,
+                                     stdout=open(tmp_path / "publisher.log", "w+"), stderr=subprocess.STDOUT)
+        ros.spin_until(lambda: publisher.poll() is not None and got["status"]
+                       and got["status"][-1]["sets_emitted"] == 19, 90, step=0.02)
+        assert publisher.poll() == 0, (tmp_path / "publisher.log").read_text() + (tmp_path / "sync.log").read_text()
     finally:
         for proc in (publisher, sync):
             if proc is not None:
                 stop(proc)
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
+        ros.close()
     text = (tmp_path / "sync.log").read_text()
     frames = [f for f in range(20) if f != 6]
     assert [s["stamp_ns"] for s in got["sets"]] == [BASE_NS + f * 30_000_000 for f in frames], text

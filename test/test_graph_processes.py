@@ -6,10 +6,6 @@ close to the bag's ground truth.
 """
 
 import json
-import os
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
@@ -24,8 +20,8 @@ use_shm_profile()
 
 from geometry_msgs.msg import PoseArray  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from ros_harness import REPO, RosDomain, quiet_for, start_node, stop  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
-from test_sync_node import REPO, open_free_domain, stop  # noqa: E402
 
 CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
 
@@ -57,12 +53,10 @@ def write_bag(path, frames, cut=None, image_format="jpeg"):
 def run_pipeline(name, bag, tmp_path, sync_params, wait_s=90.0):
     """Start the graph's processes, replay ``bag`` at 2x, collect poses, ground truth and status."""
     from mvpose_ros.ros.markers import pose_array_to_numpy
-    from mvpose_ros.ros.qos import shm_profile_path
     from mvpose_ros.ros.sync import stamp_ns
 
-    did, context, node, executor = open_free_domain(name)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
+    ros = RosDomain(name)
+    node = ros.node
     got = {"poses": {}, "gt": {}, "status": [], "sync": [], "sync_sets": [], "heatmap_sets": []}
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -75,7 +69,7 @@ def run_pipeline(name, bag, tmp_path, sync_params, wait_s=90.0):
     node.create_subscription(String, "/sync/status", lambda m: got["sync"].append(json.loads(m.data)), latched)
     node.create_subscription(String, "/sync/sets", lambda m: got["sync_sets"].append(json.loads(m.data)), qos)
     node.create_subscription(String, "/heatmaps/sets", lambda m: got["heatmap_sets"].append(json.loads(m.data)), qos)
-    common = ["--ros-args", "--params-file", str(REPO / "config" / "graph.yaml")]
+    common = ["--params-file", str(REPO / "config" / "graph.yaml")]
     cams = ["-p", f"cameras:={json.dumps(CAMS)}"]
     specs = {
         "sync": ["sync_node", *cams, "-p", "input_qos:=reliable"] + [a for k, v in sync_params.items()
@@ -84,41 +78,33 @@ def run_pipeline(name, bag, tmp_path, sync_params, wait_s=90.0):
         "rpsm": ["rpsm_node", *cams, "-p", "camera_timeout:=0.3", "-p", "status_period:=0.1"],
         "eval": ["eval_node", "-p", f"output_dir:={tmp_path / 'eval'}"],
     }
-    logs, procs = {}, {}
+    procs = {}
+
+    def logs():
+        return {k: (tmp_path / f"{k}.log").read_text() for k in procs}
+
+    def alive():
+        assert all(p.poll() is None for p in procs.values()), logs()
+
     try:
         for key, (module, *params) in specs.items():
-            logs[key] = open(tmp_path / f"{key}.log", "w+")
-            procs[key] = subprocess.Popen([sys.executable, "-m", f"mvpose_ros.ros.nodes.{module}", *common, *params],
-                                          env=env, stdout=logs[key], stderr=subprocess.STDOUT, cwd=REPO)
+            procs[key] = start_node(module, [*common, *params], ros.env, tmp_path / f"{key}.log")
         ready = ["/cam_0/sync/image_raw", "/cam_0/heatmaps", "/human_pose_3d"]
         # rpsm_node publishes once its numba kernels are ready: a cold compile on a loaded host takes long
-        deadline = time.monotonic() + 150
-        while time.monotonic() < deadline and not all(node.count_publishers(t) for t in ready):
-            executor.spin_once(timeout_sec=0.05)
-            assert all(p.poll() is None for p in procs.values()), {k: (tmp_path / f"{k}.log").read_text() for k in logs}
-        assert all(node.count_publishers(t) for t in ready), {k: (tmp_path / f"{k}.log").read_text() for k in logs}
+        assert ros.spin_until(lambda: all(node.count_publishers(t) for t in ready), 150, alive=alive), logs()
         # play once every subscriber matched: sync (cameras), fusion + eval + this test (ground truth), rig users
         waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw", "camera_info")]
                          + ["/human_pose_3d/ground_truth=3", "/rig/calibration=2"])
-        logs["replay"] = open(tmp_path / "replay.log", "w+")
-        procs["replay"] = subprocess.Popen(
-            [sys.executable, "-m", "mvpose_ros.ros.nodes.replay_node", *common, "-p", f"bag:={bag}", "-p", "rate:=2.0",
-             "-p", "start_delay:=0.2",
-             "-p", f"wait_subscribers:={waits}"], env=env, stdout=logs["replay"], stderr=subprocess.STDOUT, cwd=REPO)
-        deadline = time.monotonic() + wait_s
-        last = time.monotonic()  # until the bag has been played and no pose came for 3 s
-        while time.monotonic() < deadline and (procs["replay"].poll() is None or time.monotonic() - last < 3.0):
-            count = len(got["poses"])
-            executor.spin_once(timeout_sec=0.05)
-            if len(got["poses"]) != count or not got["poses"]:
-                last = time.monotonic()
+        procs["replay"] = start_node("replay_node", [*common, "-p", f"bag:={bag}", "-p", "rate:=2.0", "-p",
+                                                     "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"],
+                                     ros.env, tmp_path / "replay.log")
+        ros.spin_until(lambda: procs["replay"].poll() is not None, wait_s)  # the bag played
+        ros.spin_until(quiet_for(3.0, lambda: len(got["poses"])), wait_s)  # and no new pose for 3 s
     finally:
         for proc in procs.values():
             stop(proc)
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
-    got["log"] = {k: (tmp_path / f"{k}.log").read_text() for k in logs}
+        ros.close()
+    got["log"] = logs()
     got["returncodes"] = {k: p.returncode for k, p in procs.items()}
     return got
 

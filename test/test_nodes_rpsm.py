@@ -5,10 +5,6 @@ one corrupt (NaN) and one wrong-shaped heatmap, and one set without a report par
 """
 
 import json
-import os
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
@@ -23,9 +19,9 @@ use_shm_profile()
 
 from geometry_msgs.msg import PoseArray  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from ros_harness import REPO, RosDomain, exit_of_bad_parameter, start_node, stop  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 from std_msgs.msg import Float32MultiArray, String  # noqa: E402
-from test_sync_node import REPO, open_free_domain, stop  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
@@ -38,16 +34,14 @@ def test_rpsm_node_estimates_poses_and_survives_bad_heatmaps(tmp_path):
     from mvpose_ros.ros.convert import camera_to_camera_info
     from mvpose_ros.ros.heatmap_msgs import heatmaps_to_image
     from mvpose_ros.ros.markers import confidence_stamp_ns, pose_array_to_numpy
-    from mvpose_ros.ros.qos import shm_profile_path
     from mvpose_ros.ros.sync import ns_to_stamp, stamp_ns
 
     rig = load_shipped_rig("h36m_S9")
     grids = [heatmap_camera(c, 64, 48) for c in rig]
     motion = load_motion()
     frames = list(range(0, 80, 10))  # 8 sets
-    did, context, node, executor = open_free_domain("rpsm_node")
-    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
+    ros = RosDomain("rpsm_node")
+    node = ros.node
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     got = {"poses": {}, "markers": {}, "conf": {}, "std": {}, "status": []}
@@ -62,18 +56,17 @@ def test_rpsm_node_estimates_poses_and_survives_bad_heatmaps(tmp_path):
                              latched)
     pubs = {c: (node.create_publisher(Image, f"/{c}/heatmaps", qos),
                 node.create_publisher(CameraInfo, f"/{c}/heatmaps/camera_info", qos)) for c in CAMS}
-    log = open(tmp_path / "rpsm.log", "w+")
-    proc = subprocess.Popen([sys.executable, "-m", "mvpose_ros.ros.nodes.rpsm_node", "--ros-args", "--params-file",
-                             str(REPO / "config" / "graph.yaml"), "-p", "rig_file:=h36m_S9", "-p", "status_period:=0.1",
-                             "-p", "set_timeout:=0.3"], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    params = ["--params-file", str(REPO / "config" / "graph.yaml"), "-p", "rig_file:=h36m_S9",
+              "-p", "status_period:=0.1", "-p", "set_timeout:=0.3"]
+    proc = start_node("rpsm_node", params, ros.env, tmp_path / "rpsm.log")
+
+    def alive():
+        assert proc.poll() is None, (tmp_path / "rpsm.log").read_text()
+
     try:
         # the node subscribes once its numba kernels are ready: a cold compile on a loaded host takes long
-        deadline = time.monotonic() + 150
-        while time.monotonic() < deadline and not (node.count_publishers("/human_pose_3d") and all(
-                p.get_subscription_count() for pair in pubs.values() for p in pair)):
-            executor.spin_once(timeout_sec=0.05)
-            assert proc.poll() is None, (tmp_path / "rpsm.log").read_text()
-        assert all(p.get_subscription_count() for pair in pubs.values() for p in pair), \
+        assert ros.spin_until(lambda: node.count_publishers("/human_pose_3d") and all(
+            p.get_subscription_count() for pair in pubs.values() for p in pair), 150, alive=alive), \
             (tmp_path / "rpsm.log").read_text()
         for k, frame in enumerate(frames):
             stamp = ns_to_stamp(10**9 + k * 10**8)
@@ -87,18 +80,12 @@ def test_rpsm_node_estimates_poses_and_survives_bad_heatmaps(tmp_path):
                     view = view[:16]  # 16 joints: wrong shape
                 pubs[cam][0].publish(heatmaps_to_image(view, grids[v].frame_id, stamp))
                 pubs[cam][1].publish(camera_to_camera_info(grids[v], stamp))
-            end = time.monotonic() + 0.15
-            while time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.01)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not (got["status"] and got["status"][-1]["poses_out"] == len(frames)
-                                                    and len(got["conf"]) == len(got["std"]) == len(frames)):
-            executor.spin_once(timeout_sec=0.05)
+            ros.spin_for(0.15)
+        ros.spin_until(lambda: got["status"] and got["status"][-1]["poses_out"] == len(frames)
+                       and len(got["conf"]) == len(got["std"]) == len(frames), 60)
     finally:
         stop(proc)
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
+        ros.close()
     text = (tmp_path / "rpsm.log").read_text()
     assert proc.returncode == 0, text
     stamps = [10**9 + k * 10**8 for k in range(len(frames))]
@@ -128,9 +115,5 @@ def test_rpsm_node_estimates_poses_and_survives_bad_heatmaps(tmp_path):
     ("eval_node", "status_period:=0.0", "eval_node: error: eval_node: parameter 'status_period' (float)"),
 ])
 def test_nodes_exit_2_naming_a_bad_parameter(module, param, message):
-    from test_sync_node import domain_id
-
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id(module)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    result = subprocess.run([sys.executable, "-m", f"mvpose_ros.ros.nodes.{module}", "--ros-args", "-p", param],
-                            env=env, capture_output=True, text=True, timeout=180, cwd=REPO)
+    result = exit_of_bad_parameter(module, param)
     assert result.returncode == 2 and message in result.stderr, result.stderr

@@ -2,10 +2,6 @@
 on real two-person bags (rosbags); the people messages and their bad input."""
 
 import json
-import os
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
@@ -21,8 +17,8 @@ from mvpose_ros.ros.qos import use_shm_profile  # noqa: E402
 
 use_shm_profile()
 
+from ros_harness import REPO, RosDomain, quiet_for, start_node, stop  # noqa: E402
 from test_graph_run import free_domain  # noqa: E402
-from test_sync_node import REPO, open_free_domain, stop  # noqa: E402
 
 from mvpose_ros.cli import main  # noqa: E402
 from mvpose_ros.errors import MvposeError  # noqa: E402
@@ -123,15 +119,13 @@ def test_mvpose_run_scores_two_people_and_records_the_people_topics(tmp_path, mo
 def test_people_nodes_as_processes_keep_ids_over_dds(tmp_path):
     """replay, sync, people_2d_node and people_node each in its own process; ids and poses stamped alike."""
     from mvpose_ros.ros.markers import pose_array_to_numpy
-    from mvpose_ros.ros.qos import shm_profile_path
     from mvpose_ros.ros.sync import stamp_ns
 
     bag = tmp_path / "two"
     two_person_bag(bag, 12)
     config = keypoints_config(tmp_path)
-    did, context, node, executor = open_free_domain("people_procs")
-    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
+    ros = RosDomain("people_procs")
+    node = ros.node
     got = {"poses": {}, "ids": {}}
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
     node.create_subscription(PoseArray, "/humans_3d/poses",
@@ -144,38 +138,31 @@ def test_people_nodes_as_processes_keep_ids_over_dds(tmp_path):
              "people_2d": ["people_2d_node", "--params-file", str(config), *cams,
                            "-p", "ground_truth_topic:=/humans_3d/ground_truth"],
              "people": ["people_node", "--params-file", str(config), *cams]}
-    logs, procs = {}, {}
+    procs = {}
+
+    def logs():
+        return {k: (tmp_path / f"{k}.log").read_text() for k in procs}
+
+    def alive():
+        assert all(p.poll() is None for p in procs.values()), logs()
+
     try:
         for key, (module, *params) in specs.items():
-            logs[key] = open(tmp_path / f"{key}.log", "w+")
-            procs[key] = subprocess.Popen([sys.executable, "-m", f"mvpose_ros.ros.nodes.{module}", "--ros-args",
-                                           *params], env=env, stdout=logs[key], stderr=subprocess.STDOUT, cwd=REPO)
-        deadline = time.monotonic() + 90  # three node processes start and match: slow on a loaded host
+            procs[key] = start_node(module, params, ros.env, tmp_path / f"{key}.log")
         ready = ("/cam_0/sync/camera_info", "/cam_0/people_2d", "/humans_3d/ids")
-        while time.monotonic() < deadline and not all(node.count_publishers(t) for t in ready):
-            executor.spin_once(timeout_sec=0.05)
-            assert all(p.poll() is None for p in procs.values()), {k: (tmp_path / f"{k}.log").read_text() for k in logs}
-        assert all(node.count_publishers(t) for t in ready), {k: (tmp_path / f"{k}.log").read_text() for k in logs}
+        # three node processes start and match: slow on a loaded host
+        assert ros.spin_until(lambda: all(node.count_publishers(t) for t in ready), 90, alive=alive), logs()
         waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw/compressed", "camera_info")]
                          + ["/humans_3d/ground_truth=1", "/rig/calibration=2"])
-        logs["replay"] = open(tmp_path / "replay.log", "w+")
-        procs["replay"] = subprocess.Popen(
-            [sys.executable, "-m", "mvpose_ros.ros.nodes.replay_node", "--ros-args", "-p", f"bag:={bag}",
-             "-p", "rate:=2.0", "-p", "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"],
-            env=env, stdout=logs["replay"], stderr=subprocess.STDOUT, cwd=REPO)
-        deadline, last = time.monotonic() + 90, time.monotonic()  # until played and no new ids for 3 s
-        while time.monotonic() < deadline and (procs["replay"].poll() is None or time.monotonic() - last < 3.0):
-            count = len(got["ids"])
-            executor.spin_once(timeout_sec=0.05)
-            if len(got["ids"]) != count or not got["ids"]:
-                last = time.monotonic()
+        play = ["-p", f"bag:={bag}", "-p", "rate:=2.0", "-p", "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"]
+        procs["replay"] = start_node("replay_node", play, ros.env, tmp_path / "replay.log")
+        ros.spin_until(lambda: procs["replay"].poll() is not None, 90)  # the bag played
+        ros.spin_until(quiet_for(3.0, lambda: len(got["ids"])), 90)  # and no new ids for 3 s
     finally:
         for proc in procs.values():
             stop(proc)
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
-    log = {k: (tmp_path / f"{k}.log").read_text() for k in logs}
+        ros.close()
+    log = logs()
     assert len(got["ids"]) == 12, log
     assert set(got["ids"]) == set(got["poses"])  # the companion ids share the PoseArray's stamps
     later = [got["ids"][s] for s in sorted(got["ids"])[1:]]

@@ -6,10 +6,6 @@ of the same stamps (a bag played again).
 """
 
 import json
-import os
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
@@ -22,9 +18,9 @@ use_shm_profile()
 
 from geometry_msgs.msg import PoseArray  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from ros_harness import RosDomain, exit_of_bad_parameter, start_node, stop  # noqa: E402
 from sensor_msgs.msg import CameraInfo  # noqa: E402
 from std_msgs.msg import Float32MultiArray, Int32MultiArray, String  # noqa: E402
-from test_sync_node import REPO, domain_id, open_free_domain, stop  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
 CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
@@ -37,16 +33,14 @@ def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path)
     from mvpose_ros.ros.convert import camera_to_camera_info
     from mvpose_ros.ros.markers import pose_array_to_numpy
     from mvpose_ros.ros.people_msgs import multiarray_stamp_ns, people_2d_message
-    from mvpose_ros.ros.qos import shm_profile_path
     from mvpose_ros.ros.sync import ns_to_stamp, stamp_ns
 
     rig = load_shipped_rig("h36m_S9")
     clip = load_motion().joints
     people = np.stack([on_path(clip[0:40:5], (-0.6, -0.5), (-0.6, 0.5)),
                        on_path(clip[200:240:5], (0.6, 0.5), (0.6, -0.5))], axis=1)  # (8, 2, J, 3)
-    did, context, node, executor = open_free_domain("people_node")
-    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
+    ros = RosDomain("people_node")
+    node = ros.node
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     got = {"poses": [], "ids": [], "std": [], "one": [], "markers": [], "status": []}
@@ -60,22 +54,20 @@ def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path)
     node.create_subscription(String, "/humans_3d/status", lambda m: got["status"].append(json.loads(m.data)), latched)
     pubs = {c: (node.create_publisher(PoseArray, f"/{c}/people_2d", qos),
                 node.create_publisher(CameraInfo, f"/{c}/people_2d/camera_info", qos)) for c in CAMS}
-    log = open(tmp_path / "people.log", "w+")
-    proc = subprocess.Popen([sys.executable, "-m", "mvpose_ros.ros.nodes.people_node", "--ros-args", "-p",
-                             "rig_file:=h36m_S9", "-p", "status_period:=0.1", "-p", "set_timeout:=0.3",
-                             "-p", "method:=triangulation"], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    proc = start_node("people_node", ["-p", "rig_file:=h36m_S9", "-p", "status_period:=0.1", "-p", "set_timeout:=0.3",
+                                      "-p", "method:=triangulation"], ros.env, tmp_path / "people.log")
     rng = np.random.default_rng(0)
     start = 3 * 10**9
     plan = [(start + k * 10**8, people[k]) for k in range(8)]
     plan[4] = (plan[4][0], people[4, :0])  # nobody seen
     plan += [(10**9 + k * 10**8, people[k]) for k in range(3)]  # stamps 2 s back: the bag played again
-    try:
-        deadline = time.monotonic() + 60  # start-up and discovery: slow on a loaded host
-        while time.monotonic() < deadline and not (node.count_publishers("/humans_3d/ids") and all(
-                p.get_subscription_count() for pair in pubs.values() for p in pair)):
-            executor.spin_once(timeout_sec=0.05)
-            assert proc.poll() is None, (tmp_path / "people.log").read_text()
-        assert all(p.get_subscription_count() for pair in pubs.values() for p in pair), \
+
+    def alive():
+        assert proc.poll() is None, (tmp_path / "people.log").read_text()
+
+    try:  # start-up and discovery: slow on a loaded host
+        assert ros.spin_until(lambda: node.count_publishers("/humans_3d/ids") and all(
+            p.get_subscription_count() for pair in pubs.values() for p in pair), 60, alive=alive), \
             (tmp_path / "people.log").read_text()
         for k, (ns, persons) in enumerate(plan):
             stamp = ns_to_stamp(ns)
@@ -86,17 +78,11 @@ def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path)
                     msg.poses.pop()  # not a whole number of people: this camera is left out of the set
                 pubs[cam][0].publish(msg)
                 pubs[cam][1].publish(camera_to_camera_info(rig[v], stamp))
-            end = time.monotonic() + 0.2
-            while time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.01)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not (got["status"] and got["status"][-1]["sets_out"] == len(plan)):
-            executor.spin_once(timeout_sec=0.05)
+            ros.spin_for(0.2)
+        ros.spin_until(lambda: got["status"] and got["status"][-1]["sets_out"] == len(plan), 60)
     finally:
         stop(proc)
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
+        ros.close()
     text = (tmp_path / "people.log").read_text()
     assert proc.returncode == 0, text
     assert len(got["ids"]) == len(plan) and [s for s, _ in got["ids"]] == [s for s, _ in got["poses"]], text
@@ -124,7 +110,5 @@ def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path)
     ("people_2d_node", "source:=magic", "people_2d_node: parameter 'source': 'magic' is not one of"),
 ])
 def test_people_nodes_exit_2_naming_a_bad_parameter(module, param, message):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id(module)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    result = subprocess.run([sys.executable, "-m", f"mvpose_ros.ros.nodes.{module}", "--ros-args", "-p", param],
-                            env=env, capture_output=True, text=True, timeout=180, cwd=REPO)
+    result = exit_of_bad_parameter(module, param)
     assert result.returncode == 2 and message in result.stderr, result.stderr

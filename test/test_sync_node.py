@@ -6,11 +6,9 @@ Run as a script (``python test_sync_node.py '<json plan>'``) this file is the ca
 import glob
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -19,12 +17,19 @@ import pytest
 pytest.importorskip("rclpy", reason="rclpy is not installed")
 
 import rclpy  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from ros_harness import (  # noqa: E402, F401 - the shared DDS harness; other test modules import these from here
+    REPO,
+    RosDomain,
+    domain_id,
+    exit_of_bad_parameter,
+    open_free_domain,
+    start_node,
+    stop,
+)
 from sensor_msgs.msg import CameraInfo, Image  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-REPO = Path(__file__).resolve().parents[1]
 BASE_NS = 5_000 * 1_000_000_000
 
 
@@ -77,31 +82,6 @@ def publish_cameras(plan):
         node.destroy_node()
 
 
-def domain_id(name):
-    return 1 + zlib.crc32(f"{os.getpid()}-{name}".encode()) % 101
-
-
-def open_free_domain(name):
-    """Own Context + checker node on a ROS domain (1..101, from pid and test name) nobody else uses now."""
-    start = domain_id(name)
-    for k in range(101):
-        did = 1 + (start - 1 + k) % 101
-        context = rclpy.Context()
-        rclpy.init(context=context, domain_id=did)
-        node = rclpy.create_node("sync_checker", context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        end = time.monotonic() + 0.3
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        if set(node.get_node_names()) <= {"sync_checker"}:
-            return did, context, node, executor
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
-    pytest.skip("every ROS domain 1..101 is in use on this host")
-
-
 def shm_segments():
     """(size, mtime) of the Fast DDS shared-memory files now; other processes may remove them meanwhile."""
     found = []
@@ -113,25 +93,13 @@ def shm_segments():
     return found
 
 
-def stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=30)  # a clean exit (returncode 0, asserted) can take seconds on a loaded host
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
-
-
 def run_graph(name, plan, params, tmp_path):
     """Start sync_node, then the publisher; collect what sync_node publishes until the status settles."""
     from mvpose_ros.ros.convert import image_to_array
-    from mvpose_ros.ros.qos import shm_profile_path
     from mvpose_ros.ros.sync import stamp_ns
 
-    did, context, node, executor = open_free_domain(name)
-    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
+    ros = RosDomain(name)
+    node, executor = ros.node, ros.executor
     got = {"images": {c: [] for c in plan["cameras"]}, "infos": {c: [] for c in plan["cameras"]}, "sets": [],
            "status": [], "shm_64mib": False}
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
@@ -144,23 +112,17 @@ def run_graph(name, plan, params, tmp_path):
     node.create_subscription(String, "/sync/status", lambda m: got["status"].append(json.loads(m.data)),
                              QoSProfile(depth=200, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     overrides = [f"{k}:={json.dumps(v)}" for k, v in params.items()]
-    args = [sys.executable, "-m", "mvpose_ros.ros.nodes.sync_node", "--ros-args",
-            "--params-file", str(REPO / "config" / "graph.yaml")] + [a for o in overrides for a in ("-p", o)]
-    logs = {k: open(tmp_path / f"{k}.log", "w+") for k in ("sync", "publisher")}
+    args = ["--params-file", str(REPO / "config" / "graph.yaml")] + [a for o in overrides for a in ("-p", o)]
     started = time.time()
-    sync = subprocess.Popen(args, env=env, stdout=logs["sync"], stderr=subprocess.STDOUT, cwd=REPO)
+    sync = start_node("sync_node", args, ros.env, tmp_path / "sync.log")
     publisher = None
     try:
-        deadline = time.monotonic() + 60
         outputs = ["/sync/sets"] + [f"/{c}/sync/image_raw" for c in plan["cameras"]]
-        while time.monotonic() < deadline and sync.poll() is None:
-            executor.spin_once(timeout_sec=0.05)
-            if all(node.count_publishers(t) for t in outputs):
-                break
+        ros.spin_until(lambda: sync.poll() is not None or all(node.count_publishers(t) for t in outputs), 60)
         assert sync.poll() is None, (tmp_path / "sync.log").read_text()
         assert all(node.count_publishers(t) for t in outputs), (tmp_path / "sync.log").read_text()
-        publisher = subprocess.Popen([sys.executable, __file__, json.dumps(plan)], env=env, stdout=logs["publisher"],
-                                     stderr=subprocess.STDOUT, cwd=REPO)
+        publisher = subprocess.Popen([sys.executable, __file__, json.dumps(plan)], env=ros.env, cwd=REPO,
+                                     stdout=open(tmp_path / "publisher.log", "w+"), stderr=subprocess.STDOUT)
         # Settled: the publisher is done, sync_node's status counts the sets received here, and neither has
         # changed for 1 s (a sync_node lagging behind on a loaded host still has frames to take).
         publish_end = changed = time.monotonic()
@@ -182,9 +144,7 @@ def run_graph(name, plan, params, tmp_path):
         for proc in (publisher, sync):
             if proc is not None:
                 stop(proc)
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
+        ros.close()
     got["log"] = (tmp_path / "sync.log").read_text() + (tmp_path / "publisher.log").read_text()
     assert sync.returncode == 0, got["log"]
     return got
@@ -309,9 +269,7 @@ def test_cameras_whose_image_and_camera_info_sizes_disagree_leave_the_set():
 
 
 def test_sync_node_exits_2_on_a_bad_parameter():
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id("bad_param")), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    result = subprocess.run([sys.executable, "-m", "mvpose_ros.ros.nodes.sync_node", "--ros-args", "-p",
-                             "cameras:=['cam_0', 'cam_0']"], env=env, capture_output=True, text=True, timeout=180)
+    result = exit_of_bad_parameter("sync_node", "cameras:=['cam_0', 'cam_0']")
     assert result.returncode == 2 and "parameter 'cameras' must be non-empty and unique" in result.stderr
 
 
