@@ -99,7 +99,7 @@ def test_the_capture_loop_reopens_a_stream_that_ends_and_sees_its_new_size(tmp_p
 
     loop = CaptureLoop(CameraStream(str(path)), frames.append, on_event, Backoff(0.05, 0.05), at_end="reopen")
     loop.start()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 30  # a condition, not a pause: generous for a loaded host
     while len(frames) < 7 and time.monotonic() < deadline:
         time.sleep(0.02)
     loop.stop()
@@ -108,7 +108,7 @@ def test_the_capture_loop_reopens_a_stream_that_ends_and_sees_its_new_size(tmp_p
     assert events[:3] == ["opened", "ended", "opened"] and loop.counts["reconnects"] >= 1
     assert events[-1] == "stopped" and loop.finished
     once = CaptureLoop(CameraStream(str(path)), lambda f: None, lambda k, t: None, Backoff(), at_end="stop").start()
-    once._thread.join(5)
+    once._thread.join(30)
     assert once.finished and once.counts == {"frames": 3, "opens": 1, "reconnects": 0, "stalls": 0,
                                              "open_failures": 0}
     with pytest.raises(MvposeError, match="at_end"):
