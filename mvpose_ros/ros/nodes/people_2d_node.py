@@ -7,7 +7,11 @@ blazepose_multi``), ``sync/sets`` and, for ``source: keypoints``, ``ground_truth
 (``stages.people_sources``) and publishes per camera ``<cam>/people_2d`` (PoseArray of (u, v,
 confidence) blocks, layout in ``ros.people_msgs``) and ``<cam>/people_2d/camera_info`` (the image
 camera), then ``people_2d/sets`` and latched ``people_2d/status`` (JSON counters). Each camera's
-work is independent of the others' (a node per camera subset scales over processes).
+work is independent of the others' (a node per camera subset scales over processes): the set report
+names the cameras answered and the node's ``group`` (its ``cameras``), from which people_node merges
+the reports of several 2D nodes (``ros.people_reports``). ``decode_reduction`` decodes compressed images
+at 1/N size (keypoints are published in full-size pixels); a camera whose image cannot be decoded is
+counted invalid and left out of the set.
 """
 
 from __future__ import annotations
