@@ -24,9 +24,9 @@ use_shm_profile()
 
 from geometry_msgs.msg import PoseArray  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from ros_harness import REPO, open_free_domain, stop  # noqa: E402
 from sensor_msgs.msg import CameraInfo  # noqa: E402
 from std_msgs.msg import Int32MultiArray, String  # noqa: E402
-from test_sync_node import REPO, open_free_domain, stop  # noqa: E402
 
 CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
 GROUPS = (["cam_0", "cam_2"], ["cam_1", "cam_3"])
