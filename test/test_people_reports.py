@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import cv2
@@ -85,3 +86,34 @@ def test_reduced_jpeg_decode_maps_back_to_full_size_pixels():
         np.testing.assert_allclose(full_size_pixels(centre, r), [101, 37], atol=0.35)
     with pytest.raises(MvposeError, match="reduction"):
         decode_compressed(data, JPEG_FORMAT, "t", reduction=3)
+
+
+def test_a_camera_whose_image_fails_is_left_out_and_the_others_are_decoded_reduced():
+    """people_2d_node (blazepose_multi, decode_reduction 2): a corrupt JPEG costs its camera, not the set."""
+    pytest.importorskip("rclpy", reason="rclpy is not installed")
+    pytest.importorskip("ai_edge_litert", reason="ai-edge-litert is not installed: pip install .[blazepose]")
+    if importlib.util.find_spec("mediapipe") is None:
+        pytest.skip("mediapipe (holds the .tflite models) is not installed: pip install .[blazepose]")
+    import rclpy
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import CompressedImage
+
+    from mvpose_ros.ros.nodes.people_2d_node import People2dNode
+    from mvpose_ros.ros.set_views import SetView
+
+    image = np.full((96, 160, 3), 90, np.uint8)
+    good = CompressedImage(format=JPEG_FORMAT, data=encode_jpeg(image))
+    bad = CompressedImage(format=JPEG_FORMAT, data=encode_jpeg(image)[:-40])  # cut short
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=97)
+    node = People2dNode(context=context, parameter_overrides=[
+        Parameter("source", value="blazepose_multi"), Parameter("decode_reduction", value=2),
+        Parameter("cameras", value=["cam_0", "cam_1"])])
+    try:
+        views = [SetView(cam, None, None, None, {"image": msg}) for cam, msg in (("cam_0", bad), ("cam_1", good))]
+        kept, images, reductions = node._decoded(views)
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+    assert [v.cam for v in kept] == ["cam_1"] and reductions == [2] and images[0].shape == (48, 80, 3)
+    assert node.invalid == {"cam_0": 1, "cam_1": 0}
