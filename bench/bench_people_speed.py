@@ -19,14 +19,15 @@ Configurations, each run in the same invocation: ``today`` = the 2D stage as bef
 (full-size decode, one 2D process for the 4 cameras); ``reduced`` = half-size JPEG decode, one 2D
 process; ``reduced_2proc`` = the same split over two 2D processes ({cam_0, cam_2} and {cam_1, cam_3}:
 3 of the 6 crops each); ``ratio_to_today`` compares sustained rates of one mode and number of people.
-On a loaded host more processes also take a larger share of the CPU from the other work (the scheduler
-shares per thread), which flatters the 2-process ratio there.
+Each configuration runs ``--repeat`` times, interleaved with the others; its figures are the medians over
+its runs (each run whole under ``repeats``). On a loaded host more processes also take a larger share of
+the CPU from the other work (the scheduler shares per thread), which flatters the 2-process ratio there.
 Targets (issue 16 item 9, 2 cores): two people >= 8 sets/s at a median latency <= 250 ms, one person
 >= 12 sets/s. Other work on the host depresses absolute figures: ``load_average_1min`` is recorded
 before and after every run.
 
-Run: ``.venv/bin/python bench/bench_people_speed.py [--bag BAG] [--sets 100] [--modes ...] [--configs ...]
-[--people 2 1]``.
+Run: ``.venv/bin/python bench/bench_people_speed.py [--bag BAG] [--sets 100] [--repeat 2] [--modes ...]
+[--configs ...] [--people 2 1]``.
 Writes ``bench/results/people_speed.json``.
 """
 
@@ -255,6 +256,7 @@ def main() -> int:
     parser.add_argument("--emulate")
     parser.add_argument("--rate", type=float)
     parser.add_argument("--window", type=int, default=0)
+    parser.add_argument("--repeat", type=int, default=2, help="runs of each configuration, interleaved")
     parser.add_argument("--modes", nargs="+", default=["closed_loop", "offered"], choices=["closed_loop", "offered"])
     args = parser.parse_args()
     if args.emulate:
@@ -269,19 +271,27 @@ def main() -> int:
         for mode in args.modes:
             for n in args.people:
                 runs = result["runs"].setdefault(mode, {}).setdefault(f"{n}_people", {})
-                for name in args.configs:
-                    groups, overrides = CONFIGS[name]
-                    overrides = overrides | ({"tile_every": 0} if n == 1 else {})
-                    window = WINDOW if mode == "closed_loop" else 0
-                    runs[name] = measure(bag, groups, overrides, RATES[n], args.sets, window) | {
-                        "processes_2d": len(groups), "camera_groups": groups, "people_2d_overrides": overrides}
-                    print(mode, n, name, {k: runs[name][k] for k in ("sustained_sets_per_s", "latency_ms_median",
-                                                                     "sets_dropped", "cpu_ms_per_pose_graph",
-                                                                     "load_average_1min")}, flush=True)
+                window = WINDOW if mode == "closed_loop" else 0
+                for repeat in range(args.repeat):  # configurations interleaved, so a drifting load hits each alike
+                    for name in args.configs:
+                        groups, overrides = CONFIGS[name]
+                        overrides = overrides | ({"tile_every": 0} if n == 1 else {})
+                        run = measure(bag, groups, overrides, RATES[n], args.sets, window)
+                        entry = runs.setdefault(name, {"processes_2d": len(groups), "camera_groups": groups,
+                                                       "people_2d_overrides": overrides, "repeats": []})
+                        entry["repeats"].append(run)
+                        print(mode, n, name, repeat, {k: run[k] for k in (
+                            "sustained_sets_per_s", "latency_ms_median", "sets_dropped", "cpu_ms_per_pose_graph",
+                            "load_average_1min")}, flush=True)
+                for entry in runs.values():
+                    for key in ("sustained_sets_per_s", "latency_ms_median", "cpu_ms_per_pose_graph",
+                                "people_per_set_median"):
+                        values = [r[key] for r in entry["repeats"] if r[key] is not None]
+                        entry[key] = float(np.median(values)) if values else None
                 today = runs.get("today", {}).get("sustained_sets_per_s")
-                for run in runs.values():
-                    if today and run is not runs["today"] and run["sustained_sets_per_s"]:
-                        run["ratio_to_today"] = run["sustained_sets_per_s"] / today
+                for name, entry in runs.items():
+                    if today and name != "today" and entry["sustained_sets_per_s"]:
+                        entry["ratio_to_today"] = entry["sustained_sets_per_s"] / today
     result["uptime_after"] = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     write_result(Path(args.out), result)
     return 0
