@@ -89,6 +89,10 @@ class HeatmapStage:
         self.seconds["epipolar"] += time.perf_counter() - toc
         return maps
 
+    def crop_counts(self) -> dict:
+        """The network's person crops so far (``stages.person_crops`` counters; {} without crops)."""
+        return {} if self.source.crops is None else self.source.crops.boxes.counts()
+
     def close(self) -> None:
         """Release the detector's MediaPipe graphs (a no-op for the other sources)."""
         self.source.close()

@@ -67,6 +67,9 @@ class GroundTruthBoxes:
     def observe(self, cameras: Sequence, uv: np.ndarray, confidence: np.ndarray) -> None:
         """Nothing to track: every frame has its ground truth."""
 
+    def counts(self) -> dict:
+        return {}
+
 
 class FusedStage:
     """An image source's stage with the training-free epipolar fusion on its whole-image grids (BlazePose)."""

@@ -160,9 +160,9 @@ class NetworkSource:
             self._epipolar = EpipolarFusion(views, (h, w), reduce=self.fusion)
         return self._epipolar
 
-    def heatmaps(self, pixels: np.ndarray, grids: Sequence[Camera], affines: np.ndarray) -> np.ndarray:
+    def heatmaps(self, pixels: np.ndarray, grids: Sequence[Camera], affines: np.ndarray | None) -> np.ndarray:
         """(V, H, W, 3) uint8 RGB at the input size, their heatmap-grid cameras and image -> heatmap affines
-        (V, 2, 3) -> (V, J, h, w) float32 heatmaps, fused as ``fusion`` says.
+        (V, 2, 3; a region fusion needs them: crops) -> (V, J, h, w) float32 heatmaps, fused as ``fusion`` says.
         """
         from mvpose_ros.core.fusion.inputs import normalize_images
         from mvpose_ros.core.fusion.region_fusion import RegionCrossViewFusion
@@ -174,6 +174,9 @@ class NetworkSource:
             if layer is None:
                 return maps.float().numpy()
             if isinstance(layer, RegionCrossViewFusion):
+                if affines is None:
+                    raise MvposeError("a checkpoint with a region fusion layer needs person crops (parameter "
+                                      "'crop': detector | tracked; mvpose eval --crop), not whole images")
                 return layer(maps[None], np.asarray(affines)[None])[0].float().numpy()
             if hasattr(layer, "set_cameras"):
                 layer.set_cameras(grids)  # unchanged grids (whole images) or repeated crops: no rebuild
@@ -181,12 +184,8 @@ class NetworkSource:
 
     def __call__(self, images: Sequence[np.ndarray], cameras: Sequence[Camera]) -> np.ndarray:
         """V images of ``cameras`` -> (V, J, h, w) float32 heatmaps on ``grid_camera`` grids."""
-        from mvpose_ros.core.heatmaps.maps import resize_affine
-
         resized = np.stack([cv2.resize(np.asarray(im), self.input_size, interpolation=cv2.INTER_AREA) for im in images])
-        grids = [self.grid_camera(c) for c in cameras]
-        affines = np.stack([resize_affine((c.width, c.height), self.heatmap_size) for c in cameras])
-        return self.heatmaps(resized, grids, affines)
+        return self.heatmaps(resized, [self.grid_camera(c) for c in cameras], None)
 
 
 class SetHeatmapSource:

@@ -102,6 +102,10 @@ class DetectorBoxes:
     def observe(self, cameras: Sequence[Camera], uv: np.ndarray, confidence: np.ndarray) -> None:
         """Nothing to learn from the set's heatmaps (each set is detected afresh)."""
 
+    def counts(self) -> dict:
+        """Views the detector found a person in, and views it did not (those keep their last box)."""
+        return {"crop_views_detected": self.detected, "crop_views_missed": self.missed}
+
 
 class TrackedBoxes:
     """Boxes that follow the person's tracked 3D pose between detections (see the module docstring).
@@ -128,6 +132,10 @@ class TrackedBoxes:
         self._detected_now = False
         self._since_detection = 0
         self.tracked = self.detected = 0
+
+    def counts(self) -> dict:
+        """Sets whose boxes followed the tracked pose, sets the detector placed, and the detector's view counts."""
+        return {"crop_sets_tracked": self.tracked, "crop_sets_detected": self.detected} | self.detector.counts()
 
     @staticmethod
     def _anchor_point(pose: np.ndarray) -> np.ndarray:

@@ -98,7 +98,8 @@ class FusionNode(SetNode):
     def publish_status(self) -> None:
         status = self.base_status() | {"sets_out": self.outputs, "source": self.p["source"],
                                        "corruption": self.p["corruption"], "corruption_seed": self.p["corruption_seed"],
-                                       "seconds": dict(self.stage.seconds)}
+                                       "crop": self.p["crop"], "seconds": dict(self.stage.seconds)}
+        status |= self.stage.crop_counts()
         self.status_pub.publish(String(data=json.dumps(status)))
         self.diagnostics.update(status)
 
