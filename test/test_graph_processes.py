@@ -90,8 +90,8 @@ def run_pipeline(name, bag, tmp_path, sync_params, wait_s=90.0):
         for key, (module, *params) in specs.items():
             procs[key] = start_node(module, [*common, *params], ros.env, tmp_path / f"{key}.log")
         ready = ["/cam_0/sync/image_raw", "/cam_0/heatmaps", "/human_pose_3d"]
-        # rpsm_node publishes once its numba kernels are ready: a cold compile on a loaded host takes long
-        assert ros.spin_until(lambda: all(node.count_publishers(t) for t in ready), 150, alive=alive), logs()
+        # rpsm_node publishes once its numba kernels are ready (it waits up to 120 s for them) plus start-up
+        assert ros.spin_until(lambda: all(node.count_publishers(t) for t in ready), 240, alive=alive), logs()
         # play once every subscriber matched: sync (cameras), fusion + eval + this test (ground truth), rig users
         waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw", "camera_info")]
                          + ["/human_pose_3d/ground_truth=3", "/rig/calibration=2"])

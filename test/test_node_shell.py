@@ -42,7 +42,7 @@ def test_an_idle_node_sleeps_and_stops_on_a_signal(executor, sig, tmp_path):
         # Spinning once its status timer has published: imports, rig and start-up are done. Start-up took more
         # than a fixed 6 s on a loaded host (read as busy-waiting), and a process blocked on reading torch from
         # disk is idle too, so neither a fixed wait nor idle CPU alone tells that the node runs.
-        assert ros.spin_until(lambda: status or proc.poll() is not None, 180) and proc.poll() is None, log.read_text()
+        assert ros.spin_until(lambda: status or proc.poll() is not None, 240) and proc.poll() is None, log.read_text()
         # Then 2-s windows until two in a row are idle; a busy-waiting executor is never idle, however long it
         # is given, so the check still catches it.
         windows, deadline = [], time.monotonic() + 90

@@ -64,9 +64,9 @@ def test_rpsm_node_estimates_poses_and_survives_bad_heatmaps(tmp_path):
         assert proc.poll() is None, (tmp_path / "rpsm.log").read_text()
 
     try:
-        # the node subscribes once its numba kernels are ready: a cold compile on a loaded host takes long
+        # the node subscribes once its numba kernels are ready (it waits up to 120 s for them) plus start-up
         assert ros.spin_until(lambda: node.count_publishers("/human_pose_3d") and all(
-            p.get_subscription_count() for pair in pubs.values() for p in pair), 150, alive=alive), \
+            p.get_subscription_count() for pair in pubs.values() for p in pair), 240, alive=alive), \
             (tmp_path / "rpsm.log").read_text()
         for k, frame in enumerate(frames):
             stamp = ns_to_stamp(10**9 + k * 10**8)
