@@ -16,9 +16,6 @@ from mvpose_ros.io.demo_bag import DEMO_RIG, build_demo_bag
 __all__ = ["DEFAULT_METHOD", "run_demo", "run_demo_graph", "graph_json"]
 
 DEFAULT_METHOD = "rpsm"
-#: How long replay waits for a pose of an image source's set before counting it lost (s): a network or
-#: BlazePose set can take seconds on a loaded CPU.
-_SLOW_SET_TIMEOUT = 120.0
 _GRAPH_KEYS = ("frames_in", "poses_out", "sets_dropped", "latency_ms_median", "latency_ms_p95", "poses_per_s",
                "wall_s", "mpjpe_mm", "method", "corrupted", "source")
 
@@ -32,8 +29,9 @@ def _fusion_params() -> set[str]:
 def run_demo_graph(bag: Path, folder: Path, options, corruption: str, stage_info: dict | None = None) -> dict:
     """Run ``mvpose run``'s in-process graph on ``bag`` with the demo's 2D/3D settings; its summary dict.
 
-    An image source runs in fusion_node as it would live: BlazePose, or the network on whole images
-    (``stage_info``'s checkpoint and input size; fusion_node has no person crops).
+    An image source runs in fusion_node as it would live: BlazePose, or the network with ``stage_info``'s
+    checkpoint and input size on whole images (fusion_node's default ``crop``; it also has detector / tracked
+    person crops). ``run_graph`` waits ``SLOW_SET_TIMEOUT`` for each pose of such a source.
     """
     import yaml
 
@@ -57,8 +55,6 @@ def run_demo_graph(bag: Path, folder: Path, options, corruption: str, stage_info
     rpsm = {"method": DEFAULT_METHOD, "bins": options.config.bins, "passes": options.config.passes}
     config = folder / "graph_demo.yaml"
     sections = {"fusion_node": {"ros__parameters": fusion}, "rpsm_node": {"ros__parameters": rpsm}}
-    if options.source in ("blazepose", "network"):  # seconds per set on a CPU: wait for them, lose none
-        sections["replay_node"] = {"ros__parameters": {"in_flight_timeout": _SLOW_SET_TIMEOUT}}
     config.write_text(yaml.safe_dump(sections))
     summary = run_graph(config, bag, None, 2)
     summary["corrupted"] = corrupted and corruption != "none"

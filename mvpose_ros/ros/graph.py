@@ -8,7 +8,9 @@ file (``config/graph.yaml``); the cameras come from the bag (``/cam_<i>/image_ra
 ``record`` every topic the graph nodes publish goes into a new bag (``recorder``) except the images
 (``record_images`` adds the synchronized ones), with the played bag's latched ``/rig/calibration`` and
 ``/tf_static`` and its small topics (2D / 3D ground truth, metadata), so ``mvpose quality`` needs
-nothing else.
+nothing else. A fusion_node source that reads pixels (network, blazepose) takes seconds per set on a CPU:
+replay then waits ``SLOW_SET_TIMEOUT`` for each pose (``in_flight_timeout``, unless the parameter file sets
+it) instead of 2 s, past which it would count the set lost and the run would end before the first pose.
 
 A parameter file with a ``people_node`` section and none for fusion_node or rpsm_node (e.g.
 ``config/graph_keypoints.yaml``) runs the people graph instead: people_2d_node and
@@ -41,7 +43,8 @@ from mvpose_ros.ros.people_params import PEOPLE_2D_PARAMS, PEOPLE_PARAMS
 from mvpose_ros.ros.qos import output_qos, status_qos
 from mvpose_ros.ros.sync import SYNC_PARAMS, stamp_ns
 
-__all__ = ["bag_cameras", "node_overrides", "output_topics", "recorded_inputs", "run_graph"]
+__all__ = ["SLOW_SET_TIMEOUT", "bag_cameras", "node_overrides", "output_topics", "recorded_inputs", "replay_timeout",
+           "run_graph"]
 
 _CAMERA_TOPIC = re.compile(r"^/(cam_\d+)/image_raw(/compressed)?$")
 #: Topics of the played bag a recording keeps (besides the graph's outputs): the rig and the small ones.
@@ -50,6 +53,9 @@ _KEPT_INPUT = re.compile(r"^(/rig/calibration|/tf_static|/dataset/metadata|/huma
 _SPECS = {"replay_node": REPLAY_PARAMS, "sync_node": SYNC_PARAMS, "fusion_node": FUSION_PARAMS,
           "rpsm_node": RPSM_PARAMS, "eval_node": EVAL_PARAMS, "people_2d_node": PEOPLE_2D_PARAMS,
           "people_node": PEOPLE_PARAMS}
+#: How long replay waits for the pose of a frame of a pixel-reading 2D source before counting it lost (s): the
+#: shipped network on 4 views at 128 px took 6-10 s per set on the 2 shared CPU cores at load 8 (2 s lost them all).
+SLOW_SET_TIMEOUT = 120.0
 
 
 def bag_cameras(topics) -> list[str]:
@@ -73,6 +79,15 @@ def node_overrides(config: str | Path | None, node: str, extra: dict) -> list[Pa
     values.update(extra)
     checked = validate_all(_SPECS[node], values, node)
     return [Parameter(k, value=v) for k, v in checked.items() if k in values and v != []]
+
+
+def replay_timeout(config: str | Path | None, slow_source: bool) -> dict:
+    """replay_node's ``in_flight_timeout`` override for this run: ``SLOW_SET_TIMEOUT`` for a slow 2D source,
+    none when the source is fast or the parameter file sets its own.
+    """
+    if not slow_source or (config and "in_flight_timeout" in load_params_file(config, "replay_node")):
+        return {}
+    return {"in_flight_timeout": SLOW_SET_TIMEOUT}
 
 
 def output_topics(cameras, images: bool = True) -> list[tuple[str, str, object]]:
@@ -198,10 +213,11 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
             waits += [f"{people_gt}={gt_readers}"] if people_gt else []
         elif has_gt:
             waits += ["/human_pose_3d/ground_truth=2"]
+        slow = not people and fusion.stage.needs_images  # network / blazepose: seconds per set on a CPU
         replay = make(ReplayNode, "replay_node", {"bag": str(bag), "rate": 0.0, "loop": False,
                                                   "max_in_flight": max_in_flight, "start_delay": 0.3,
                                                   "frame_topic": camera_image_topic(topics, cameras[0]),
-                                                  "wait_subscribers": ",".join(waits)})
+                                                  "wait_subscribers": ",".join(waits)} | replay_timeout(config, slow))
         executor = make_executor(context)
         for node in nodes:
             executor.add_node(node)
@@ -221,6 +237,7 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
         summary = {
             "bag": str(bag), "cameras": cameras, "frames_in": replay.counts["frames"], "poses_out": len(received),
             "sets_dropped": replay.counts["frames"] - len(received), "frames_lost_in_flight": replay.window.lost,
+            "in_flight_timeout_s": replay.p["in_flight_timeout"],
             "latency_ms_median": _percentile(latencies, 50), "latency_ms_p95": _percentile(latencies, 95),
             "wall_s": wall, "poses_per_s": len(received) / wall if wall > 0 else None,
             "sync": sync.sync.stats(), "fusion_dropped": fusion.drops, "rpsm_dropped": rpsm.drops,
