@@ -1,6 +1,7 @@
 """The network source on person crops placed without ground truth, its fusion choice, the occluded-joint JDR,
 and the epipolar operators kept per crop pair."""
 
+import copy
 import importlib.util
 import json
 from pathlib import Path
@@ -27,6 +28,16 @@ litert = pytest.mark.skipif(importlib.util.find_spec("ai_edge_litert") is None
                             or importlib.util.find_spec("mediapipe") is None,
                             reason="BlazePose's person detector needs ai-edge-litert and mediapipe's model")
 FRAMES = 8
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_torch_thread():
+    """torch's OpenMP workers spin-wait for a core the other CI jobs hold: with 2 busy processes on the 2
+    cores this file took 278 s with torch's default threads and 38 s with one (21 s unloaded)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")
@@ -158,9 +169,11 @@ def test_snapped_boxes_stay_close_and_repeat():
 @pytest.mark.parametrize("kind", ["band", "sum", "max"])
 def test_cached_operators_give_what_a_fresh_layer_gives(kind):
     """Pairs whose crops repeat come from the cache; every set's output equals a layer built for it alone."""
-    def layer():
+    loaded = load_checkpoint(SHIPPED_CHECKPOINT).fusion.eval() if kind == "band" else None
+
+    def layer():  # a layer that has seen no cameras: a copy of the checkpoint's, read once (1-5 s a read)
         if kind == "band":
-            return load_checkpoint(SHIPPED_CHECKPOINT).fusion.eval()
+            return copy.deepcopy(loaded)
         return EpipolarFusion(4, (32, 32), reduce=kind)
 
     sets = _crop_grids(range(0, 24, 2), 1.0)
