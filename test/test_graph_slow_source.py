@@ -15,6 +15,17 @@ from mvpose_ros.stages.evaluation_stage import SHIPPED_CHECKPOINT
 FRAMES = 3
 
 
+@pytest.fixture
+def one_torch_thread():
+    """One torch thread, as in test_network_crops: its OpenMP workers spin-wait for the cores other CI jobs hold."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 def _write_params(path, fusion: dict, replay: dict | None = None) -> None:
     sections = {"fusion_node": {"ros__parameters": fusion},
                 "rpsm_node": {"ros__parameters": {"method": "triangulation"}}}
@@ -35,7 +46,7 @@ def test_replay_waits_for_slow_sources_unless_the_file_says_otherwise(tmp_path):
     assert replay_timeout(plain, False) == {}  # ground truth: replay's default
 
 
-def test_mvpose_run_loses_no_set_of_a_network_source(tmp_path, monkeypatch, capsys):
+def test_mvpose_run_loses_no_set_of_a_network_source(tmp_path, monkeypatch, capsys, one_torch_thread):
     pytest.importorskip("rclpy", reason="rclpy is not installed")
     from test_graph_run import free_domain
 
