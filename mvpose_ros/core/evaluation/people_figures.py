@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from mvpose_ros.core.evaluation.quality import draw_overlay
-from mvpose_ros.core.evaluation.quality_figures import OVERLAY_HEIGHT
+from mvpose_ros.core.evaluation.quality_figures import write_overlay
 from mvpose_ros.core.geometry.camera import CameraRig
 
 __all__ = ["write_people_figures"]
@@ -34,10 +34,6 @@ def write_people_figures(out: Path, rig: CameraRig, tracks: dict, images: dict[i
 
     ``tracks``: ``people_quality.person_evidence``'s dict; ``images``: {set index: [V RGB images or None]}.
     """
-    import cv2
-
-    from mvpose_ros.core.safe_load import child_path
-
     written = []
     for f, views in sorted(images.items()):
         people = [(track, ev["poses"][k], ev["points"][k]) for track, ev in tracks.items()
@@ -50,10 +46,5 @@ def write_people_figures(out: Path, rig: CameraRig, tracks: dict, images: dict[i
                 projected = rig[v].project(pose)
                 overlay = draw_overlay(overlay, projected, points[v])
                 _label(overlay, projected, track)
-            scale = min(1.0, OVERLAY_HEIGHT / overlay.shape[0])
-            if scale < 1.0:
-                overlay = cv2.resize(overlay, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-            name = child_path(out, f"people_f{f:04d}_{rig[v].name}", ".png", "camera name")  # names come from files
-            cv2.imwrite(str(name), cv2.cvtColor(overlay, cv2.COLOR_RGB2BGR))
-            written.append(name.name)
+            written.append(write_overlay(out, f"people_f{f:04d}_{rig[v].name}", overlay))
     return written

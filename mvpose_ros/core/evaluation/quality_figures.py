@@ -11,7 +11,7 @@ import numpy as np
 from mvpose_ros.core.evaluation.quality import draw_overlay
 from mvpose_ros.core.skeleton import H36M17
 
-__all__ = ["OVERLAY_HEIGHT", "write_quality_figures"]
+__all__ = ["OVERLAY_HEIGHT", "write_overlay", "write_quality_figures"]
 
 #: Overlays taller than this (px) are scaled down.
 OVERLAY_HEIGHT = 960
@@ -22,10 +22,6 @@ def write_quality_figures(out: Path, evidence: dict) -> list[str]:
 
     ``evidence`` is ``io.evidence.read_evidence``'s dict (rig, poses, points, images by frame index).
     """
-    import cv2
-
-    from mvpose_ros.core.safe_load import child_path
-
     written = []
     rig, poses = evidence["rig"], evidence["poses"]
     for f, images in sorted(evidence["images"].items()):
@@ -34,15 +30,27 @@ def write_quality_figures(out: Path, evidence: dict) -> list[str]:
             if image is None:
                 continue
             overlay = draw_overlay(image, projected[v], evidence["points"][f, v])
-            scale = min(1.0, OVERLAY_HEIGHT / overlay.shape[0])
-            if scale < 1.0:
-                overlay = cv2.resize(overlay, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-            name = child_path(out, f"overlay_f{f:04d}_{rig[v].name}", ".png", "camera name")  # names come from files
-            cv2.imwrite(str(name), cv2.cvtColor(overlay, cv2.COLOR_RGB2BGR))
-            written.append(name.name)
+            written.append(write_overlay(out, f"overlay_f{f:04d}_{rig[v].name}", overlay))
     if evidence["images"]:
         written.append(_plot_3d(out / "poses_3d.png", poses, sorted(evidence["images"])))
     return written
+
+
+def write_overlay(out: Path, stem: str, overlay: np.ndarray) -> str:
+    """``overlay`` (RGB) as ``out/<stem>.png``, at most ``OVERLAY_HEIGHT`` rows high; the file name.
+
+    ``stem`` holds camera names read from files, so it is checked to stay inside ``out``.
+    """
+    import cv2
+
+    from mvpose_ros.core.safe_load import child_path
+
+    scale = min(1.0, OVERLAY_HEIGHT / overlay.shape[0])
+    if scale < 1.0:
+        overlay = cv2.resize(overlay, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    name = child_path(out, stem, ".png", "camera name")
+    cv2.imwrite(str(name), cv2.cvtColor(overlay, cv2.COLOR_RGB2BGR))
+    return name.name
 
 
 def _plot_3d(path: Path, poses: np.ndarray, frames: list[int]) -> str:
