@@ -119,6 +119,31 @@ def stop(proc: subprocess.Popen) -> None:
             proc.wait(timeout=5)
 
 
+class NodeProcesses:
+    """Graph node processes by key, each logging to ``folder/<key>.log``: started, checked and stopped together."""
+
+    def __init__(self, env: dict, folder: Path) -> None:
+        self.env, self.folder, self.procs = env, Path(folder), {}
+
+    def start(self, key: str, module: str, ros_args: list[str]) -> subprocess.Popen:
+        self.procs[key] = start_node(module, ros_args, self.env, self.folder / f"{key}.log")
+        return self.procs[key]
+
+    def logs(self) -> dict[str, str]:
+        return {k: (self.folder / f"{k}.log").read_text() for k in self.procs}
+
+    def alive(self) -> None:
+        """Assert every process still runs (an ``alive`` for ``spin_until``), with the logs as the message."""
+        assert all(p.poll() is None for p in self.procs.values()), self.logs()
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            stop(proc)
+
+    def returncodes(self) -> dict[str, int | None]:
+        return {k: p.returncode for k, p in self.procs.items()}
+
+
 def exit_of_bad_parameter(module: str, param: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
     """Run ``module`` with one ``-p param`` (meant to be refused) to its exit, on a domain of its own."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id(module)), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")

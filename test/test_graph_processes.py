@@ -20,7 +20,7 @@ use_shm_profile()
 
 from geometry_msgs.msg import PoseArray  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from ros_harness import REPO, RosDomain, quiet_for, start_node, stop  # noqa: E402
+from ros_harness import REPO, NodeProcesses, RosDomain, quiet_for  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
@@ -78,34 +78,26 @@ def run_pipeline(name, bag, tmp_path, sync_params, wait_s=90.0):
         "rpsm": ["rpsm_node", *cams, "-p", "camera_timeout:=0.3", "-p", "status_period:=0.1"],
         "eval": ["eval_node", "-p", f"output_dir:={tmp_path / 'eval'}"],
     }
-    procs = {}
-
-    def logs():
-        return {k: (tmp_path / f"{k}.log").read_text() for k in procs}
-
-    def alive():
-        assert all(p.poll() is None for p in procs.values()), logs()
-
+    procs = NodeProcesses(ros.env, tmp_path)
     try:
         for key, (module, *params) in specs.items():
-            procs[key] = start_node(module, [*common, *params], ros.env, tmp_path / f"{key}.log")
+            procs.start(key, module, [*common, *params])
         ready = ["/cam_0/sync/image_raw", "/cam_0/heatmaps", "/human_pose_3d"]
         # rpsm_node publishes once its numba kernels are ready (it waits up to 120 s for them) plus start-up
-        assert ros.spin_until(lambda: all(node.count_publishers(t) for t in ready), 240, alive=alive), logs()
+        assert ros.spin_until(lambda: all(node.count_publishers(t) for t in ready), 240, alive=procs.alive), \
+            procs.logs()
         # play once every subscriber matched: sync (cameras), fusion + eval + this test (ground truth), rig users
         waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw", "camera_info")]
                          + ["/human_pose_3d/ground_truth=3", "/rig/calibration=2"])
-        procs["replay"] = start_node("replay_node", [*common, "-p", f"bag:={bag}", "-p", "rate:=2.0", "-p",
-                                                     "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"],
-                                     ros.env, tmp_path / "replay.log")
-        ros.spin_until(lambda: procs["replay"].poll() is not None, wait_s)  # the bag played
+        replay = procs.start("replay", "replay_node", [*common, "-p", f"bag:={bag}", "-p", "rate:=2.0", "-p",
+                                                       "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"])
+        ros.spin_until(lambda: replay.poll() is not None, wait_s)  # the bag played
         ros.spin_until(quiet_for(3.0, lambda: len(got["poses"])), wait_s)  # and no new pose for 3 s
     finally:
-        for proc in procs.values():
-            stop(proc)
+        procs.stop()
         ros.close()
-    got["log"] = logs()
-    got["returncodes"] = {k: p.returncode for k, p in procs.items()}
+    got["log"] = procs.logs()
+    got["returncodes"] = procs.returncodes()
     return got
 
 

@@ -1,7 +1,6 @@
 """replay_node as a real process: original stamps, /clock, remapping, topic selection, offset, latched rig."""
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -18,22 +17,20 @@ use_shm_profile()
 
 from geometry_msgs.msg import PoseArray  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from ros_harness import REPO, RosDomain, start_node, stop  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Image  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from test_graph_processes import write_bag  # noqa: E402
-from test_sync_node import REPO, open_free_domain, stop  # noqa: E402
 
 
 def test_replay_node_plays_with_original_stamps_clock_remap_and_latching(tmp_path):
-    from mvpose_ros.ros.qos import shm_profile_path
     from mvpose_ros.ros.sync import stamp_ns
 
     bag = tmp_path / "scene"
     write_bag(bag, 10, image_format="raw")  # 10 fps: stamps 0.0 .. 0.9 s; raw Image (the test remaps it)
-    did, context, node, executor = open_free_domain("replay_node")
-    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
+    ros = RosDomain("replay_node")
+    node = ros.node
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     got = {"images": [], "gt": [], "clock": [], "status": [], "rig": []}
@@ -42,26 +39,20 @@ def test_replay_node_plays_with_original_stamps_clock_remap_and_latching(tmp_pat
     node.create_subscription(Clock, "/clock", lambda m: got["clock"].append(m.clock.sec * 10**9 + m.clock.nanosec),
                              qos)
     node.create_subscription(String, "/replay/status", lambda m: got["status"].append(json.loads(m.data)), latched)
-    args = [sys.executable, "-m", "mvpose_ros.ros.nodes.replay_node", "--ros-args", "-p", f"bag:={bag}",
-            "-p", "rate:=4.0", "-p", "start_offset:=0.45", "-p", "remap:=/cam_0/image_raw:=/renamed/image",
+    args = ["-p", f"bag:={bag}", "-p", "rate:=4.0", "-p", "start_offset:=0.45",
+            "-p", "remap:=/cam_0/image_raw:=/renamed/image",
             "-p", "topics:=/cam_0/image_raw,/rig/calibration,/human_pose_3d/ground_truth",
             "-p", "frame_topic:=/cam_0/image_raw", "-p", "wait_subscribers:=/human_pose_3d/ground_truth"]
-    log = open(tmp_path / "replay.log", "w+")
-    proc = subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    proc = start_node("replay_node", args, ros.env, tmp_path / "replay.log")
     try:
-        deadline = time.monotonic() + 90  # start-up, discovery and the play: slow on a loaded host
-        while time.monotonic() < deadline and not (got["status"] and got["status"][-1]["finished"]):
-            executor.spin_once(timeout_sec=0.05)
+        # start-up, discovery and the play: slow on a loaded host
+        ros.spin_until(lambda: got["status"] and got["status"][-1]["finished"], 90)
         # a subscriber joining after the end still gets the latched rig, as from a static broadcaster
         node.create_subscription(String, "/rig/calibration", lambda m: got["rig"].append(m.data), latched)
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not got["rig"]:
-            executor.spin_once(timeout_sec=0.05)
+        ros.spin_until(lambda: got["rig"], 30)
     finally:
         stop(proc)
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
+        ros.close()
     text = (tmp_path / "replay.log").read_text()
     expected = [k * 10**8 for k in range(5, 10)]  # the offset skips the first 0.45 s
     assert [s for s, _ in got["images"]] == expected and {e for _, e in got["images"]} == {"rgb8"}, text

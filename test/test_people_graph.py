@@ -17,7 +17,7 @@ from mvpose_ros.ros.qos import use_shm_profile  # noqa: E402
 
 use_shm_profile()
 
-from ros_harness import REPO, RosDomain, quiet_for, start_node, stop  # noqa: E402
+from ros_harness import REPO, NodeProcesses, RosDomain, quiet_for  # noqa: E402
 from test_graph_run import free_domain  # noqa: E402
 
 from mvpose_ros.cli import main  # noqa: E402
@@ -138,31 +138,24 @@ def test_people_nodes_as_processes_keep_ids_over_dds(tmp_path):
              "people_2d": ["people_2d_node", "--params-file", str(config), *cams,
                            "-p", "ground_truth_topic:=/humans_3d/ground_truth"],
              "people": ["people_node", "--params-file", str(config), *cams]}
-    procs = {}
-
-    def logs():
-        return {k: (tmp_path / f"{k}.log").read_text() for k in procs}
-
-    def alive():
-        assert all(p.poll() is None for p in procs.values()), logs()
-
+    procs = NodeProcesses(ros.env, tmp_path)
     try:
         for key, (module, *params) in specs.items():
-            procs[key] = start_node(module, params, ros.env, tmp_path / f"{key}.log")
+            procs.start(key, module, params)
         ready = ("/cam_0/sync/camera_info", "/cam_0/people_2d", "/humans_3d/ids")
         # three node processes start and match: slow on a loaded host
-        assert ros.spin_until(lambda: all(node.count_publishers(t) for t in ready), 90, alive=alive), logs()
+        assert ros.spin_until(lambda: all(node.count_publishers(t) for t in ready), 90, alive=procs.alive), \
+            procs.logs()
         waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw/compressed", "camera_info")]
                          + ["/humans_3d/ground_truth=1", "/rig/calibration=2"])
         play = ["-p", f"bag:={bag}", "-p", "rate:=2.0", "-p", "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"]
-        procs["replay"] = start_node("replay_node", play, ros.env, tmp_path / "replay.log")
-        ros.spin_until(lambda: procs["replay"].poll() is not None, 90)  # the bag played
+        replay = procs.start("replay", "replay_node", play)
+        ros.spin_until(lambda: replay.poll() is not None, 90)  # the bag played
         ros.spin_until(quiet_for(3.0, lambda: len(got["ids"])), 90)  # and no new ids for 3 s
     finally:
-        for proc in procs.values():
-            stop(proc)
+        procs.stop()
         ros.close()
-    log = logs()
+    log = procs.logs()
     assert len(got["ids"]) == 12, log
     assert set(got["ids"]) == set(got["poses"])  # the companion ids share the PoseArray's stamps
     later = [got["ids"][s] for s in sorted(got["ids"])[1:]]

@@ -26,19 +26,37 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
 
 
-def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path):
+def two_walks():
+    """The H36M S9 rig and two real walks on crossing paths: (rig, (8, 2, J, 3) world joints)."""
     from mvpose_ros.core.calibration import load_shipped_rig
-    from mvpose_ros.core.people.simulated_detections import on_path, view_detections
+    from mvpose_ros.core.people.simulated_detections import on_path
     from mvpose_ros.io.synthetic import load_motion
+
+    clip = load_motion().joints
+    return load_shipped_rig("h36m_S9"), np.stack([on_path(clip[0:40:5], (-0.6, -0.5), (-0.6, 0.5)),
+                                                  on_path(clip[200:240:5], (0.6, 0.5), (0.6, -0.5))], axis=1)
+
+
+def people_2d_publishers(node, qos) -> dict:
+    """What people_2d_node publishes per camera: {camera: (people_2d, its camera_info) publishers}."""
+    return {c: (node.create_publisher(PoseArray, f"/{c}/people_2d", qos),
+                node.create_publisher(CameraInfo, f"/{c}/people_2d/camera_info", qos)) for c in CAMS}
+
+
+def start_people_node(ros, log, set_timeout: float):
+    """people_node as a process on ``ros``'s domain: the S9 rig, triangulation, status every 0.1 s."""
+    return start_node("people_node", ["-p", "rig_file:=h36m_S9", "-p", "status_period:=0.1",
+                                      "-p", f"set_timeout:={set_timeout}", "-p", "method:=triangulation"], ros.env, log)
+
+
+def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path):
+    from mvpose_ros.core.people.simulated_detections import view_detections
     from mvpose_ros.ros.convert import camera_to_camera_info
     from mvpose_ros.ros.markers import pose_array_to_numpy
     from mvpose_ros.ros.people_msgs import multiarray_stamp_ns, people_2d_message
     from mvpose_ros.ros.sync import ns_to_stamp, stamp_ns
 
-    rig = load_shipped_rig("h36m_S9")
-    clip = load_motion().joints
-    people = np.stack([on_path(clip[0:40:5], (-0.6, -0.5), (-0.6, 0.5)),
-                       on_path(clip[200:240:5], (0.6, 0.5), (0.6, -0.5))], axis=1)  # (8, 2, J, 3)
+    rig, people = two_walks()
     ros = RosDomain("people_node")
     node = ros.node
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -52,10 +70,8 @@ def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path)
     node.create_subscription(PoseArray, "/human_pose_3d", lambda m: got["one"].append(pose_array_to_numpy(m)), qos)
     node.create_subscription(MarkerArray, "/humans_3d/markers", lambda m: got["markers"].append(m), qos)
     node.create_subscription(String, "/humans_3d/status", lambda m: got["status"].append(json.loads(m.data)), latched)
-    pubs = {c: (node.create_publisher(PoseArray, f"/{c}/people_2d", qos),
-                node.create_publisher(CameraInfo, f"/{c}/people_2d/camera_info", qos)) for c in CAMS}
-    proc = start_node("people_node", ["-p", "rig_file:=h36m_S9", "-p", "status_period:=0.1", "-p", "set_timeout:=0.3",
-                                      "-p", "method:=triangulation"], ros.env, tmp_path / "people.log")
+    pubs = people_2d_publishers(node, qos)
+    proc = start_people_node(ros, tmp_path / "people.log", 0.3)
     rng = np.random.default_rng(0)
     start = 3 * 10**9
     plan = [(start + k * 10**8, people[k]) for k in range(8)]

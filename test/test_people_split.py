@@ -8,10 +8,6 @@ with node A's cameras, and the sets after it are whole again.
 """
 
 import json
-import os
-import subprocess
-import sys
-import time
 
 import numpy as np
 import pytest
@@ -22,61 +18,43 @@ from mvpose_ros.ros.qos import use_shm_profile  # noqa: E402
 
 use_shm_profile()
 
-from geometry_msgs.msg import PoseArray  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from ros_harness import REPO, open_free_domain, stop  # noqa: E402
-from sensor_msgs.msg import CameraInfo  # noqa: E402
+from ros_harness import RosDomain, stop  # noqa: E402
 from std_msgs.msg import Int32MultiArray, String  # noqa: E402
+from test_people_node import CAMS, people_2d_publishers, start_people_node, two_walks  # noqa: E402
 
-CAMS = ["cam_0", "cam_1", "cam_2", "cam_3"]
 GROUPS = (["cam_0", "cam_2"], ["cam_1", "cam_3"])
 
 
-def _spin(executor, seconds: float) -> None:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.01)
-
-
 def test_people_node_merges_the_reports_of_two_2d_nodes(tmp_path):
-    from mvpose_ros.core.calibration import load_shipped_rig
-    from mvpose_ros.core.people.simulated_detections import on_path, view_detections
-    from mvpose_ros.io.synthetic import load_motion
+    from mvpose_ros.core.people.simulated_detections import view_detections
     from mvpose_ros.ros.convert import camera_to_camera_info
     from mvpose_ros.ros.people_msgs import multiarray_stamp_ns, people_2d_message
-    from mvpose_ros.ros.qos import shm_profile_path
     from mvpose_ros.ros.sync import ns_to_stamp
 
-    rig = load_shipped_rig("h36m_S9")
-    clip = load_motion().joints
-    people = np.stack([on_path(clip[0:40:5], (-0.6, -0.5), (-0.6, 0.5)),
-                       on_path(clip[200:240:5], (0.6, 0.5), (0.6, -0.5))], axis=1)  # (8, 2, J, 3)
-    did, context, node, executor = open_free_domain("people_split")
-    env = dict(os.environ, ROS_DOMAIN_ID=str(did), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()), PYTHONUNBUFFERED="1")
+    rig, people = two_walks()
+    ros = RosDomain("people_split")
+    node = ros.node
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     got = {"ids": [], "status": []}
     node.create_subscription(Int32MultiArray, "/humans_3d/ids", lambda m: got["ids"].append(
         (multiarray_stamp_ns(m), sorted(m.data))), qos)
     node.create_subscription(String, "/humans_3d/status", lambda m: got["status"].append(json.loads(m.data)), latched)
-    pubs = {c: (node.create_publisher(PoseArray, f"/{c}/people_2d", qos),
-                node.create_publisher(CameraInfo, f"/{c}/people_2d/camera_info", qos)) for c in CAMS}
+    pubs = people_2d_publishers(node, qos)
     reports = node.create_publisher(String, "/people_2d/sets", qos)
-    log = open(tmp_path / "people.log", "w+")
-    proc = subprocess.Popen([sys.executable, "-m", "mvpose_ros.ros.nodes.people_node", "--ros-args", "-p",
-                             "rig_file:=h36m_S9", "-p", "status_period:=0.1", "-p", "set_timeout:=1.0",
-                             "-p", "method:=triangulation"], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    proc = start_people_node(ros, tmp_path / "people.log", 1.0)
     rng = np.random.default_rng(1)
     stamps = [3 * 10**9 + k * 10**8 for k in range(len(people))]
     silent = 5  # node B does not report this set
+
+    def alive():
+        assert proc.poll() is None, (tmp_path / "people.log").read_text()
+
     try:
-        deadline = time.monotonic() + 60  # start-up and discovery: slow on a loaded host
-        while time.monotonic() < deadline and not (node.count_publishers("/humans_3d/ids") and all(
-                p.get_subscription_count() for pair in pubs.values() for p in pair) and
-                reports.get_subscription_count()):
-            executor.spin_once(timeout_sec=0.05)
-            assert proc.poll() is None, (tmp_path / "people.log").read_text()
+        ros.spin_until(lambda: node.count_publishers("/humans_3d/ids") and all(  # start-up and discovery: slow
+            p.get_subscription_count() for pair in pubs.values() for p in pair) and reports.get_subscription_count(),
+            60, alive=alive)
         for k, ns in enumerate(stamps):
             stamp = ns_to_stamp(ns)
             found = view_detections(rig, people[k], rng, noise_px=1.0, missed_joint=0.0)
@@ -90,17 +68,13 @@ def test_people_node_merges_the_reports_of_two_2d_nodes(tmp_path):
                     pubs[cam][0].publish(people_2d_message(points, conf, stamp, rig[v].frame_id))
                     pubs[cam][1].publish(camera_to_camera_info(rig[v], stamp))
                 reports.publish(String(data=json.dumps({"stamp_ns": ns, "cameras": group, "group": group})))
-                _spin(executor, 0.15)
+                ros.spin_for(0.15)
             if k == silent:
-                _spin(executor, 1.5)  # the set timeout lets it go with node A's cameras
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not (got["status"] and got["status"][-1]["sets_out"] == len(stamps)):
-            executor.spin_once(timeout_sec=0.05)
+                ros.spin_for(1.5)  # the set timeout lets it go with node A's cameras
+        ros.spin_until(lambda: got["status"] and got["status"][-1]["sets_out"] == len(stamps), 60)
     finally:
         stop(proc)
-        executor.shutdown()
-        node.destroy_node()
-        context.try_shutdown()
+        ros.close()
     text = (tmp_path / "people.log").read_text()
     assert proc.returncode == 0, text
     assert [s for s, _ in got["ids"]] == stamps, text
