@@ -116,6 +116,61 @@ def test_a_person_far_from_every_detection_is_unmatched_not_mixed_in(rig, two_pe
     assert wide["reprojection_px_median"] > 30.0  # a wide gate takes their own (distant) detection: large error
 
 
+def _taken(order, people=2):
+    """The recorded association of ``_views(points, order)``: (P, V) index of each person's detection per view."""
+    return np.array([[list(o).index(p) for o in order] for p in range(people)])
+
+
+def test_a_recorded_association_is_taken_as_recorded_not_matched_again(rig, two_people):
+    poses, points = two_people
+    order = [[1, 0], [0, 1], [1, 0], [0, 1]]
+    ids = [np.array([0, 1])] * len(poses)
+    sets = [_views(points[f], order) for f in range(len(poses))]
+    moved = poses.copy()
+    moved[:, 1] += np.array([0.0, 0.0, 0.6])  # person 1 placed 0.6 m too high: beyond the 5 % gate everywhere
+    right = [_taken(order)] * len(poses)
+    report = assess_people(ids, list(moved), sets, rig, joints=None, gate_fraction=0.05, taken=right)
+    good, bad = report["persons"]
+    assert report["people_association_sets"] == {"recorded": len(poses), "reprojection": 0}
+    assert good["reprojection_px_median"] < 1e-6
+    # the detections they took, under no gate: their error shows (matching again would leave them unmatched, NaN)
+    assert sum(bad["matched_frames_per_view"].values()) == 4 * len(poses) and bad["reprojection_px_median"] > 30.0
+    assert set(report["unmatched_detections_per_view"].values()) == {0}
+    # a wrong record (every person given the other's detection) is followed too: both score large
+    wrong = [_taken(order)[::-1]] * len(poses)
+    crossed = assess_people(ids, list(poses), sets, rig, joints=None, taken=wrong)["persons"]
+    assert all(p["reprojection_px_median"] > 100.0 for p in crossed)
+    # sets without a record (None) fall back to matching; a person who took nothing in a view is not seen there
+    partial = [None] * 3 + [np.where(np.arange(4) == 2, -1, _taken(order))] * (len(poses) - 3)
+    mixed = assess_people(ids, list(poses), sets, rig, joints=None, taken=partial)
+    assert mixed["people_association_sets"] == {"recorded": len(poses) - 3, "reprojection": 3}
+    assert all(p["reprojection_px_median"] < 1e-6 for p in mixed["persons"])
+    assert [p["matched_frames_per_view"][rig[2].name] for p in mixed["persons"]] == [3, 3]
+    assert list(mixed["unmatched_detections_per_view"].values()) == [0, 0, 2 * (len(poses) - 3), 0]
+    with pytest.raises(MvposeError, match=r"set 0 view 1: recorded detections \[2, 0\] for 2 people and 2"):
+        person_evidence(ids[:1], [poses[0]], sets[:1], rig, taken=[np.array([[1, 2, 1, 0], [0, 0, 0, 1]])])
+
+
+def test_runs_keep_the_tracks_of_a_restarted_tracker_apart(rig, two_people):
+    poses, points = two_people
+    pelvis = poses[:, 1, :1]
+    smaller = poses.copy()
+    smaller[:, 1] = pelvis + 0.8 * (poses[:, 1] - pelvis)  # person 1 a fifth smaller: other bone lengths
+    uv = np.moveaxis(rig.project(smaller), 0, 1)
+    F = len(poses)
+    # the tracker started again half-way (a looping bag): ids from 0 again, now person 1 took id 0
+    ids = [np.array([0, 1])] * (F // 2) + [np.array([1, 0])] * (F - F // 2)
+    runs = [0] * (F // 2) + [1] * (F - F // 2)
+    sets = [_views(uv[f], [[0, 1]] * 4) for f in range(F)]
+    apart = assess_people(ids, list(smaller), sets, rig, joints=None, runs=runs)
+    assert [(p["run"], p["track"], p["frames"]) for p in apart["persons"]] == [
+        (0, 0, F // 2), (0, 1, F // 2), (1, 0, F - F // 2), (1, 1, F - F // 2)]
+    assert apart["people_runs"] == 2 and all(p["bone_length_std_mm_median"] < 1e-3 for p in apart["persons"])
+    merged = assess_people(ids, list(smaller), sets, rig, joints=None)  # no runs: one id, two people
+    assert [(p["run"], p["frames"]) for p in merged["persons"]] == [(0, F), (0, F)] and merged["people_runs"] == 1
+    assert all(p["bone_length_std_mm_median"] > 10.0 for p in merged["persons"])
+
+
 def test_bad_shapes_and_gates_raise(rig, two_people):
     poses, points = two_people
     with pytest.raises(MvposeError, match="set 0: 1 ids"):
@@ -208,6 +263,38 @@ def test_recorded_track_against_the_other_tracks_detections_is_large(recording):
     assert right["reprojection_px_median"] < 3.0
     assert swapped["reprojection_px_median"] > 20.0 * right["reprojection_px_median"]
     assert swapped["reprojection_px_median"] > 15.0  # 30 px here: the two people on 250 px images
+
+
+def test_the_recorded_association_is_the_graphs_and_quality_uses_it(recording, tmp_path, capsys):
+    from mvpose_ros.io.evidence import load_rig_from_bags
+    from mvpose_ros.io.people_evidence import read_people_evidence
+
+    rig = load_rig_from_bags([recording / "rec"], None)
+    people = read_people_evidence(recording / "rec", len(rig), 17)
+    assert all(t is not None for t in people["taken"]) and len(people["taken"]) == FRAMES
+    agree = taken = 0
+    for set_ids, set_poses, views, record in zip(people["ids"], people["poses"], people["people_2d"], people["taken"]):
+        assert record.shape == (len(set_ids), 4)
+        for v, (points, conf) in enumerate(views):
+            index, _ = match_view(set_poses, points, conf, rig[v], 0.1 * max(rig[v].width, rig[v].height), 0.5)
+            taken += int((record[:, v] >= 0).sum())
+            agree += int(((record[:, v] == index) & (index >= 0)).sum())
+    # the graph's own association: on this clean scene each person took the detection nearest their reprojection
+    assert taken >= 4 * 2 * (FRAMES - 2) and agree == taken
+    report = _quality([recording / "rec"], capsys)
+    assert report["people_association_sets"] == {"recorded": FRAMES, "reprojection": 0} and report["people_runs"] == 1
+
+    def crossed(topic, msg):  # every person given the other person's detections
+        if topic == "/humans_3d/detections" and len(msg.data) == 8:
+            msg.data = np.asarray(msg.data, dtype=np.int32).reshape(2, 4)[::-1].ravel()
+
+    _copy_without(recording / "rec", tmp_path / "crossed", r"^$", crossed)
+    wrong = _quality([tmp_path / "crossed"], capsys)
+    assert all(p["reprojection_px_median"] > 15.0 for p in wrong["persons"])  # followed, so the error shows
+    _copy_without(recording / "rec", tmp_path / "old", r"^/humans_3d/detections$")  # as recorded before it existed
+    old = _quality([tmp_path / "old"], capsys)
+    assert old["people_association_sets"] == {"recorded": 0, "reprojection": FRAMES}
+    assert all(p["reprojection_px_median"] < 3.0 for p in old["persons"])
 
 
 def test_quality_text_lists_each_track(recording, capsys):

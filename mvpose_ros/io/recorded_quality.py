@@ -3,10 +3,12 @@
 
 A recording of the people graph (``/humans_3d/poses`` + ``/humans_3d/ids`` + ``/cam_<i>/people_2d``,
 read by ``io.people_evidence``) also gets ``persons``: each track judged against its own detections
-(``core.evaluation.people_quality``; with ``out``, per-person overlays where the bags hold the images:
-``people_f<set>_<camera>.png``). With ``detections='auto'`` its ``/human_pose_3d`` (the
-longest-tracked person) is judged the same way, against the 2D people matched to it ('people_2d'),
-not against ``/cam_<i>/keypoints_2d_gt``, which in a scene of several people holds person 0 only.
+(``core.evaluation.people_quality``: the recorded association ``/humans_3d/detections`` where the
+recording has it, else matched by reprojection; each run of a looping recording apart; with ``out``,
+per-person overlays where the bags hold the images: ``people_f<set>_<camera>.png``). With
+``detections='auto'`` its ``/human_pose_3d`` (the longest-tracked person) is judged the same way, against
+the 2D people matched to it ('people_2d'), not against ``/cam_<i>/keypoints_2d_gt``, which in a scene of
+several people holds person 0 only.
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ def _persons_report(people: dict, rig: CameraRig, joints: Sequence[int] | None, 
     if people["missing"] is not None:
         return {"persons": None, "persons_per_frame_median": None, "persons_unavailable": people["missing"]}
     report = assess_people(people["ids"], people["poses"], people["people_2d"], rig, joints, min_confidence,
-                           gate_fraction)
+                           gate_fraction, people["taken"], people["runs"])
     return report | {"persons_unavailable": None, "people_sets": len(people["stamps"]),
                      "people_sets_without_ids": people["sets_without_ids"],
                      "people_2d_views": [rig[v].name for v in people["views_2d"]]}
@@ -69,7 +71,8 @@ def _with_people_figures(out: Path, bags: list[Path], rig: CameraRig, people: di
     if evidence["source"] == "people_2d":
         single = {int(s): f for f, s in enumerate(evidence["stamps"])}
         evidence["images"] = {single[s]: v for s, v in views.items() if s in single}
-    tracks = person_evidence(people["ids"], people["poses"], people["people_2d"], rig, gate_fraction, min_confidence)
+    tracks = person_evidence(people["ids"], people["poses"], people["people_2d"], rig, gate_fraction, min_confidence,
+                             people["taken"])
     return write_people_figures(out, rig, tracks, {stamps.index(s): v for s, v in views.items()})
 
 

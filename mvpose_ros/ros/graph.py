@@ -119,6 +119,7 @@ def output_topics(cameras, images: bool = True) -> list[tuple[str, str, object]]
 _PEOPLE_OUTPUTS = (("/people_2d/sets", "std_msgs/msg/String"), ("/humans_3d/poses", "geometry_msgs/msg/PoseArray"),
                    ("/humans_3d/ids", "std_msgs/msg/Int32MultiArray"),
                    ("/humans_3d/std", "std_msgs/msg/Float32MultiArray"),
+                   ("/humans_3d/detections", "std_msgs/msg/Int32MultiArray"),
                    ("/humans_3d/markers", "visualization_msgs/msg/MarkerArray"))
 
 

@@ -18,6 +18,12 @@
   message type has no header; the same convention as ``/human_pose_3d/confidence``).
 - ``/humans_3d/std`` (std_msgs/Float32MultiArray): each joint's standard deviation (m) from the
   temporal filter, P x J row-major, NaN = unknown; dims ('people', P, P*J), ('joints', J, J), stamp.
+- ``/humans_3d/detections`` (std_msgs/Int32MultiArray): the association, which 2D person of each camera
+  every published person took: P x C row-major, entry (p, c) = the block index k of camera c's
+  ``<cam>/people_2d`` message of the same stamp (poses k*J .. k*J+J-1) that person p of
+  ``/humans_3d/ids`` took, -1 = none (not seen there, left out, or that camera missed the set);
+  ``layout.dim[0]`` = ('people', P, P*C), ``layout.dim[1]`` = ('cameras=<cam>,<cam>,...', C, C): the
+  columns' camera namespaces (people_node's ``cameras``), then the 'stamp_ns=<stamp>' label.
 - ``/humans_3d/markers`` (visualization_msgs/MarkerArray): DELETEALL, then per person (namespace
   ``person_<id>``) a SPHERE_LIST of joints and a LINE_LIST of bones in a colour of its id, and a
   TEXT_VIEW_FACING label 'id <id>' above the head.
@@ -34,15 +40,16 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from mvpose_ros.core.skeleton import H36M17, Skeleton
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.io.people_evidence import CAMERAS_LABEL, PEOPLE_DETECTIONS_TOPIC
 from mvpose_ros.ros.markers import confidence_stamp_ns, pose_array, pose_array_to_numpy, pose_markers
 from mvpose_ros.ros.sync import ns_to_stamp
 
 __all__ = ["PEOPLE_2D_SETS", "people_2d_topics", "people_2d_message", "people_2d_to_numpy", "id_colour",
-           "people_markers", "ids_message", "std_message", "PeoplePublishers", "HUMANS_TOPICS"]
+           "people_markers", "ids_message", "std_message", "detections_message", "PeoplePublishers", "HUMANS_TOPICS"]
 
 PEOPLE_2D_SETS = "people_2d/sets"
 HUMANS_TOPICS = {"poses": "/humans_3d/poses", "ids": "/humans_3d/ids", "std": "/humans_3d/std",
-                 "markers": "/humans_3d/markers", "status": "/humans_3d/status"}
+                 "detections": PEOPLE_DETECTIONS_TOPIC, "markers": "/humans_3d/markers", "status": "/humans_3d/status"}
 _STAMP = "stamp_ns="
 
 
@@ -101,6 +108,16 @@ def std_message(std: np.ndarray, stamp_ns: int) -> Float32MultiArray:
                    [("people", P, P * J), ("joints", J, J)], stamp_ns)
 
 
+def detections_message(taken: np.ndarray, cameras: list[str], stamp_ns: int) -> Int32MultiArray:
+    """(P, C) detection index per person and camera of ``cameras`` (-1: none) -> Int32MultiArray (module docstring)."""
+    taken = np.asarray(taken, dtype=int).reshape(-1, len(cameras))
+    P, C = taken.shape
+    if any("," in c for c in cameras):
+        raise MvposeError(f"camera names {cameras} hold a ',' (the column label separates them with it)")
+    return _layout(Int32MultiArray(data=[int(v) for v in taken.ravel()]),
+                   [("people", P, P * C), (CAMERAS_LABEL + ",".join(cameras), C, C)], stamp_ns)
+
+
 def multiarray_stamp_ns(msg) -> int | None:
     """The stamp a ``/humans_3d/ids`` or ``/humans_3d/std`` message carries in its layout."""
     return confidence_stamp_ns(msg)
@@ -147,12 +164,15 @@ class PeoplePublishers:
         self.poses = node.create_publisher(PoseArray, HUMANS_TOPICS["poses"], qos)
         self.ids = node.create_publisher(Int32MultiArray, HUMANS_TOPICS["ids"], qos)
         self.std = node.create_publisher(Float32MultiArray, HUMANS_TOPICS["std"], qos)
+        self.detections = node.create_publisher(Int32MultiArray, HUMANS_TOPICS["detections"], qos)
         self.markers = node.create_publisher(MarkerArray, HUMANS_TOPICS["markers"], qos)
 
-    def publish(self, ids: np.ndarray, joints: np.ndarray, std: np.ndarray, stamp_ns: int) -> None:
-        """(P,) ids, (P, J, 3) m, (P, J) m of one set."""
+    def publish(self, ids: np.ndarray, joints: np.ndarray, std: np.ndarray, stamp_ns: int,
+                taken: np.ndarray, cameras: list[str]) -> None:
+        """(P,) ids, (P, J, 3) m, (P, J) m and (P, C) detections taken per camera of ``cameras`` of one set."""
         stamp = ns_to_stamp(stamp_ns)
         joints = np.asarray(joints, dtype=np.float64)
+        self.detections.publish(detections_message(taken, cameras, stamp_ns))
         self.ids.publish(ids_message(ids, stamp_ns))
         self.std.publish(std_message(np.asarray(std).reshape(joints.shape[:2]), stamp_ns))
         self.poses.publish(pose_array(joints.reshape(-1, 3), stamp, self.frame_id))

@@ -47,7 +47,8 @@ __all__ = ["PeopleSet", "PeopleEstimator", "person_heatmaps"]
 class PeopleSet:
     """One set's people: ids (P,) (-1 tentative), joints (P, J, 3) m (filtered once confirmed), std (P, J) m
     (NaN unknown), confidence (P, J) in [0, 1], views (P, V) bool (which views saw each), ``longest``:
-    index of the longest-tracked confirmed person (-1: none).
+    index of the longest-tracked confirmed person (-1: none), detections (P, V) int: the index in view v's
+    detections of the one each person took (-1: none; the association's ``Person.views``).
     """
 
     ids: np.ndarray
@@ -56,6 +57,7 @@ class PeopleSet:
     confidence: np.ndarray
     views: np.ndarray
     longest: int
+    detections: np.ndarray | None = None
 
     @property
     def confirmed(self) -> np.ndarray:
@@ -143,6 +145,6 @@ class PeopleEstimator:
         filtered, std = self.filter.update(stamp_s, ids, joints)
         self.limbs = {k: v for k, v in self.limbs.items() if k in self.filter.ids}  # forgotten people
         longest = np.flatnonzero((ids == self.tracker.longest()) & (ids >= 0))
-        views = np.array([[i >= 0 for i in p.views] for p in persons], dtype=bool).reshape(len(persons), len(rig))
-        return PeopleSet(np.asarray(ids, dtype=int), filtered, std, confidence, views,
-                         int(longest[0]) if len(longest) else -1)
+        taken = np.array([p.views for p in persons], dtype=int).reshape(len(persons), len(rig))
+        return PeopleSet(np.asarray(ids, dtype=int), filtered, std, confidence, taken >= 0,
+                         int(longest[0]) if len(longest) else -1, taken)

@@ -6,7 +6,9 @@ Subscribes per camera ``<cam>/people_2d`` + ``<cam>/people_2d/camera_info`` (sam
 ``core.people.estimator.PeopleEstimator`` associates the views' people, estimates each person's 3D
 pose (``method``), tracks ids and filters over time (``people_tracker.*`` / ``people_filter.*``).
 Publishes the confirmed people on ``/humans_3d/poses``, ``/humans_3d/ids``, ``/humans_3d/std`` and
-``/humans_3d/markers`` (layout: ``ros.people_msgs``), and the longest-tracked person on
+``/humans_3d/markers``, and which camera's 2D person each of them took on ``/humans_3d/detections`` (the
+association, so ``mvpose quality`` judges each person against exactly their detections; layouts:
+``ros.people_msgs``), and the longest-tracked person on
 ``/human_pose_3d`` (+ markers, confidence) as rpsm_node does; with nobody tracked ``/human_pose_3d``
 carries J NaN joints (nothing placed), so every set is answered. Latched ``/humans_3d/status``.
 A stamp before the previous one (a looping bag) starts tracks and filters afresh (``restarts``).
@@ -96,13 +98,20 @@ class PeopleNode(SetNode):
         rig = CameraRig(tuple(v.camera for v in views))
         found = self.estimator(entry.stamp_ns * 1e-9, [v.value[0] for v in views], [v.value[1] for v in views], rig)
         keep = found.confirmed
-        self.people_pubs.publish(found.ids[keep], found.joints[keep], found.std[keep], entry.stamp_ns)
+        self.people_pubs.publish(found.ids[keep], found.joints[keep], found.std[keep], entry.stamp_ns,
+                                 self._taken(found.detections[keep], views), list(self.cameras))
         if found.longest >= 0:
             self.pose_pubs.publish(found.joints[found.longest], found.confidence[found.longest], entry.stamp_ns)
         else:
             self.pose_pubs.publish(np.full((_J, 3), np.nan), np.zeros(_J), entry.stamp_ns)
         self.people_out += len(keep)
         self.outputs += 1
+
+    def _taken(self, detections: np.ndarray, views: list) -> np.ndarray:
+        """(P, V') detection index per person in the set's views -> (P, C) over every camera (-1: not in the set)."""
+        taken = np.full((len(detections), len(self.cameras)), -1, dtype=int)
+        taken[:, [self.cameras.index(v.cam) for v in views]] = detections
+        return taken
 
     def publish_status(self) -> None:
         status = self.base_status() | {"sets_out": self.outputs, "people_out": self.people_out,
