@@ -108,6 +108,7 @@ people_2d_node:
     detect_every: 10       # blazepose_multi: frames between detector runs while everyone is tracked
     max_people: 6
     tile_every: 0          # blazepose_multi: one tile of the frame every N frames (small people; 0: never)
+    tile_backoff: 1        # blazepose_multi: empty tile sweeps double the frames between tiles, up to N x tile_every
     min_detection_score: 0.5
     min_pose_score: 0.5
     min_height: 0.1        # blazepose_multi: a new person's share of the image height

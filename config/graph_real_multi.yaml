@@ -21,6 +21,7 @@ people_2d_node:
     detect_every: 10       # frames between detector runs while everyone is tracked
     max_people: 6
     tile_every: 2          # one tile of the frame every 2 frames: finds small people (the clip's bystander)
+    tile_backoff: 4        # each sweep that found nobody new doubles that, up to every 8 frames
     decode_reduction: 2    # JPEGs decoded at half size (960x540): half the decode, the same people found
     set_timeout: 5.0
     camera_timeout: 10.0

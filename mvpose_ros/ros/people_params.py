@@ -51,6 +51,9 @@ PEOPLE_2D_PARAMS = (
     ParamSpec("max_people", "int", 6, "blazepose_multi: people kept per image", 1, 64),
     ParamSpec("tile_every", "int", 0, "blazepose_multi: search one tile of the frame every this many frames "
               "(finds small people; 0: never)", 0, 10000),
+    ParamSpec("tile_backoff", "int", 1, "blazepose_multi: each tile sweep that found nobody new doubles the frames "
+              "between tiles, up to this many times tile_every (1: never; a new person or a lost track resets it)",
+              1, 10000),
     ParamSpec("min_detection_score", "float", 0.5, "blazepose_multi: person detector threshold", 0.0, 1.0),
     ParamSpec("min_pose_score", "float", 0.5, "blazepose_multi: landmark pose score below which a crop is empty",
               0.0, 1.0),
@@ -82,5 +85,5 @@ PEOPLE_PARAMS = (
 
 def detector_args(p: dict) -> dict:
     """``MultiPersonPose`` keyword arguments from people_2d_node's values."""
-    return {k: p[k] for k in ("detect_every", "max_people", "tile_every", "min_detection_score", "min_pose_score",
-                              "min_height", "num_threads")}
+    return {k: p[k] for k in ("detect_every", "max_people", "tile_every", "tile_backoff", "min_detection_score",
+                              "min_pose_score", "min_height", "num_threads")}

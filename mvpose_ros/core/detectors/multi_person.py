@@ -10,7 +10,10 @@ landmarks that duplicate a tracked one's (two crops converged on one body) are d
 older track. People too small for the detector on the whole frame (under about a quarter of its height)
 are searched for in square tiles of the frame (``tile_every``: one tile every that many frames, in turn,
 so a sweep costs one detector run per tile spread over frames; tiles mostly inside a tracked person's
-body are skipped). Track ids are per camera, stable while
+body are skipped). A sweep that found nobody new doubles the frames between tiles, up to ``tile_backoff``
+times ``tile_every``; a new person or a lost track brings it back to ``tile_every`` (on the shared clip the
+bystander is found in the first sweep, after which the tiles found nobody: with ``tile_backoff`` 4 the
+tile runs per frame fall from 1/2 to 1/8 once everyone is found). Track ids are per camera, stable while
 a person stays tracked; matching people across cameras and over gaps is the association's and the 3D
 tracker's job.
 
@@ -109,7 +112,9 @@ class MultiPersonPose:
     score below which a crop holds nobody (track lost, or a detection rejected); track : False makes every
     frame independent (detector and crops from its detections every frame, new ids each frame: BlazePose's
     static image mode); tile_every : search one tile of the frame every this many frames (0: never);
-    tile_fraction : a tile's side over the frame's short side; min_height : a new person's visible body
+    tile_backoff : the frames between tiles double after each sweep that found nobody new, up to this many
+    times ``tile_every`` (1: always ``tile_every``); tile_fraction : a tile's side over the frame's short
+    side; min_height : a new person's visible body
     must be at least this share of the image height (smaller finds on the shared clip were objects);
     num_threads : LiteRT's.
     ``counters`` counts frames, detector and landmark runs, lost tracks and dropped duplicates.
@@ -117,12 +122,13 @@ class MultiPersonPose:
 
     def __init__(self, detect_every: int = 10, max_people: int = 6, min_detection_score: float = 0.5,
                  min_pose_score: float = 0.5, track: bool = True, tile_every: int = 0, tile_fraction: float = 0.5,
-                 min_height: float = 0.1, num_threads: int = 1,
+                 min_height: float = 0.1, num_threads: int = 1, tile_backoff: int = 1,
                  detector: PersonDetector | None = None,
                  landmark_model: LandmarkModel | None = None) -> None:
         for name, value, ok in (("detect_every", detect_every, int(detect_every) >= 1),
                                 ("max_people", max_people, int(max_people) >= 1),
                                 ("tile_every", tile_every, int(tile_every) >= 0),
+                                ("tile_backoff", tile_backoff, int(tile_backoff) >= 1),
                                 ("min_pose_score", min_pose_score, 0.0 <= float(min_pose_score) <= 1.0),
                                 ("tile_fraction", tile_fraction, 0.0 < float(tile_fraction) <= 1.0),
                                 ("min_height", min_height, 0.0 <= float(min_height) < 1.0)):
@@ -139,11 +145,16 @@ class MultiPersonPose:
         self._next_id = 0
         self._since_detection = 0
         self._tile_index = 0
+        self.tile_backoff = int(tile_backoff)
+        #: frames between tiles now: ``tile_every``, doubled after each sweep that found nobody new.
+        self.tile_interval = self.tile_every
+        self._sweep_found = False
 
     def reset(self) -> None:
         """Forget every track (e.g. after a jump in the stream); ids keep counting up."""
         self.people = []
         self._since_detection = 0
+        self.tile_interval = self.tile_every
 
     def _landmarks(self, image: np.ndarray, roi) -> PersonLandmarks | None:
         self.counters.landmark_runs += 1
@@ -234,14 +245,28 @@ class MultiPersonPose:
             self.people = []
         people, lost = self._track(image)
         self._since_detection += 1
+        known = {p.track_id for p in people}
+        had_lost = bool(lost)
         if not people or lost or self._since_detection >= self.detect_every:
             self._add_detected(image, people, lost)
-        elif self.tile_every and self.counters.frames % self.tile_every == 0 and len(people) < self.max_people:
-            tile = self._next_tile(square_tiles((image.shape[1], image.shape[0]), self.tile_fraction), people)
-            if tile is not None:
-                self._add_detected(image, people, lost, tile)
+        elif self.tile_every and self.counters.frames % self.tile_interval == 0 and len(people) < self.max_people:
+            self._search_tile(image, people, lost)
+        if had_lost or any(p.track_id not in known for p in people):  # somebody new: search at full pace again
+            self.tile_interval, self._sweep_found = self.tile_every, True
         self.people = people
         return list(people)
+
+    def _search_tile(self, image: np.ndarray, people: list[TrackedPerson], lost: list[TrackedPerson]) -> None:
+        """Run the detector on the sweep's next tile; a finished sweep that found nobody new slows the next."""
+        tiles = square_tiles((image.shape[1], image.shape[0]), self.tile_fraction)
+        sweep = self._tile_index // len(tiles)
+        tile = self._next_tile(tiles, people)
+        if tile is not None:
+            self._add_detected(image, people, lost, tile)
+        if self._tile_index // len(tiles) != sweep:  # the sweep's last tile was taken (or skipped)
+            if not self._sweep_found:
+                self.tile_interval = min(2 * self.tile_interval, self.tile_every * self.tile_backoff)
+            self._sweep_found = False
 
 
 @dataclass
