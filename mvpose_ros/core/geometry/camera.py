@@ -4,6 +4,13 @@ Convention (REP-103, optical frame): x right, y down, z forward;
 ``x_cam = R @ x_world + t`` with ``t`` in metres. Pixel = K @ distort(x/z, y/z).
 Batched arrays keep their leading shape: ``(..., 3)`` points in, ``(..., 2)``
 pixels out. NaN in gives NaN out, and so does a point at or behind the camera.
+
+Where the lens model stops: a point at or behind the camera (z <= 0) projects to NaN, and so does one
+whose normalized radius is beyond the validity radius (twice the image corners', distorted models only:
+the polynomial folds far points back into the image) or beyond ``MAX_NORMALIZED_RADIUS`` (any model: a ray
+within 1e-20 rad of the image plane). ``distort`` gives NaN beyond ``MAX_NORMALIZED_RADIUS`` and for
+non-finite input, ``undistort`` for a distorted point whose fixed-point iteration runs off past it (it has no
+pre-image near the image); so none of them overflows, and each answers NaN rather than a folded pixel.
 """
 
 from __future__ import annotations
@@ -17,7 +24,8 @@ import numpy as np
 from mvpose_ros.core.geometry.rotations import quaternion_to_rotation, rotation_to_quaternion
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["Camera", "CameraRig", "DISTORTION_MODELS", "rotation_to_quaternion", "quaternion_to_rotation"]
+__all__ = ["Camera", "CameraRig", "DISTORTION_MODELS", "MAX_NORMALIZED_RADIUS", "rotation_to_quaternion",
+           "quaternion_to_rotation"]
 
 #: Distortion models and the order of their coefficients.
 #: ``plumb_bob``: OpenCV / ROS (k1, k2, p1, p2, k3).
@@ -31,6 +39,9 @@ _UNDISTORT_ITERATIONS = 30
 _UNDISTORT_TOLERANCE = 1e-15
 #: Projections beyond this multiple of the image corners' normalized radius are NaN.
 _VALID_RADIUS_FACTOR = 2.0
+#: Normalized coordinates beyond this (either axis) are outside every model (NaN): the distortion polynomial
+#: (degree 7) stays below 1e141 inside it, so it cannot overflow a float64.
+MAX_NORMALIZED_RADIUS = 1e20
 
 
 def _as_matrix(value: object, shape: tuple[int, ...], name: str) -> np.ndarray:
@@ -128,14 +139,14 @@ class Camera:
         return (np.asarray(points, dtype=np.float64) - self.t) @ self.R
 
     def distort(self, xy: np.ndarray) -> np.ndarray:
-        """Apply lens distortion to (..., 2) normalized image coordinates."""
+        """Apply lens distortion to (..., 2) normalized image coordinates (NaN beyond ``MAX_NORMALIZED_RADIUS``)."""
         xy = np.asarray(xy, dtype=np.float64)
         if self.dist_model == "none" or not np.any(self.dist):
             return xy.copy()
         return _distort(xy, self.dist_model, self.dist)
 
     def undistort_normalized(self, xy_distorted: np.ndarray) -> np.ndarray:
-        """Invert ``distort`` by fixed-point iteration (as OpenCV does), vectorized."""
+        """Invert ``distort`` by fixed-point iteration (as OpenCV does), vectorized; NaN where it diverges."""
         xy_d = np.asarray(xy_distorted, dtype=np.float64)
         if self.dist_model == "none" or not np.any(self.dist):
             return xy_d.copy()
@@ -146,19 +157,17 @@ class Camera:
 
         Points at or behind the camera come out NaN, and so do points with distortion far outside
         the field of view (normalized radius beyond twice the image corners'), where the distortion
-        polynomial folds back into the image. With ``return_depth`` also
-        returns the (...) camera-frame depth z in metres.
+        polynomial folds back into the image, and points of any model beyond ``MAX_NORMALIZED_RADIUS``.
+        With ``return_depth`` also returns the (...) camera-frame depth z in metres.
         """
-        cam = self.world_to_camera(points)
+        with np.errstate(invalid="ignore"):  # inf coordinates: NaN out, as NaN ones
+            cam = self.world_to_camera(points)
         z = cam[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xy = cam[..., :2] / z[..., None]
-        valid = z > 0
-        if self.dist_model != "none":
-            # Polynomial distortion folds far-off points back into the image: refuse them.
-            with np.errstate(invalid="ignore"):
-                valid &= np.linalg.norm(xy, axis=-1) <= self._valid_radius
-        xy = np.where(valid[..., None], xy, np.nan)
+        # The radius test in camera coordinates (hypot cannot overflow where x / z would): |xy| <= r z.
+        limit = self._valid_radius if self.dist_model != "none" else MAX_NORMALIZED_RADIUS
+        with np.errstate(invalid="ignore", over="ignore"):
+            valid = (z > 0) & (np.hypot(cam[..., 0], cam[..., 1]) <= limit * z)
+        xy = np.where(valid[..., None], cam[..., :2], np.nan) / np.where(valid, z, 1.0)[..., None]
         uv = self.normalized_to_pixels(self.distort(xy))
         return (uv, z) if return_depth else uv
 
@@ -326,15 +335,24 @@ def _pixels_to_normalized(K: np.ndarray, uv: np.ndarray) -> np.ndarray:
 def _undistort(xy_d: np.ndarray, model: str, coeffs: np.ndarray) -> np.ndarray:
     """Invert ``_distort`` by fixed-point iteration (as OpenCV does); the one loop cameras and rigs share."""
     c = _coefficients(coeffs)
-    xd, yd = xy_d[..., 0], xy_d[..., 1]
+    xd, yd = _inside_model(xy_d[..., 0], xy_d[..., 1])
     x, y = xd, yd
     for _ in range(_UNDISTORT_ITERATIONS):
         dx, dy = _distort_xy(x, y, model, c)
         step_x, step_y = xd - dx, yd - dy
-        x, y = x + step_x, y + step_y
+        x, y = _inside_model(x + step_x, y + step_y)  # a diverging point becomes NaN before it can overflow
         if not (np.any(np.abs(step_x) > _UNDISTORT_TOLERANCE) or np.any(np.abs(step_y) > _UNDISTORT_TOLERANCE)):
             break  # converged (NaN points never block this)
     return np.stack([x, y], axis=-1)
+
+
+def _inside_model(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) planes with NaN where either coordinate is beyond ``MAX_NORMALIZED_RADIUS`` or not finite."""
+    with np.errstate(invalid="ignore"):
+        outside = ~((np.abs(x) <= MAX_NORMALIZED_RADIUS) & (np.abs(y) <= MAX_NORMALIZED_RADIUS))
+    if not outside.any():
+        return x, y
+    return np.where(outside, np.nan, x), np.where(outside, np.nan, y)
 
 
 def _coefficients(coeffs: np.ndarray) -> list[np.ndarray]:
@@ -343,8 +361,11 @@ def _coefficients(coeffs: np.ndarray) -> list[np.ndarray]:
 
 
 def _distort(xy: np.ndarray, model: str, coeffs: np.ndarray) -> np.ndarray:
-    """Distort (..., 2) normalized points; ``coeffs`` (5,) or broadcastable (..., 5) in ``model``'s order."""
-    return np.stack(_distort_xy(xy[..., 0], xy[..., 1], model, _coefficients(coeffs)), axis=-1)
+    """Distort (..., 2) normalized points; ``coeffs`` (5,) or broadcastable (..., 5) in ``model``'s order.
+
+    NaN beyond ``MAX_NORMALIZED_RADIUS`` (and for non-finite points), where the polynomial would overflow.
+    """
+    return np.stack(_distort_xy(*_inside_model(xy[..., 0], xy[..., 1]), model, _coefficients(coeffs)), axis=-1)
 
 
 def _distort_xy(x: np.ndarray, y: np.ndarray, model: str, c: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -417,12 +438,14 @@ class CameraRig:
         ``project`` without its final stack, for callers that map the pixels further (heatmap grids).
         """
         p = self._stacked
-        cam = np.matmul(p["R"], np.asarray(points, dtype=np.float64).T) + p["t"][:, :, None]  # (V, 3, N)
+        with np.errstate(invalid="ignore"):  # inf coordinates: NaN out, as NaN ones
+            cam = np.matmul(p["R"], np.asarray(points, dtype=np.float64).T) + p["t"][:, :, None]  # (V, 3, N)
         z = cam[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             x, y = cam[:, 0] / z, cam[:, 1] / z
-            radius_ok = x * x + y * y <= p["valid_radius2"]
-        valid = (z > 0) & (radius_ok | p["undistorted"])
+            r2 = x * x + y * y  # inf where x / z overflowed: fails both tests below
+            radius_ok = r2 <= p["valid_radius2"]
+        valid = (z > 0) & (radius_ok | (p["undistorted"] & (r2 <= MAX_NORMALIZED_RADIUS ** 2)))
         if not valid.all():
             x, y = np.where(valid, x, np.nan), np.where(valid, y, np.nan)
         for model, (views, coeffs) in p["groups"].items():
