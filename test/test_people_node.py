@@ -2,7 +2,9 @@
 
 The test publishes what people_2d_node would (each view's people of two real walks seen by the real H36M
 S9 rig, shuffled, 1 px noise), with one malformed message, one set where nobody is seen, and a second run
-of the same stamps (a bag played again).
+of the same stamps (a bag played again). The outputs are recorded too (``BagRecorder``): ``/humans_3d/detections``
+names, per published person, the detection of that person in every camera, and quality per person keeps the
+two runs' tracks apart.
 """
 
 import json
@@ -51,9 +53,11 @@ def start_people_node(ros, log, set_timeout: float):
 
 def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path):
     from mvpose_ros.core.people.simulated_detections import view_detections
+    from mvpose_ros.io.people_evidence import read_detections
     from mvpose_ros.ros.convert import camera_to_camera_info
     from mvpose_ros.ros.markers import pose_array_to_numpy
     from mvpose_ros.ros.people_msgs import multiarray_stamp_ns, people_2d_message
+    from mvpose_ros.ros.recorder import BagRecorder
     from mvpose_ros.ros.sync import ns_to_stamp, stamp_ns
 
     rig, people = two_walks()
@@ -70,9 +74,17 @@ def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path)
     node.create_subscription(PoseArray, "/human_pose_3d", lambda m: got["one"].append(pose_array_to_numpy(m)), qos)
     node.create_subscription(MarkerArray, "/humans_3d/markers", lambda m: got["markers"].append(m), qos)
     node.create_subscription(String, "/humans_3d/status", lambda m: got["status"].append(json.loads(m.data)), latched)
+    node.create_subscription(Int32MultiArray, "/humans_3d/detections", lambda m: got["taken"].append(
+        read_detections(m, "/humans_3d/detections")), qos)
+    got["taken"] = []
     pubs = people_2d_publishers(node, qos)
+    recorder = BagRecorder(tmp_path / "rec", [(t, k, qos) for t, k in RECORDED] + [
+        (f"/{c}/people_2d", "geometry_msgs/msg/PoseArray", qos) for c in CAMS if c != "cam_1"],  # its bad message
+        context=ros.context)
+    ros.executor.add_node(recorder)
     proc = start_people_node(ros, tmp_path / "people.log", 0.3)
     rng = np.random.default_rng(0)
+    sent = []  # what each set's views saw, with the true person of each detection
     start = 3 * 10**9
     plan = [(start + k * 10**8, people[k]) for k in range(8)]
     plan[4] = (plan[4][0], people[4, :0])  # nobody seen
@@ -88,6 +100,7 @@ def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path)
         for k, (ns, persons) in enumerate(plan):
             stamp = ns_to_stamp(ns)
             found = view_detections(rig, persons, rng, noise_px=1.0, missed_joint=0.0)
+            sent.append(found)
             for v, cam in enumerate(CAMS):
                 msg = people_2d_message(found.points[v], found.confidences[v], stamp, rig[v].frame_id)
                 if k == 2 and cam == "cam_1":
@@ -95,9 +108,11 @@ def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path)
                 pubs[cam][0].publish(msg)
                 pubs[cam][1].publish(camera_to_camera_info(rig[v], stamp))
             ros.spin_for(0.2)
-        ros.spin_until(lambda: got["status"] and got["status"][-1]["sets_out"] == len(plan), 60)
+        ros.spin_until(lambda: got["status"] and got["status"][-1]["sets_out"] == len(plan) and all(
+            recorder.counts[t] == len(plan) for t, _ in RECORDED), 60)  # and every output recorded
     finally:
         stop(proc)
+        recorder.close()
         ros.close()
     text = (tmp_path / "people.log").read_text()
     assert proc.returncode == 0, text
@@ -118,6 +133,40 @@ def test_people_node_tracks_two_people_and_survives_bad_and_empty_sets(tmp_path)
     status = got["status"][-1]
     assert status["invalid"] == {"cam_0": 0, "cam_1": 1, "cam_2": 0, "cam_3": 0} and status["restarts"] == 1
     assert "/cam_1/people_2d: 33 poses is not a whole number" in text
+    # the association: every published person took one true person's detections, in at least two cameras
+    assert [s for s, _, _ in got["taken"]] == [s for s, _ in got["ids"]]
+    for k, ((_, cameras, taken), (_, order)) in enumerate(zip(got["taken"], got["ids"])):
+        assert cameras == CAMS and taken.shape == (len(order), 4)
+        truth = [{int(sent[k].truth[v][i]) for v, i in enumerate(row) if i >= 0} for row in taken]
+        assert all(len(t) == 1 for t in truth) and (taken >= 0).sum(axis=1).min(initial=2) >= 2, (k, taken)
+        assert len({t.pop() for t in truth}) == len(order)  # two people, two true persons
+        if k == 2:
+            assert (taken[:, 1] == -1).all()  # cam_1's malformed message: left out of that set
+    _quality_keeps_the_runs_apart(tmp_path / "rec", ids)
+
+
+RECORDED = (("/humans_3d/poses", "geometry_msgs/msg/PoseArray"), ("/humans_3d/ids", "std_msgs/msg/Int32MultiArray"),
+            ("/humans_3d/detections", "std_msgs/msg/Int32MultiArray"),
+            ("/human_pose_3d", "geometry_msgs/msg/PoseArray"))
+
+
+def _quality_keeps_the_runs_apart(record, ids):
+    """Quality per person on the recording: the played-again stamps are a second run with tracks of their own."""
+    from mvpose_ros.core.calibration import load_shipped_rig
+    from mvpose_ros.core.evaluation.people_quality import assess_people
+    from mvpose_ros.io.people_evidence import read_people_evidence
+
+    rig = load_shipped_rig("h36m_S9")
+    people = read_people_evidence(record, len(rig), 17)
+    assert people["missing"] is None and people["views_2d"] == [0, 2, 3]
+    assert people["runs"].tolist() == [0] * 8 + [1] * 3  # the same stamps twice: 11 sets, not 8
+    report = assess_people(people["ids"], people["poses"], people["people_2d"], rig, taken=people["taken"],
+                           runs=people["runs"])
+    assert report["people_runs"] == 2 and report["people_association_sets"] == {"recorded": 11, "reprojection": 0}
+    runs = [(p["run"], p["track"], p["frames"]) for p in report["persons"]]
+    first = sum(1 for i in ids[:8] if 0 in i)
+    assert runs == [(0, 0, first), (0, 1, first), (1, 0, 2), (1, 1, 2)], runs  # not one track 0 of first + 2 sets
+    assert all(p["reprojection_px_median"] < 5.0 for p in report["persons"])
 
 
 @pytest.mark.parametrize("module,param,message", [
