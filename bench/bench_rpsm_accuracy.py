@@ -49,6 +49,7 @@ from mvpose_ros.core.evaluation.metrics import mpjpe, mpjpe_per_joint  # noqa: E
 from mvpose_ros.core.geometry.triangulation import triangulate  # noqa: E402
 from mvpose_ros.core.heatmaps.maps import apply_affine, argmax_subpixel, invert_affine  # noqa: E402
 from mvpose_ros.core.heatmaps.views import HeatmapViews  # noqa: E402
+from mvpose_ros.core.pose3d import pictorial, uncertainty  # noqa: E402
 from mvpose_ros.core.pose3d.limb_online import LimbTracker  # noqa: E402
 from mvpose_ros.core.pose3d.limb_priors import LimbPriors  # noqa: E402
 from mvpose_ros.core.pose3d.pictorial import RpsmConfig, estimate_psm  # noqa: E402
@@ -144,12 +145,70 @@ NOISE = {
     "gaussian": {"outlier_rate": 0.0, "swap_rate": 0.0, "missing_rate": 0.0},
     "detector": {},
 }
+#: Per-joint 2D noise scale of the per-joint cases (H36M17 order): a detector is surest of the torso and
+#: least sure of wrists and ankles.
+JOINT_NOISE_SCALE = np.array([0.7, 0.8, 1.2, 1.8, 0.8, 1.2, 1.8, 0.6, 0.6, 0.8, 1.0, 0.9, 1.4, 2.2, 0.9, 1.4, 2.2])
+
+
+def per_joint_detections(truth: np.ndarray, seed: int, informative: bool = False, occluded_rate: float = 0.1,
+                         single_view_rate: float = 0.05, outlier_rate: float = 0.05,
+                         outlier_px: tuple[float, float] = (20.0, 80.0), swap_rate: float = 0.05,
+                         missing_rate: float = 0.02) -> scene.Detections:
+    """Detector-like 2D noise whose size differs per joint and view, so a per-joint std has errors to rank.
+
+    Each (frame, view, joint) gets its own Gaussian std: U(2, 4) px per frame and view, times the joint's
+    ``JOINT_NOISE_SCALE``, times a log-normal factor (sigma 0.5). A fraction ``occluded_rate`` of the
+    (view, joint) entries is occluded (no peak: that view is out for that joint), and in a fraction
+    ``single_view_rate`` of the frames one joint is seen by one view only; outliers, swaps and missing
+    views as ``rpsm_scene.detections``. Confidences: U(0.5, 1) independent of the error, or with
+    ``informative`` 2 px / the entry's std (clipped to [0.2, 1], times U(0.9, 1)): a detector that knows
+    which joints it is unsure of (but not its outliers).
+    """
+    rng = np.random.default_rng(seed)
+    F, V, J = truth.shape[:3]
+    entry_std = rng.uniform(2.0, 4.0, (F, V, 1)) * JOINT_NOISE_SCALE * rng.lognormal(0.0, 0.5, (F, V, J))
+    uv = truth + rng.normal(size=truth.shape) * entry_std[..., None]
+    outlier = rng.random((F, V, J)) < outlier_rate
+    angle = rng.uniform(0, 2 * np.pi, size=(F, V, J))
+    radius = rng.uniform(*outlier_px, size=(F, V, J))
+    uv += (outlier * radius)[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    swapped = np.zeros((F, V), bool)
+    frames = np.flatnonzero(rng.random(F) < swap_rate)
+    swapped[frames, rng.integers(0, V, len(frames))] = True
+    for left, right in scene.LEFT_RIGHT:
+        uv[swapped, left], uv[swapped, right] = uv[swapped, right].copy(), uv[swapped, left].copy()
+    occluded = rng.random((F, V, J)) < occluded_rate
+    frames = np.flatnonzero(rng.random(F) < single_view_rate)
+    joint, seen = rng.integers(0, J, len(frames)), rng.integers(0, V, len(frames))
+    occluded[frames, :, joint] = True
+    occluded[frames, seen, joint] = False
+    missing = np.zeros((F, V), bool)
+    frames = np.flatnonzero(rng.random(F) < missing_rate)
+    missing[frames, rng.integers(0, V, len(frames))] = True
+    gone = occluded | missing[..., None]
+    uv[gone] = np.nan
+    if informative:
+        confidence = np.clip(2.0 / entry_std, 0.2, 1.0) * rng.uniform(0.9, 1.0, (F, V, J))
+    else:
+        confidence = rng.uniform(0.5, 1.0, size=(F, V, J))
+    return scene.Detections(uv, np.where(gone, 0.0, confidence), outlier & ~gone, swapped, missing)
+
+
 #: (condition, heatmap size, sigma in heatmap px). Same image footprint: 64/1 ~ 128/2, 128/1 ~ 256/2.
 ROWS = (("clean", 64, 2.0), ("clean", 256, 2.0), ("clean", 256, 1.0),
         ("gaussian", 64, 2.0), ("gaussian", 128, 2.0), ("gaussian", 256, 1.0),
         ("detector", 64, 1.0), ("detector", 64, 2.0), ("detector", 64, 3.0),
         ("detector", 128, 1.0), ("detector", 128, 2.0), ("detector", 128, 3.0),
-        ("detector", 256, 1.0), ("detector", 256, 2.0), ("detector", 256, 3.0))
+        ("detector", 256, 1.0), ("detector", 256, 2.0), ("detector", 256, 3.0),
+        ("per_joint", 64, 2.0), ("per_joint", 256, 1.0),
+        ("per_joint_confidence", 64, 2.0), ("per_joint_confidence", 256, 1.0))
+#: Conditions drawn by ``per_joint_detections`` (informative confidences or not) instead of ``NOISE``.
+PER_JOINT = {"per_joint": False, "per_joint_confidence": True}
+#: The RPSM's per-joint std with some of ``uncertainty.PARTS``: "curvature" is the std before them,
+#: "default" what ``estimate_psm`` returns.
+STD_VARIANTS = {"curvature": (), "a_posteriori": ("a_posteriori",), "rejected_views": ("rejected_views",),
+                "limb_ridge": ("limb_ridge",), "a_posteriori_rejected_views": ("a_posteriori", "rejected_views"),
+                "default": uncertainty.PARTS}
 CHUNK = 20  # frames rendered at once (256 px maps: 18 MB per frame)
 
 
@@ -168,8 +227,13 @@ def _methods(rig, priors, legacy) -> dict:
     def new(passes):
         def run(maps, to_heatmap, tracker):
             config = RpsmConfig() if passes else RpsmConfig(passes=0)
-            result = estimate_psm(maps, HeatmapViews.from_rig(rig, to_heatmap), priors, config, tracker=tracker)
+            with _StdVariants(maps.shape[:3:2]) as variants:  # (F, J)
+                result = estimate_psm(maps, HeatmapViews.from_rig(rig, to_heatmap), priors, config, tracker=tracker)
             run.std = result.std  # the last call's per-joint std, for the calibration check
+            run.std_variants = variants.std
+            if not np.array_equal(np.isfinite(variants.std["default"]), np.isfinite(result.std)) or not np.allclose(
+                    variants.std["default"], result.std, equal_nan=True):
+                raise SystemExit("the recorded default std differs from estimate_psm's: pictorial's call changed")
             return result.joints
         run.tracked = True  # one LimbTracker per clip (one person), kept across its chunks
         return run
@@ -193,20 +257,76 @@ def _methods(rig, priors, legacy) -> dict:
             "psm": new(False), "rpsm": new(True)}
 
 
+class _StdVariants:
+    """Records ``STD_VARIANTS`` of every ``joint_std`` call an ``estimate_psm`` call makes (the bench swaps
+    pictorial's reference for the time of one call); ``std[name]`` (F, J) metres, NaN where not solved.
+    """
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        self.std = {name: np.full(shape, np.nan) for name in STD_VARIANTS}
+
+    def __enter__(self) -> _StdVariants:
+        self._saved = pictorial.joint_std
+
+        def record(views, frames, joints, unary, uv, skeleton, limb_std):
+            for name, parts in STD_VARIANTS.items():
+                self.std[name][frames] = uncertainty.joint_std(views, frames, joints, unary, uv, skeleton, limb_std,
+                                                               parts)
+            return self._saved(views, frames, joints, unary, uv, skeleton, limb_std)
+
+        pictorial.joint_std = record
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pictorial.joint_std = self._saved
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    return np.argsort(np.argsort(x, axis=-1), axis=-1).astype(np.float64)
+
+
+def _spearman_per_frame(error: np.ndarray, std: np.ndarray) -> float:
+    """Mean over frames of the rank correlation of std and error over that frame's joints (does it say which
+    joints of a pose are worse); frames with fewer than 4 finite joints or a constant std are left out.
+    """
+    values = []
+    for e, s in zip(error, std):
+        ok = np.isfinite(e) & np.isfinite(s)
+        if ok.sum() >= 4 and np.ptp(s[ok]) > 0 and np.ptp(e[ok]) > 0:
+            values.append(np.corrcoef(_ranks(e[ok]), _ranks(s[ok]))[0, 1])
+    return float(np.mean(values)) if values else float("nan")
+
+
+#: Quantiles of chi^2 with 3 degrees of freedom: |error|^2 / std^2 of a calibrated isotropic Gaussian.
+_CHI2_3 = {"median": 2.366, "68": 3.527, "95": 7.815}
+
+
 def _std_calibration(joints: np.ndarray, std: np.ndarray, poses: np.ndarray) -> dict:
-    """How the RPSM's per-joint std matches its errors: RMS error over sqrt(3) RMS std (1: calibrated scale),
-    and the rank correlation of std and error over all (frame, joint) entries (does it say which are worse).
+    """How the RPSM's per-joint std matches its errors. Scale: RMS error over sqrt(3) RMS std and the median
+    of |e|^2 / std^2 over chi^2_3's (1: calibrated), the share of errors inside the 68 % / 95 % spheres,
+    RMS error over sqrt(3) RMS std per fifth of the std (a std that ranks has them near 1 throughout and
+    rising errors). Ranking: Spearman of std and error pooled over all (frame, joint) entries, and per frame
+    over its joints.
     """
     error = np.linalg.norm(joints - poses, axis=-1)
     ok = np.isfinite(error) & np.isfinite(std)
     if not np.any(ok):
         return {}
     e, s = error[ok], std[ok]
-    rank = [np.argsort(np.argsort(x)) for x in (e, s)]
+    z2 = (e / np.maximum(s, 1e-12)) ** 2
     ratio = np.sqrt(np.mean(e ** 2)) / (np.sqrt(3) * np.sqrt(np.mean(s ** 2)))
+    fifth = np.minimum((5 * _ranks(s) / len(s)).astype(int), 4)
     return {"rms_error_over_sqrt3_rms_std": round(float(ratio), 2),
-            "spearman_std_error": round(float(np.corrcoef(*rank)[0, 1]), 2),
-            "mean_std_mm": round(1000 * float(np.mean(s)), 1)}
+            "median_z2_over_chi2_median": round(float(np.median(z2) / _CHI2_3["median"]), 2),
+            "inside_68": round(float(np.mean(z2 < _CHI2_3["68"])), 3),
+            "inside_95": round(float(np.mean(z2 < _CHI2_3["95"])), 3),
+            "spearman_std_error": round(float(np.corrcoef(_ranks(e), _ranks(s))[0, 1]), 3),
+            "spearman_per_frame": round(_spearman_per_frame(np.where(ok, error, np.nan), np.where(ok, std, np.nan)), 3),
+            "mean_std_mm": round(1000 * float(np.mean(s)), 1),
+            "by_std_fifth": {"rms_error_mm": [round(1000 * float(np.sqrt(np.mean(e[fifth == q] ** 2))), 1)
+                                              for q in range(5)],
+                             "sqrt3_rms_std_mm": [round(1000 * float(np.sqrt(3 * np.mean(s[fifth == q] ** 2))), 1)
+                                                  for q in range(5)]}}
 
 
 def detector_suite(args: argparse.Namespace) -> None:
@@ -230,13 +350,15 @@ def detector_suite(args: argparse.Namespace) -> None:
     if args.methods:
         methods = {k: v for k, v in methods.items() if k in args.methods.split(",")}
     detections = {c: scene.detections(views.uv, seed=7, **kw) for c, kw in NOISE.items()}
+    detections.update({c: per_joint_detections(views.uv, seed=7, informative=v) for c, v in PER_JOINT.items()})
     bounds = np.cumsum([0] + [len(c) for c in clips.values()])
     table, seconds, calibration = {}, {}, {}
-    for condition, size, sigma in ROWS:
+    rows = [r for r in ROWS if not args.conditions or r[0] in args.conditions.split(",")]
+    for condition, size, sigma in rows:
         row = f"{condition}_{size}px_sigma{sigma:g}"
         det, to_heatmap = detections[condition], views.at(size)
         estimates = {name: np.full(poses.shape, np.nan) for name in methods}
-        std = np.full(poses.shape[:2], np.nan)
+        std = {name: np.full(poses.shape[:2], np.nan) for name in STD_VARIANTS}
         spent = dict.fromkeys(methods, 0.0)
         for first, end in zip(bounds[:-1], bounds[1:]):  # clip by clip: each is one person
             trackers = {name: LimbTracker(priors) for name, run in methods.items() if getattr(run, "tracked", False)}
@@ -251,7 +373,8 @@ def detector_suite(args: argparse.Namespace) -> None:
                     estimates[name][idx] = run(*args_)
                     spent[name] += time.perf_counter() - begin
                     if name == "rpsm":
-                        std[idx] = run.std
+                        for variant, values in run.std_variants.items():
+                            std[variant][idx] = values
         footprint = float(np.mean(sigma * views.side / size))
         table[row] = {name: round(1000 * mpjpe(est, poses), 2) for name, est in estimates.items()}
         table[row].update(reused.get(row, {}))
@@ -259,7 +382,9 @@ def detector_suite(args: argparse.Namespace) -> None:
         table[row]["footprint_image_px"] = round(footprint, 1)
         seconds[row] = {name: round(1000 * s / len(poses), 2) for name, s in spent.items()}
         if "rpsm" in estimates:
-            calibration[row] = _std_calibration(estimates["rpsm"], std, poses)
+            solved = np.isfinite(estimates["rpsm"][..., 0])  # where the RPSM left a joint NaN, so is its std
+            calibration[row] = {name: _std_calibration(estimates["rpsm"], np.where(solved, values, np.nan), poses)
+                                for name, values in std.items()}
         print(row, {k: v for k, v in table[row].items() if k != "missing_joints"}, flush=True)
     d = detections["detector"]
     report = {
@@ -349,6 +474,7 @@ def main() -> None:
                         help="detector: issue 15's table (default); paper: the Table 2 suite; ablation: RPSM options")
     parser.add_argument("--per-clip", type=int, default=None, help="frames per clip (default 20 / paper 60)")
     parser.add_argument("--methods", help="comma-separated subset of the detector suite's methods")
+    parser.add_argument("--conditions", help="comma-separated subset of the detector suite's conditions (ROWS)")
     parser.add_argument("--out", default=None)
     parser.add_argument("--reuse-acb2ad8", help="take the acb2ad8 columns from this earlier detector-suite JSON")
     args = parser.parse_args()

@@ -406,13 +406,11 @@ def _estimate_frames(p: _Problem, maps: np.ndarray, frames: np.ndarray, out: Psm
     uv = p.views.project(final, solved)[:, :, :, None, :]  # (b, V, J, 1, 2)
     finite = np.all(np.isfinite(history[-1]), axis=-1)
     if config.unary == "peaks":
-        evidence, var = unary.view_log_likelihood(uv)
         out.scores[solved] = np.where(finite, unary.evidence(uv), 0.0)
-        inlier = unary.weight * (evidence[..., 0] > -unary.floor + 1e-9) / var[..., 0]  # (b, V, J)
         if per_frame_std is not None and limb_std is not None:
             limb_std = sub(per_frame_std)
-        out.std[solved] = np.where(finite, joint_std(p.views, solved, final, inlier, p.skeleton, limb_std),
-                                   np.nan)
+        out.std[solved] = np.where(finite, joint_std(p.views, solved, final, unary, uv[:, :, :, 0], p.skeleton,
+                                                     limb_std), np.nan)
     else:
         out.scores[solved] = np.where(finite, unary.sampler.mean(uv, config.refine_interpolation)[..., 0], 0.0)
 
