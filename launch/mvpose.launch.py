@@ -2,15 +2,19 @@
 
     ros2 launch mvpose_ros mvpose.launch.py bag:=/path/to/bag params_file:=/path/graph.yaml
     ros2 launch mvpose_ros mvpose.launch.py bag:=/path/to/bag params_file:=config/graph_keypoints.yaml
+    ros2 launch mvpose_ros mvpose.launch.py params_file:=config/graph_real_multi.yaml people_2d_processes:=2
 
 Arguments: ``params_file`` (default: the installed config/graph.yaml), ``graph`` (``person``: fusion_node ->
 rpsm_node, one skeleton; ``people``: people_2d_node -> people_node, several tracked people on
 ``/humans_3d/*``; ``auto``, the default: the people graph when ``params_file`` has a people_node section and
-none for fusion_node or rpsm_node, as ``mvpose run`` decides), ``bag`` (empty: no replay_node, e.g. live
-cameras), ``rate`` (replay speed), ``eval`` (true: also start eval_node), ``output_dir`` (eval report
-folder). Needs the ``launch`` / ``launch_ros`` packages of a ROS 2 install; they are not installable from
-PyPI here, so they are imported inside the functions: the tests compile this file, call ``graph_stages``
-everywhere and build the description where ``launch`` is present.
+none for fusion_node or rpsm_node, as ``mvpose run`` decides), ``people_2d_processes`` (people graph: the
+cameras dealt over this many people_2d_node processes, ``people_2d_node_<k>`` each with its ``cameras``
+group, so the 2D stage uses as many cores; ``ros.graph_choice.people_2d_plan``), ``bag`` (empty: no
+replay_node, e.g. live cameras), ``rate`` (replay speed), ``eval`` (true: also start eval_node),
+``output_dir`` (eval report folder). Needs the ``launch`` / ``launch_ros`` packages of a ROS 2 install;
+they are not installable from PyPI here, so they are imported inside the functions: the tests compile this
+file, call ``graph_stages`` and ``stage_processes`` everywhere and build the description where ``launch``
+is present.
 """
 
 from pathlib import Path
@@ -35,15 +39,31 @@ def graph_stages(graph: str, params_file: str) -> tuple[str, ...]:
     return GRAPH_STAGES[resolve_graph(graph, params_file)]
 
 
+def stage_processes(graph: str, params_file: str, people_2d_processes: str = "1") -> list[tuple[str, str, dict]]:
+    """(executable, node name, parameter overrides) of each stage process: the people graph's people_2d_node
+    split over ``people_2d_processes`` (``people_2d_plan``); one process per stage otherwise.
+    """
+    from mvpose_ros.ros.graph_choice import people_2d_plan
+
+    out = []
+    for executable in graph_stages(graph, params_file):
+        if executable == "people_2d_node":
+            out += [(executable, name, extra) for name, extra in people_2d_plan(params_file, people_2d_processes)]
+        else:
+            out.append((executable, executable, {}))
+    return out
+
+
 def _stage_nodes(context) -> list:
     """The chosen graph's stage nodes, each reading its section of ``params_file`` (resolved at launch)."""
     from launch.substitutions import LaunchConfiguration
     from launch_ros.actions import Node
 
     params = LaunchConfiguration("params_file").perform(context)
-    names = graph_stages(LaunchConfiguration("graph").perform(context), params)
-    return [Node(package="mvpose_ros", executable=name, name=name, output="screen", parameters=[params])
-            for name in names]
+    plan = stage_processes(LaunchConfiguration("graph").perform(context), params,
+                           LaunchConfiguration("people_2d_processes").perform(context))
+    return [Node(package="mvpose_ros", executable=executable, name=name, output="screen",
+                 parameters=[params] + ([extra] if extra else [])) for executable, name, extra in plan]
 
 
 def generate_launch_description():
@@ -69,6 +89,8 @@ def generate_launch_description():
         DeclareLaunchArgument("params_file", default_value=_default_params(), description="ROS 2 parameter file"),
         DeclareLaunchArgument("graph", default_value="auto", choices=["auto", *GRAPH_STAGES],
                               description="person (fusion -> rpsm), people (people_2d -> people) or auto"),
+        DeclareLaunchArgument("people_2d_processes", default_value="1",
+                              description="people graph: people_2d_node processes, the cameras dealt over them"),
         DeclareLaunchArgument("bag", default_value="", description="bag to replay (empty: live cameras)"),
         DeclareLaunchArgument("rate", default_value="1.0", description="replay speed factor"),
         DeclareLaunchArgument("eval", default_value="false", description="start eval_node"),

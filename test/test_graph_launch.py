@@ -28,4 +28,4 @@ def test_launch_description_builds_where_launch_is_installed():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     description = module.generate_launch_description()
-    assert len(description.entities) == 10
+    assert len(description.entities) == 11
