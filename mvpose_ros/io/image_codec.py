@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import struct
 
-import cv2
 import numpy as np
 
 from mvpose_ros.errors import MvposeError
@@ -42,6 +41,8 @@ def encode_jpeg(rgb: np.ndarray, quality: int = DEFAULT_JPEG_QUALITY) -> bytes:
     """(H, W, 3) uint8 RGB -> JPEG bytes at ``quality`` (1-100). Raises MvposeError for a bad quality."""
     if not 1 <= int(quality) <= 100:
         raise MvposeError(f"JPEG quality must be in [1, 100], got {quality}")
+    import cv2  # here, not with the module: the header checks serve nodes that never decode (sync_node)
+
     bgr = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)
     ok, data = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
     if not ok:  # pragma: no cover - cv2 fails only on arrays the checks above exclude
@@ -99,9 +100,8 @@ def compressed_size(data: bytes | memoryview, topic: str) -> tuple[int, int]:
     return _jpeg_size(data, topic)
 
 
-#: ``decode_compressed``'s reductions -> cv2 flags (a JPEG is decoded at that size by libjpeg's DCT scaling).
-_REDUCED = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
-            8: cv2.IMREAD_REDUCED_COLOR_8}
+#: ``decode_compressed``'s reductions -> cv2 flag names (a JPEG is decoded at that size by libjpeg's DCT scaling).
+_REDUCED = {1: "IMREAD_COLOR", 2: "IMREAD_REDUCED_COLOR_2", 4: "IMREAD_REDUCED_COLOR_4", 8: "IMREAD_REDUCED_COLOR_8"}
 
 
 def decode_compressed(data: bytes | memoryview | np.ndarray, fmt: str = "", topic: str = "image",
@@ -120,7 +120,9 @@ def decode_compressed(data: bytes | memoryview | np.ndarray, fmt: str = "", topi
     codec = _codec(memoryview(buffer), topic)
     if codec == "jpeg" and bytes(buffer[-2:]) != _JPEG_END:
         raise MvposeError(f"{topic}: JPEG of {buffer.size} bytes is truncated (no end-of-image marker)")
-    bgr = cv2.imdecode(buffer, _REDUCED[reduction])
+    import cv2
+
+    bgr = cv2.imdecode(buffer, getattr(cv2, _REDUCED[reduction]))
     if bgr is None:
         raise MvposeError(f"{topic}: {codec.upper()} of {buffer.size} bytes cannot be decoded (corrupt data)")
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)

@@ -12,8 +12,7 @@ from mvpose_ros.core.pose3d import compiled
 from mvpose_ros.core.pose3d.estimate import POSE_METHODS
 from mvpose_ros.core.pose3d.pictorial import INTERPOLATIONS, RpsmConfig
 from mvpose_ros.ros.params import ParamSpec
-from mvpose_ros.stages.heatmap_sources import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES, NETWORK_FUSIONS
-from mvpose_ros.stages.person_crops import NETWORK_CROPS
+from mvpose_ros.stages.source_choices import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES, NETWORK_CROPS, NETWORK_FUSIONS
 
 __all__ = ["CAMERAS_PARAM", "RIG_PARAM", "FUSION_PARAMS", "RPSM_PARAMS", "REPLAY_PARAMS", "EVAL_PARAMS",
            "rpsm_config", "node_rpsm_config"]
@@ -131,9 +130,13 @@ def node_rpsm_config(values: dict) -> RpsmConfig:
 
     Compiling in the background while sets flow holds the GIL long enough that a node lost 2-4 of 20 sets
     (test_graph_processes); waiting here moves that cost to start-up, where replay waits for subscribers.
-    Triangulation never calls the kernels, so a node running it does not wait for them.
+    Triangulation never calls the kernels, so a node running it does not wait for them. torch (the PSM samples
+    its heatmaps with it) is imported here for the same reason, and only for the methods that sample: an
+    import of seconds on a loaded host would otherwise land on the first set.
     """
     config = rpsm_config(values)
-    if config.compiled and values["method"] != "triangulation":
-        compiled.wait(COMPILE_WAIT_S)
+    if values["method"] != "triangulation":
+        if config.compiled:
+            compiled.wait(COMPILE_WAIT_S)
+        import torch  # noqa: F401
     return config

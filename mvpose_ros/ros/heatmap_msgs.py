@@ -16,7 +16,6 @@ from std_msgs.msg import String
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.convert import array_to_image, image_to_array
 from mvpose_ros.ros.sync import ns_to_stamp
-from mvpose_ros.stages.heatmap_sources import preview_rgb
 
 __all__ = ["heatmap_topics", "heatmaps_to_image", "image_to_heatmaps", "HeatmapPublishers", "SETS_TOPIC"]
 
@@ -61,6 +60,9 @@ class HeatmapPublishers:
     """
 
     def __init__(self, node, cameras, qos) -> None:
+        from mvpose_ros.stages.heatmap_sources import preview_rgb  # torch and cv2: the 2D stage's node only
+
+        self._preview_rgb = preview_rgb
         kinds = {"maps": Image, "info": CameraInfo, "preview": Image}
         self.per_camera = {cam: {part: node.create_publisher(kinds[part], topic, qos)
                                  for part, topic in heatmap_topics(cam).items()} for cam in cameras}
@@ -75,5 +77,5 @@ class HeatmapPublishers:
             info.header.stamp = stamp
             pubs["info"].publish(info)
             if preview and pubs["preview"].get_subscription_count():
-                pubs["preview"].publish(array_to_image(preview_rgb(view), "rgb8", grid.frame_id, stamp))
+                pubs["preview"].publish(array_to_image(self._preview_rgb(view), "rgb8", grid.frame_id, stamp))
         self.sets.publish(String(data=json.dumps({"stamp_ns": stamp_ns, "cameras": list(cameras)})))

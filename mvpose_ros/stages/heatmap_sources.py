@@ -29,16 +29,11 @@ from mvpose_ros.core.heatmaps.corruption import corruption_preset, render_corrup
 from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
 from mvpose_ros.core.heatmaps.maps import flush_tiny
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.stages.source_choices import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES, NETWORK_FUSIONS
 
 __all__ = ["HEATMAP_SOURCES", "NETWORK_FUSIONS", "EPIPOLAR_REDUCTIONS", "FUSE_FLOOR", "preview_rgb", "image_rgb8",
            "camera_key", "EpipolarFuser", "NetworkSource", "SetHeatmapSource"]
 
-#: Values of fusion_node's ``source`` parameter.
-HEATMAP_SOURCES = ("ground_truth", "network", "blazepose")
-#: How the network source fuses views: its checkpoint's layer, none, or the training-free epipolar Sum / Max.
-NETWORK_FUSIONS = ("learned", "none", "sum", "max")
-#: Values of fusion_node's ``epipolar`` parameter ('none' = no fusion).
-EPIPOLAR_REDUCTIONS = ("none", "sum", "max", "mean")
 #: Heatmap values below this are set to 0 before epipolar fusion: rendered Gaussian tails are otherwise
 #: float32 subnormals, and every operation on one is 10-50 times slower on x86 CPUs.
 FUSE_FLOOR = 1e-6

@@ -35,12 +35,10 @@ from mvpose_ros.core.geometry.triangulation import triangulate_robust
 from mvpose_ros.core.heatmaps.grid import heatmap_camera
 from mvpose_ros.core.heatmaps.maps import apply_affine, argmax_subpixel, compose_affine, invert_affine, resize_affine
 from mvpose_ros.errors import MvposeError
+from mvpose_ros.stages.source_choices import NETWORK_CROPS
 
 __all__ = ["NETWORK_CROPS", "snap_boxes", "whole_image_box", "DetectorBoxes", "TrackedBoxes", "CropNetwork"]
 
-#: Crops of fusion_node's network source ('whole': no crop, the image resized) and of ``mvpose eval``
-#: (which adds 'ground_truth', the paper's protocol).
-NETWORK_CROPS = ("whole", "detector", "tracked")
 _SIDE_STEPS = 16  # box sides snap to 2 ** (k / 16): 4.4 % apart
 
 

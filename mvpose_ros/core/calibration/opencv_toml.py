@@ -24,7 +24,6 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from mvpose_ros.core.calibration._fields import camera_or_error, integer, number_matrix, read_text, text, write_text
@@ -60,6 +59,8 @@ def _camera(key: str, table: dict[str, Any], source: str) -> Camera:
     if dist.size == 8 and np.any(dist[5:]):
         raise MvposeError(f"{where}: field 'distortions' uses the rational model (k4..k6 non-zero), not supported")
     rvec = number_matrix(table["rotation"], (3,), f"{where}: field 'rotation'")
+    import cv2  # here, not with the module: every node loads the calibration readers, few read this format
+
     R, _ = cv2.Rodrigues(rvec.reshape(3, 1))
     return camera_or_error(
         where,
@@ -122,6 +123,8 @@ def opencv_toml_text(rig: CameraRig) -> str:
     Numbers are written in round-trip repr; only R changes, through its
     Rodrigues vector, by ~1e-15. frame_id is not stored (TOML has no field).
     """
+    import cv2
+
     parts = []
     for camera in rig:
         key = camera.name if _BARE_KEY.match(camera.name) else json.dumps(camera.name, ensure_ascii=False)

@@ -3,17 +3,23 @@
 Conventions: pixel centres sit at integer coordinates, so pixel (0, 0) covers [-0.5, 0.5]^2 and an
 image of width W spans u in [-0.5, W - 0.5]. Points are (u, v) = (column, row). Maps are float32,
 shape ``(..., H, W)``. Affine maps are (..., 2, 3) matrices acting on (u, v, 1).
+
+torch is imported by the sampling functions that use it, not with the module: the affines, peaks and
+renders serve triangulation and the graph's parameter tables, whose processes then start without it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from mvpose_ros.errors import MvposeError
+
+if TYPE_CHECKING:
+    import torch
 
 __all__ = [
     "render_gaussians",
@@ -60,6 +66,8 @@ def torch_threads(count: int | None) -> Iterator[None]:
     The sampling ops here are small and many; on a busy machine OpenMP workers that spin-wait for a
     core make them 10 to 50 times slower, so callers in hot loops use one thread.
     """
+    import torch
+
     previous = torch.get_num_threads()
     if count is not None and count != previous:
         torch.set_num_threads(int(count))
@@ -159,6 +167,8 @@ def _sample_catmull_rom(maps: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
 
     In numpy: it serves the refinement passes' few points, where torch's per-op cost dominates.
     """
+    import torch
+
     nb, nc, H, W = maps.shape
     N = uv.shape[2]
     points = uv[:, 0].numpy()  # (nb, N, 2)
@@ -194,6 +204,8 @@ def sample_flat(maps: torch.Tensor, points: np.ndarray, mode: str = "bilinear") 
     The core of ``sample_torch``, for callers that lay out their maps once (``heatmap_views``): the
     points stay in numpy, whose per-call cost on these small arrays is a fraction of torch's.
     """
+    import torch
+
     H, W = maps.shape[-2:]
     dtype = points.dtype
     # Farther than two pixels outside is 0 anyway; clamping keeps the float grid well-behaved.
@@ -244,6 +256,8 @@ def sample_bilinear(heatmaps: np.ndarray, uv: np.ndarray, outside: float = 0.0, 
         raise MvposeError(
             f"heatmaps leading shape {maps.shape[:-2]} does not broadcast with uv leading shape {points.shape[:-2]}"
         ) from exc
+    import torch
+
     missing = ~np.all(np.isfinite(points), axis=-1)
     tmaps = torch.from_numpy(np.ascontiguousarray(maps))
     if outside != 0.0:

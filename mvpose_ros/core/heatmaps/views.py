@@ -22,13 +22,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from mvpose_ros.core.geometry.camera import Camera, CameraRig
 from mvpose_ros.core.heatmaps.maps import apply_affine, invert_affine, sample_flat
 from mvpose_ros.errors import MvposeError
+
+if TYPE_CHECKING:
+    import torch  # imported where the maps are sampled (``UnarySampler``), not with the module
 
 __all__ = ["HeatmapViews", "OUTSIDE_POLICIES", "UnarySampler", "mean_heatmap", "usable_views"]
 
@@ -186,6 +189,8 @@ class UnarySampler:
     """
 
     def __init__(self, heatmaps: np.ndarray | torch.Tensor, usable: np.ndarray, policy: str = "zero") -> None:
+        import torch
+
         if policy not in OUTSIDE_POLICIES:
             raise MvposeError(f"parameter 'outside_policy' must be one of {OUTSIDE_POLICIES}, got {policy!r}")
         maps = heatmaps if isinstance(heatmaps, torch.Tensor) else torch.from_numpy(np.ascontiguousarray(heatmaps))
@@ -203,6 +208,8 @@ class UnarySampler:
         uv : (B, V, 1, M, 2) points shared by all joints, or (B, V, J, M, 2) per joint, heatmap pixels,
         NaN for a point behind the camera.
         """
+        import torch
+
         B, V, J, H, W = self.shape
         M = uv.shape[-2]
         points = uv.astype(np.float32)
