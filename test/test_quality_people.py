@@ -302,6 +302,7 @@ def test_quality_text_lists_each_track(recording, capsys):
     assert main(["quality", str(recording / "rec")]) == 0
     out = capsys.readouterr().out
     assert "2D from people_2d" in out and re.search(r"track 0 +1[234] sets", out) and "track 1" in out
+    assert f"association recorded in {FRAMES} sets, matched in 0" in out and "runs" not in out
     assert main(["quality", str(recording / "rec"), "--people-gate", "0"]) == 2
 
 

@@ -11,11 +11,13 @@ by header stamp. The 2D evidence (``--detections``):
 ``people_2d``  a recording of the people graph: the recorded ``/cam_<i>/people_2d`` detections matched to
                ``/human_pose_3d`` (``auto`` picks it when every camera has them).
 
-A recording of the people graph also gets ``persons``: per track (``/humans_3d/ids``) the same figures
-against that person's own detections (each view's ``people_2d`` matched to the set's people by optimal
+A recording of the people graph also gets ``persons``: per track (``/humans_3d/ids``) and run the same
+figures against that person's own detections (those people_node's ``/humans_3d/detections`` says each took;
+in recordings without that topic each view's ``people_2d`` matched to the set's people by optimal
 assignment on reprojection distance, as labelled or left-right mirrored, gated at ``--people-gate`` x the
-larger image side), ``persons_per_frame_median`` and ``unmatched_detections_per_view``;
-``persons_unavailable`` says what a recording lacks for them.
+larger image side: ``people_association_sets`` counts both), ``persons_per_frame_median``,
+``unmatched_detections_per_view`` and ``people_runs`` (a looping recording: stamps going back start a run,
+ids restart at 0, each run's tracks apart); ``persons_unavailable`` says what a recording lacks for them.
 
 Figures: see ``core.evaluation.quality`` (the bags are read by ``io.evidence``). ``--out DIR`` writes
 per-view overlays of a few frames (reprojected skeleton over the image, detections joined to it by red
@@ -61,12 +63,15 @@ def _print_persons(report: dict) -> None:
         print(f"people         n/a ({report['persons_unavailable']})")
         return
     left = " / ".join(str(n) for n in report["unmatched_detections_per_view"].values())
+    source = report["people_association_sets"]
     print(f"people         median {_num(report, 'persons_per_frame_median')} per set, detections no one took "
-          f"per view {left}")
+          f"per view {left}; association recorded in {source['recorded']} sets, matched in {source['reprojection']}"
+          + (f"; {report['people_runs']} runs (the tracker restarted)" if report["people_runs"] > 1 else ""))
     for person in report["persons"]:
         per_view = person["reprojection_px_median_per_view"].values()
         views = " / ".join("n/a" if v is None else f"{v:.1f}" for v in per_view)
-        print(f"  track {person['track']:<4} {person['frames']} sets, reprojection "
+        run = f" run {person['run']}" if report["people_runs"] > 1 else ""
+        print(f"  track {person['track']:<4}{run} {person['frames']} sets, reprojection "
               f"{_num(person, 'reprojection_px_median')} px (per view {views}), "
               f"bone std {_num(person, 'bone_length_std_mm_median')} mm, "
               f"LOO {_num(person, 'loo_px_median')} px, left-right swapped "
