@@ -40,6 +40,7 @@ fusion_node:
     min_cameras: 1         # fewest cameras of a set flushed after set_timeout
     publish_preview: true  # <cam>/heatmaps/preview (rgb8)
     motion_compensation: false  # true: each view's heatmaps moved to the set's time along its own joint tracks
+    torch_threads: 1       # torch CPU threads of the process (1: no OpenMP workers spin-waiting on a busy host)
     set_timeout: 0.5       # s before an unfinished set is flushed
     camera_timeout: 1.0    # s of silence before a camera is 'degraded' and not waited for
     status_period: 1.0     # s between JSON reports on /heatmaps/status
@@ -63,6 +64,7 @@ rpsm_node:
     peak_method: gaussian
     interpolation: bilinear
     refine_interpolation: bicubic
+    torch_threads: 1       # torch CPU threads while estimating
     set_timeout: 0.5
     camera_timeout: 1.0
     status_period: 1.0     # s between JSON reports on /human_pose_3d/status

@@ -1,6 +1,7 @@
-"""What ``eval`` and ``demo`` share: the 2D/3D-stage options, the progress line and the short table.
+"""What the subcommands share: the 2D/3D-stage options of ``eval`` and ``demo``, the ``--torch-threads`` option of
+every command that runs a network, the progress line and the short table.
 
-Kept here (not in either subcommand) so that no subcommand module imports another.
+Kept here (not in any subcommand) so that no subcommand module imports another.
 """
 
 from __future__ import annotations
@@ -9,9 +10,33 @@ import argparse
 import sys
 import time
 
+from mvpose_ros.core.cpu_threads import DEFAULT_TORCH_THREADS, check_torch_threads, set_torch_threads
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["add_evaluation_options", "options_from_args", "stage_from_args", "Progress", "print_table"]
+__all__ = ["add_evaluation_options", "add_torch_threads_option", "torch_threads_from_args", "options_from_args",
+           "stage_from_args", "Progress", "print_table"]
+
+
+def add_torch_threads_option(parser: argparse.ArgumentParser, default: int | None = DEFAULT_TORCH_THREADS,
+                             default_text: str | None = None, aliases: tuple[str, ...] = ()) -> None:
+    """``--torch-threads N``: torch's CPU threads in this process (``core.cpu_threads``)."""
+    text = default_text or str(default)
+    parser.add_argument("--torch-threads", *aliases, dest="torch_threads", type=int, default=default, metavar="N",
+                        help=f"CPU threads of torch's operators (default {text}; torch's own default, one per core, "
+                             "spin-waits for cores other processes hold: bench/results/torch_threads.json)")
+
+
+def torch_threads_from_args(args: argparse.Namespace, apply: bool = True) -> int | None:
+    """The checked ``--torch-threads`` (None where the option was left to the parameter file), set for this
+    process when ``apply``. MvposeError naming the option for a count below 1.
+    """
+    count = args.torch_threads
+    if count is None:
+        return None
+    check_torch_threads(count, "option --torch-threads")
+    if apply:
+        set_torch_threads(count, "option --torch-threads")
+    return count
 
 
 def add_evaluation_options(parser: argparse.ArgumentParser, corruption_default: str) -> None:
@@ -46,6 +71,7 @@ def add_evaluation_options(parser: argparse.ArgumentParser, corruption_default: 
     parser.add_argument("--passes", type=int, default=10, help="RPSM refinement passes (default 10)")
     parser.add_argument("--bins", type=int, default=16, help="PSM grid points per axis (default 16)")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
+    add_torch_threads_option(parser)
 
 
 def options_from_args(args: argparse.Namespace, methods: tuple[str, ...]):
@@ -63,8 +89,9 @@ def options_from_args(args: argparse.Namespace, methods: tuple[str, ...]):
         raise MvposeError(f"option --corruption applies to the rendered sources ground_truth/keypoints, got "
                           f"--source {args.source} with --corruption {args.corruption}")
     corruption = Corruption.realistic(args.seed) if args.corruption == "realistic" else Corruption(seed=args.seed)
+    threads = torch_threads_from_args(args, apply=False)
     try:
-        config = RpsmConfig(bins=args.bins, passes=args.passes)
+        config = RpsmConfig(bins=args.bins, passes=args.passes, torch_threads=threads)
     except MvposeError as exc:
         raise MvposeError(f"options --bins/--passes: {exc}") from exc
     return EvalOptions(methods=methods, source=args.source, heatmap_size=(args.heatmap_size, args.heatmap_size),
@@ -80,6 +107,7 @@ def stage_from_args(args: argparse.Namespace) -> tuple:
                           f"{args.source}")
     if args.box_step < 0:
         raise MvposeError(f"option --box-step must be >= 0, got {args.box_step}")
+    torch_threads_from_args(args)  # the network's forwards (the PSM's sampling has it in its config)
     return build_evaluation_stage(args.source, (args.heatmap_size, args.heatmap_size), args.sigma, args.checkpoint,
                                   args.input_size, args.min_confidence, args.crop, args.fusion, args.box_step)
 

@@ -1,7 +1,7 @@
 """`mvpose adapt`: adapt the learned fusion layer to a new rig without labels (paper sec. 3.3).
 
     mvpose adapt --bag RECORDING --out model.pt [--checkpoint MODEL.pt] [--frame-stride 5] [--max-frames N]
-                 [--steps 600] [--threshold-px 20] [--min-views 2] [--boxes keypoints|full] [--threads N]
+                 [--steps 600] [--threshold-px 20] [--min-views 2] [--boxes keypoints|full] [--torch-threads N]
                  [--layer region|dense] [--grid 48] [--band-px 2]
 
 Harvests pseudo labels by multi-view agreement from the checkpoint's backbone (default: the shipped
@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+
+from mvpose_ros.cli._options import add_torch_threads_option, torch_threads_from_args
 
 __all__ = ["register", "run"]
 
@@ -41,7 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="fusion on fixed region grids with the epipolar band (default) or dense on the mean crop")
     parser.add_argument("--grid", type=int, default=48, help="region grid side, cells (48)")
     parser.add_argument("--band-px", type=float, default=2.0, help="epipolar band half width, grid px (2)")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    add_torch_threads_option(parser, aliases=("--threads",))
     parser.set_defaults(func=run)
 
 
@@ -49,9 +51,10 @@ def run(args: argparse.Namespace) -> int:
     """Adapt and report."""
     from mvpose_ros.training.adapt import adapt_rig
 
+    threads = torch_threads_from_args(args)
     r = adapt_rig(args.bag, args.out, args.checkpoint, args.input_size, args.threshold_px, args.min_views,
                   args.min_peak, args.boxes, args.frame_stride, args.max_frames, args.steps, args.lr,
-                  threads=args.threads, layer=args.layer, grid=args.grid, band_px=args.band_px)
+                  threads=threads, layer=args.layer, grid=args.grid, band_px=args.band_px)
     print(f"labelled {r.frames_labelled} frames (rejected {100 * r.rejected_share:.1f}% of joint-views), trained "
           f"the fusion {r.steps} steps on {r.frames_trained}; {r.seconds:.0f} s (harvest {r.harvest_s:.0f}, "
           f"heatmaps {r.maps_s:.0f}, fit {r.fit_s:.0f}); wrote {r.out} and {r.labels}", file=sys.stderr)

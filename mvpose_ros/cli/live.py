@@ -1,7 +1,7 @@
 """`mvpose live`: live cameras (or video files at their rate) through the whole graph in one process.
 
 mvpose live --rig RIG --cameras SRC [SRC ...] [--config config/graph_live.yaml] [--rig-cameras NAME ...]
-            [--duration S] [--record OUT_BAG] [--json]
+            [--duration S] [--record OUT_BAG] [--json] [--torch-threads N]
 
 Each SRC is a V4L2 device (/dev/video0), an RTSP/HTTP stream (rtsp://..., http://...) or a video file
 (played at its own frame rate, stopped at its end); the i-th is camera cam_<i> and stands for the i-th
@@ -17,6 +17,7 @@ import argparse
 import json
 from pathlib import Path
 
+from mvpose_ros.cli._options import add_torch_threads_option, torch_threads_from_args
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["register", "run"]
@@ -39,6 +40,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     parser.add_argument("--record", default=None, help="record the cameras, rig and every output into this new bag")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    add_torch_threads_option(parser, None, "the parameter file's fusion_node / rpsm_node torch_threads, else 1")
     parser.set_defaults(func=run)
 
 
@@ -49,11 +51,13 @@ def run(args: argparse.Namespace) -> int:
         raise MvposeError(f"--config: '{config}' does not exist")
     if args.duration is not None and not args.duration > 0:
         raise MvposeError(f"--duration must be > 0 s, got {args.duration}")
+    threads = torch_threads_from_args(args, apply=False)
     from mvpose_ros.ros.live import run_live
     from mvpose_ros.ros.qos import use_shm_profile
 
     use_shm_profile()
-    summary = run_live(config, args.rig, args.cameras, args.rig_cameras, args.duration, args.record)
+    summary = run_live(config, args.rig, args.cameras, args.rig_cameras, args.duration, args.record,
+                       torch_threads=threads)
     if args.json:
         print(json.dumps(summary))
         return 0

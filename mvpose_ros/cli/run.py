@@ -1,6 +1,7 @@
 """`mvpose run`: the whole graph (replay -> sync -> fusion -> rpsm -> eval) in one process on a bag.
 
 mvpose run --config config/graph.yaml --bag BAG [--record OUT_BAG [--record-images]] [--json] [--max-in-flight N]
+           [--torch-threads N]
 
 ``--record`` keeps every output topic but the images, plus the played bag's latched /rig/calibration
 (and /tf_static) and its small 2D/3D ground-truth and metadata topics: ``mvpose quality OUT_BAG`` works on
@@ -20,6 +21,7 @@ import argparse
 import json
 from pathlib import Path
 
+from mvpose_ros.cli._options import add_torch_threads_option, torch_threads_from_args
 from mvpose_ros.errors import MvposeError
 
 __all__ = ["register", "run"]
@@ -37,6 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="with --record: also record the synchronized camera images (large)")
     parser.add_argument("--max-in-flight", type=int, default=2, help="frames out without a pose back (default 2)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    add_torch_threads_option(parser, None, "the parameter file's fusion_node / rpsm_node torch_threads, else 1")
     parser.set_defaults(func=run)
 
 
@@ -46,11 +49,13 @@ def run(args: argparse.Namespace) -> int:
         raise MvposeError(f"--config: '{args.config}' does not exist")
     if args.max_in_flight < 1:
         raise MvposeError(f"--max-in-flight must be >= 1, got {args.max_in_flight}")
+    threads = torch_threads_from_args(args, apply=False)
     from mvpose_ros.ros.graph import run_graph
 
     if args.record_images and args.record is None:
         raise MvposeError("--record-images needs --record OUT_BAG")
-    summary = run_graph(args.config, args.bag, args.record, args.max_in_flight, record_images=args.record_images)
+    summary = run_graph(args.config, args.bag, args.record, args.max_in_flight, record_images=args.record_images,
+                        torch_threads=threads)
     if args.json:
         print(json.dumps(summary))
         return 0

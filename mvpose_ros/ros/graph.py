@@ -32,6 +32,7 @@ import rclpy
 from geometry_msgs.msg import PoseArray
 from rclpy.parameter import Parameter
 
+from mvpose_ros.core.cpu_threads import set_torch_threads
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.bag_play import BagMessages, camera_image_topic, recorded_qos
 from mvpose_ros.ros.graph_choice import people_graph
@@ -151,8 +152,12 @@ def _percentile(values: list[float], q: float) -> float | None:
 
 
 def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | None = None,
-              max_in_flight: int = 2, domain_id: int | None = None, record_images: bool = False) -> dict:
+              max_in_flight: int = 2, domain_id: int | None = None, record_images: bool = False,
+              torch_threads: int | None = None) -> dict:
     """Play ``bag`` through the graph in this process; return the run's summary (see ``mvpose run``).
+
+    ``torch_threads`` (None: the parameter file's) overrides fusion_node's and rpsm_node's and is set for the
+    process (the people graph's nodes have no such parameter).
 
     Raises MvposeError for a bad bag, parameter file or output path.
     """
@@ -174,6 +179,9 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
     has_gt = "/human_pose_3d/ground_truth" in topics
     people = people_graph(config)
     cams = {"cameras": cameras}
+    threads = {} if torch_threads is None else {"torch_threads": torch_threads}
+    if threads:
+        set_torch_threads(torch_threads)
     keep_freed_memory()
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)
@@ -196,8 +204,8 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
                 {"ground_truth_topic": people_gt} if people_gt else {}))
             rpsm = make(PeopleNode, "people_node", cams | {"rig_file": ""})
         else:
-            fusion = make(FusionNode, "fusion_node", cams | {"rig_file": ""})
-            rpsm = make(RpsmNode, "rpsm_node", cams | {"rig_file": ""})
+            fusion = make(FusionNode, "fusion_node", cams | {"rig_file": ""} | threads)
+            rpsm = make(RpsmNode, "rpsm_node", cams | {"rig_file": ""} | threads)
         evaluator = make(EvalNode, "eval_node", {}) if has_gt and not people else None
         listener = rclpy.create_node("pose_listener", context=context)
         nodes.append(listener)

@@ -5,6 +5,7 @@ Descriptions and ranges reach ``ros2 param describe``; defaults match ``config/g
 
 from __future__ import annotations
 
+from mvpose_ros.core.cpu_threads import DEFAULT_TORCH_THREADS
 from mvpose_ros.core.heatmaps.corruption import CORRUPTION_PRESETS
 from mvpose_ros.core.heatmaps.maps import SUBPIXEL_METHODS
 from mvpose_ros.core.heatmaps.views import OUTSIDE_POLICIES
@@ -14,8 +15,8 @@ from mvpose_ros.core.pose3d.pictorial import INTERPOLATIONS, RpsmConfig
 from mvpose_ros.ros.params import ParamSpec
 from mvpose_ros.stages.source_choices import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES, NETWORK_CROPS, NETWORK_FUSIONS
 
-__all__ = ["CAMERAS_PARAM", "RIG_PARAM", "FUSION_PARAMS", "RPSM_PARAMS", "REPLAY_PARAMS", "EVAL_PARAMS",
-           "rpsm_config", "node_rpsm_config"]
+__all__ = ["CAMERAS_PARAM", "RIG_PARAM", "TORCH_THREADS_PARAM", "FUSION_PARAMS", "RPSM_PARAMS", "REPLAY_PARAMS",
+           "EVAL_PARAMS", "rpsm_config", "node_rpsm_config"]
 
 _DEFAULT = RpsmConfig()
 CAMERAS_PARAM = ParamSpec("cameras", "str_list", ["cam_0", "cam_1", "cam_2", "cam_3"],
@@ -23,6 +24,10 @@ CAMERAS_PARAM = ParamSpec("cameras", "str_list", ["cam_0", "cam_1", "cam_2", "ca
 RIG_PARAM = ParamSpec("rig_file", "str", "",
                       "rig file (any supported calibration format) or shipped rig name (e.g. h36m_S9); empty: "
                       "the latched /rig/calibration topic (a bag's rig YAML). Cameras match by CameraInfo frame_id")
+TORCH_THREADS_PARAM = ParamSpec("torch_threads", "int", DEFAULT_TORCH_THREADS,
+                                "CPU threads of torch's operators in this process (network, epipolar fusion, PSM "
+                                "sampling); 1: no OpenMP workers spin-waiting for cores other processes hold "
+                                "(bench/results/torch_threads.json)", 1, 256)
 _SET_PARAMS = (
     ParamSpec("set_timeout", "float", 0.5, "an unfinished set is flushed after this long (s)", 0.001, 60.0),
     ParamSpec("camera_timeout", "float", 1.0, "a camera silent this long is 'degraded' and not waited for (s)",
@@ -63,6 +68,7 @@ FUSION_PARAMS = (
     ParamSpec("publish_preview", "bool", True, "publish <cam>/heatmaps/preview (rgb8)"),
     ParamSpec("motion_compensation", "bool", False, "move each view's heatmaps to the set's time along its own "
               "joint tracks (cameras not hardware-synchronized; core.timing.motion_compensation)"),
+    TORCH_THREADS_PARAM,
 ) + _SET_PARAMS
 
 RPSM_PARAMS = (
@@ -84,6 +90,7 @@ RPSM_PARAMS = (
     ParamSpec("interpolation", "str", _DEFAULT.interpolation, "heatmap sampling at t = 0", choices=INTERPOLATIONS),
     ParamSpec("refine_interpolation", "str", _DEFAULT.refine_interpolation, "heatmap sampling in the passes",
               choices=INTERPOLATIONS),
+    TORCH_THREADS_PARAM,
 ) + _SET_PARAMS
 
 REPLAY_PARAMS = (
@@ -114,10 +121,13 @@ EVAL_PARAMS = (
 
 
 def rpsm_config(values: dict) -> RpsmConfig:
-    """RpsmConfig from rpsm_node's validated parameter values."""
+    """RpsmConfig from rpsm_node's validated parameter values (people_node's, which have no ``torch_threads``,
+    get ``DEFAULT_TORCH_THREADS``).
+    """
     names = ("bins", "cube_size", "epsilon", "passes", "refine_grid", "outside_policy", "unary_floor",
              "peak_method", "interpolation", "refine_interpolation")
-    return RpsmConfig(batch_size=1, torch_threads=1, **{n: values[n] for n in names})
+    return RpsmConfig(batch_size=1, torch_threads=values.get("torch_threads", DEFAULT_TORCH_THREADS),
+                      **{n: values[n] for n in names})
 
 
 #: Longest wait for the RPSM's numba kernels at node start (a cold compile took 13 s on a loaded core; the

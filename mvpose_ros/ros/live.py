@@ -59,9 +59,10 @@ def _percentile(values: list[float], q: float) -> float | None:
 
 def run_live(config: str | Path | None, rig: str | Path, sources: Sequence[str], rig_cameras: Sequence[str] = (),
              duration: float | None = None, record: str | Path | None = None, domain_id: int | None = None,
-             idle_s: float = 3.0) -> dict:
+             idle_s: float = 3.0, torch_threads: int | None = None) -> dict:
     """Run cameras + graph until ``duration`` s, Ctrl-C, or all captures stopped and the stages idle ``idle_s`` s
-    (at least fusion's set_timeout).
+    (at least fusion's set_timeout). ``torch_threads`` (None: the parameter file's) overrides fusion_node's and
+    rpsm_node's.
 
     Video files stop at their end (``at_end: stop``) unless the parameter file says otherwise; devices and
     streams reconnect. Returns the session's summary. Raises MvposeError for a bad source, rig or file.
@@ -103,8 +104,9 @@ def run_live(config: str | Path | None, rig: str | Path, sources: Sequence[str],
             return nodes[-1]
 
         sync = make(SyncNode, "sync_node", cams)
-        fusion = make(FusionNode, "fusion_node", cams | {"rig_file": str(rig)})
-        rpsm = make(RpsmNode, "rpsm_node", cams | {"rig_file": str(rig)})
+        threads = {} if torch_threads is None else {"torch_threads": torch_threads}
+        fusion = make(FusionNode, "fusion_node", cams | {"rig_file": str(rig)} | threads)
+        rpsm = make(RpsmNode, "rpsm_node", cams | {"rig_file": str(rig)} | threads)
         listener = rclpy.create_node("pose_listener", context=context)
         nodes.append(listener)
 

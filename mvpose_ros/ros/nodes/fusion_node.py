@@ -19,6 +19,8 @@ subscribed), then
 World poses (needed to project the ground truth) come from ``rig_file`` or ``/rig/calibration``.
 Without MediaPipe, ``source: blazepose`` fails at start: one line naming the parameter and the install
 command, exit code 2 (no heatmaps at all is better found at launch than as a silent graph).
+``torch_threads`` (default 1, ``core.cpu_threads``) sets torch's CPU threads for the process: with torch's
+default (one per core) a network set on a host whose cores other processes hold took several times as long.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from geometry_msgs.msg import PoseArray
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import String
 
+from mvpose_ros.core.cpu_threads import set_torch_threads
 from mvpose_ros.core.timing.motion_compensation import ViewMotion
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.camera_cache import CameraCache
@@ -52,6 +55,7 @@ class FusionNode(SetNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("fusion_node", FUSION_PARAMS, **kwargs)
         p = self.p
+        set_torch_threads(p["torch_threads"], "fusion_node: parameter 'torch_threads'")
         self.stage = HeatmapStage(p)
         self.motion = ViewMotion() if p["motion_compensation"] else None
         images = self.stage.needs_images
