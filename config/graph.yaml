@@ -116,6 +116,7 @@ people_2d_node:
     min_height: 0.1        # blazepose_multi: a new person's share of the image height
     decode_reduction: 1    # blazepose_multi: JPEGs decoded at 1/N size (1, 2, 4, 8); keypoints in full-size px
     num_threads: 1         # blazepose_multi: LiteRT threads (1: one core per process; split cameras over processes)
+    max_queue_delay: 0.0   # blazepose_multi: s of queueing above which the 2D nodes drop the same sets (0: never)
     min_cameras: 1
     set_timeout: 0.5
     camera_timeout: 1.0

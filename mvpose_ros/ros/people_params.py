@@ -63,6 +63,9 @@ PEOPLE_2D_PARAMS = (
               "or 8; keypoints are published in full-size pixels)", 1, 8),
     ParamSpec("num_threads", "int", 1, "blazepose_multi: LiteRT interpreter threads (1: one core per 2D process; "
               "run more processes, each a camera subset, to use more cores)", 1, 64),
+    ParamSpec("max_queue_delay", "float", 0.0, "s from sync_node's set report to the start of work on it above "
+              "which the 2D nodes drop the same sets (a rule on the stamp, shared through their set reports; "
+              "0: never; clocks of the machines synchronized)", 0.0, 3600.0),
 ) + _SET_PARAMS
 
 _RPSM_NAMES = ("limb_priors", "world_frame", "bins", "cube_size", "epsilon", "passes", "refine_grid",

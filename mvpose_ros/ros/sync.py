@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+import time
 from functools import lru_cache
 
 import numpy as np
@@ -154,4 +155,5 @@ class SyncPublishers:
                 if images.get_subscription_count():
                     images.publish(restamp(image.raw, sync_set.stamp_ns))
                 infos.publish(info)
-        self.sets.publish(String(data=json.dumps(set_report(sync_set, self.cameras))))
+        report = set_report(sync_set, self.cameras) | {"published_ns": time.time_ns()}  # wall clock: queue delays
+        self.sets.publish(String(data=json.dumps(report)))

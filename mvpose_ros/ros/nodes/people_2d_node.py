@@ -11,7 +11,9 @@ work is independent of the others' (a node per camera subset scales over process
 names the cameras answered and the node's ``group`` (its ``cameras``), from which people_node merges
 the reports of several 2D nodes (``ros.people_reports``). ``decode_reduction`` decodes compressed images
 at 1/N size (keypoints are published in full-size pixels); a camera whose image cannot be decoded is
-counted invalid and left out of the set.
+counted invalid and left out of the set. ``max_queue_delay`` > 0: under overload every 2D node drops the same
+sets (``ros.set_thinning``: a rule on the set stamp, its level shared through the set reports); a dropped
+set's report names no camera and says ``skipped``, and its drop is counted ``thinned``.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections import OrderedDict
 
 import numpy as np
 from geometry_msgs.msg import PoseArray
@@ -36,11 +39,14 @@ from mvpose_ros.ros.people_msgs import PEOPLE_2D_SETS, people_2d_message, people
 from mvpose_ros.ros.people_params import PEOPLE_2D_PARAMS, detector_args
 from mvpose_ros.ros.qos import output_qos, status_qos
 from mvpose_ros.ros.set_node import SetNode
+from mvpose_ros.ros.set_thinning import SetThinning
 from mvpose_ros.ros.sync import camera_topics, ns_to_stamp
 from mvpose_ros.stages.people_sources import PeopleSource
 
 __all__ = ["People2dNode", "decode_view", "full_size_pixels", "main"]
 _J = H36M17.num_joints
+#: Set reports of sync_node whose publication time is kept for the queue delay.
+_PUBLISHED_KEPT = 256
 
 
 class People2dNode(SetNode):
@@ -70,14 +76,54 @@ class People2dNode(SetNode):
                                     output_qos(10))
                 self.subscribe_part(Image, cam, "image", camera_topics(cam)["sync_image"], output_qos(10))
             self.subscribe_part(CameraInfo, cam, "info", camera_topics(cam)["sync_info"], output_qos(10))
-        self.subscribe_reports("sync/sets", output_qos(10))
+        self.thinning = SetThinning(p["max_queue_delay"])
+        self._published: OrderedDict[int, int] = OrderedDict()  # set stamp -> sync_node's publication (wall ns)
+        reports = self.resolve_topic_name("sync/sets")  # noted before the set they may complete is handed out
+        self.create_subscription(String, "sync/sets", lambda msg: (self._on_sync_published(msg), self._on_report(
+            "sync/sets", reports, msg)), output_qos(10))
         if not images:
             self.subscribe_global(PoseArray, "gt", p["ground_truth_topic"], pose_array_to_numpy, output_qos(10))
         self.seconds, self.people_out = 0.0, 0
+        if p["max_queue_delay"] > 0:
+            self.create_subscription(String, PEOPLE_2D_SETS, self._on_peer_report, output_qos(10))
         self.status_pub = self.create_publisher(String, "people_2d/status", status_qos())
         self.create_timer(p["status_period"], self.publish_status)
 
+    def _on_sync_published(self, msg: String) -> None:
+        """Note when sync_node published a set (``published_ns``, its wall clock), for the queue delay."""
+        if self.thinning.max_delay <= 0:
+            return
+        try:
+            report = json.loads(msg.data)
+            stamp, published = int(report["stamp_ns"]), int(report["published_ns"])
+        except (ValueError, TypeError, KeyError, AttributeError):
+            return  # _on_report counts a malformed report; an older sync_node sends no published_ns
+        if published > 0:
+            self._published[stamp] = published
+            while len(self._published) > _PUBLISHED_KEPT:
+                self._published.popitem(last=False)
+
+    def _on_peer_report(self, msg: String) -> None:
+        """Another 2D node's thinning level, from its set report."""
+        try:
+            report = json.loads(msg.data)
+            group, level = tuple(report["group"]), int(report["thinning"]["level"])
+            from_ns = int(report["thinning"]["from_ns"])
+        except (ValueError, TypeError, KeyError, AttributeError):
+            return  # people_node counts malformed reports; a 2D node without thinning sends none
+        if group != tuple(self.cameras):
+            self.thinning.note_peer(group, level, from_ns, time.monotonic())
+
+    def _keep(self, stamp_ns: int) -> bool:
+        """Whether this set is worked on (``ros.set_thinning``; always when ``max_queue_delay`` is 0)."""
+        published = self._published.pop(stamp_ns, None)
+        delay = None if published is None else max(0.0, (time.time_ns() - published) * 1e-9)
+        return self.thinning.keep(stamp_ns, delay, time.monotonic())
+
     def on_set(self, entry) -> None:
+        if not self._keep(entry.stamp_ns):
+            self._report(entry.stamp_ns, [], skipped=True)
+            return self.count_drop("thinned")
         views = self.views(entry, self.camera_cache)
         if not views:
             return self.count_drop("no_cameras")
@@ -119,12 +165,15 @@ class People2dNode(SetNode):
             reductions.append(r)
         return kept, images, reductions
 
-    def _report(self, stamp_ns: int, cameras: list[str]) -> None:
+    def _report(self, stamp_ns: int, cameras: list[str], skipped: bool = False) -> None:
         """The set report: the cameras answered, and ``group``, every camera this node serves, so a people_node fed
-        by several 2D nodes (each a camera subset) knows when a set's reports are all in (``ros.people_reports``).
+        by several 2D nodes (each a camera subset) knows when a set's reports are all in (``ros.people_reports``);
+        ``thinning`` tells the other 2D nodes this node's latest level and the stamp it holds from
+        (``ros.set_thinning``), ``skipped`` marks a thinned set.
         """
-        report = {"stamp_ns": stamp_ns, "cameras": cameras, "group": list(self.cameras)}
-        self.sets_pub.publish(String(data=json.dumps(report)))
+        report = {"stamp_ns": stamp_ns, "cameras": cameras, "group": list(self.cameras),
+                  "thinning": {"level": self.thinning.level, "from_ns": self.thinning.from_ns}}
+        self.sets_pub.publish(String(data=json.dumps(report | ({"skipped": True} if skipped else {}))))
 
     def destroy_node(self) -> None:
         source = getattr(self, "source", None)
@@ -134,7 +183,8 @@ class People2dNode(SetNode):
 
     def publish_status(self) -> None:
         status = self.base_status() | {"sets_out": self.outputs, "source": self.p["source"],
-                                       "view_people_out": self.people_out, "seconds": {"source": self.seconds}}
+                                       "view_people_out": self.people_out, "seconds": {"source": self.seconds},
+                                       "thinning": self.thinning.stats()}
         self.status_pub.publish(String(data=json.dumps(status)))
         self.diagnostics.update(status)
 

@@ -86,6 +86,9 @@ class PeopleNode(SetNode):
         except MvposeError as exc:
             return self.invalid_input(PEOPLE_2D_SETS, exc)
         for report in merged:
+            if not report.cameras:  # no 2D node answered (all dropped it: thinned, or no image decoded): nothing
+                self.count_drop("no_cameras_reported")  # will come, and an empty set would hold the newer ones back
+                continue
             self._hand_out(self.sets.expect(report.stamp_ns, report.cameras, time.monotonic(), report.capture_ns))
 
     def _people(self, cam: str, parts: dict) -> tuple[np.ndarray, np.ndarray]:

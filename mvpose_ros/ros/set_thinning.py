@@ -1,0 +1,130 @@
+"""Dropping the same sets on every 2D node under overload (no rclpy: plain Python, testable alone).
+
+When the 2D stage is split over processes (camera subsets, ``ros.people_reports``) and the sets come
+faster than one of them can work, each process's DDS queues overflow on their own: one set's halves are
+lost on different nodes, people_node gets half sets (a person seen by two cameras of different halves
+is lost with them) and waits ``set_timeout`` for reports that never come. ``SetThinning`` makes the
+drop a decision on the set stamp that every node takes alike:
+
+- each node measures its queue delay, the time from sync_node's publication of a set report to the
+  node starting on that set; above ``max_delay`` and still growing, the node raises its thinning
+  ``level``; after ``lower_after`` seconds under half of it, lowers it. A change takes effect from a set
+  stamp ahead of the newest sets: the set's own stamp + its queue delay + ``margin`` (the stamps of the
+  sets sync_node publishes ``margin`` seconds from now), so the other nodes, which are ahead of a node that
+  falls behind, hear of it (in its set reports: ``level`` and ``from_ns``) before they reach those sets;
+  the next change waits until this one is in effect here, then ``hold`` seconds;
+- a set's level is the highest of every node's level in effect at its stamp (peers heard from in the
+  last ``peer_timeout`` seconds); a set is kept when ``stamp_phase(stamp)`` (a hash of the stamp in
+  [0, 1)) lies below ``KEEP ** level``: the same sets on every node, and the sets kept at a higher level
+  are a subset of those kept at a lower one, so a change heard late costs only the sets between the two
+  thresholds, answered by some nodes and not others.
+
+``max_delay`` 0 turns it off (nothing is dropped here; the DDS queues still drop what overflows them).
+"""
+
+from __future__ import annotations
+
+__all__ = ["KEEP", "MAX_LEVEL", "SetThinning", "stamp_phase"]
+
+#: Share of the sets kept per level: level L keeps KEEP ** L of them.
+KEEP = 0.75
+MAX_LEVEL = 10
+_MASK = (1 << 64) - 1
+#: Level changes remembered per node (the sets in flight span a few).
+_HISTORY = 16
+
+
+def stamp_phase(stamp_ns: int) -> float:
+    """A fixed pseudo-random number in [0, 1) for a stamp (splitmix64 of it): the same on every node."""
+    z = (int(stamp_ns) + 0x9E3779B97F4A7C15) & _MASK
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
+    return ((z ^ (z >> 31)) >> 11) / float(1 << 53)
+
+
+class SetThinning:
+    """One 2D node's side of the shared thinning; see the module docstring. Times in seconds (monotonic)."""
+
+    def __init__(self, max_delay: float, hold: float = 1.0, lower_after: float = 3.0, margin: float = 0.5,
+                 peer_timeout: float = 5.0) -> None:
+        self.max_delay, self.hold, self.lower_after = float(max_delay), float(hold), float(lower_after)
+        self.margin, self.peer_timeout = float(margin), float(peer_timeout)
+        self.changes: list[tuple[int, int]] = [(-(1 << 63), 0)]  # (from stamp ns, level), oldest first
+        self.peers: dict[tuple[str, ...], tuple[list[tuple[int, int]], float]] = {}  # group -> changes, heard
+        self.kept = 0
+        self.skipped = 0
+        self._in_effect: float | None = 0.0  # when the latest change took effect here (None: not yet)
+        self._delay_at_change = 0.0
+        self._calm_since: float | None = None
+
+    @property
+    def level(self) -> int:
+        """This node's latest level (in effect from ``changes[-1][0]``)."""
+        return self.changes[-1][1]
+
+    @property
+    def from_ns(self) -> int:
+        """The stamp from which ``level`` holds."""
+        return self.changes[-1][0]
+
+    def note_peer(self, group: tuple[str, ...], level: int, from_ns: int, now: float) -> None:
+        """Another node's latest change, from its set report."""
+        changes = self.peers.get(tuple(group), ([(-(1 << 63), 0)], now))[0]
+        if int(from_ns) > changes[-1][0]:
+            changes.append((int(from_ns), max(0, min(MAX_LEVEL, int(level)))))
+            del changes[:-_HISTORY]
+        self.peers[tuple(group)] = (changes, now)
+
+    def level_at(self, stamp_ns: int, now: float) -> int:
+        """The level of the set of ``stamp_ns``: the highest of this node's and the recent peers' at that stamp."""
+        schedules = [self.changes] + [c for c, heard in self.peers.values() if now - heard <= self.peer_timeout]
+        return max(_level_at(changes, stamp_ns) for changes in schedules)
+
+    def _change(self, step: int, stamp_ns: int, delay: float) -> None:
+        level = max(0, min(MAX_LEVEL, self.level + step))
+        if level != self.level:
+            self.changes.append((int(stamp_ns + (delay + self.margin) * 1e9), level))
+            del self.changes[:-_HISTORY]
+            self._in_effect, self._delay_at_change, self._calm_since = None, delay, None
+
+    def _update(self, stamp_ns: int, delay: float, now: float) -> None:
+        if self._in_effect is None:
+            if stamp_ns < self.from_ns:
+                return  # the latest change is not in effect yet: wait for it
+            self._in_effect = now
+        if delay > self.max_delay:
+            self._calm_since = None
+            if now - self._in_effect >= self.hold and (self.level == 0 or delay >= self._delay_at_change):
+                self._change(+1, stamp_ns, delay)
+        elif delay < 0.5 * self.max_delay:
+            self._calm_since = now if self._calm_since is None else self._calm_since
+            if self.level and now - max(self._calm_since, self._in_effect) >= self.lower_after:
+                self._change(-1, stamp_ns, delay)
+        else:
+            self._calm_since = None
+
+    def keep(self, stamp_ns: int, delay: float | None, now: float) -> bool:
+        """Whether to work on the set of ``stamp_ns``; ``delay`` its queue delay (None: unknown, no update)."""
+        if self.max_delay <= 0.0:
+            self.kept += 1
+            return True
+        if delay is not None:
+            self._update(stamp_ns, delay, now)
+        keep = stamp_phase(stamp_ns) < KEEP ** self.level_at(stamp_ns, now)
+        self.kept += keep
+        self.skipped += not keep
+        return keep
+
+    def stats(self) -> dict:
+        """JSON-ready counters."""
+        return {"level": self.level, "kept": self.kept, "skipped": self.skipped}
+
+
+def _level_at(changes: list[tuple[int, int]], stamp_ns: int) -> int:
+    """The level of a change list (oldest first) at a stamp; before the oldest kept change, that one's."""
+    level = changes[0][1]
+    for start, value in changes:
+        if start > stamp_ns:
+            break
+        level = value
+    return level
