@@ -359,6 +359,25 @@ def test_malformed_people_messages_name_their_topic(recording, tmp_path):
     with pytest.raises(MvposeError, match=r"topic /humans_3d/ids at stamp \d+ ns: 1 ids for 2 people"):
         assess_recording(tmp_path / "ids")
 
+    def far_block(topic, msg):
+        if topic == "/humans_3d/detections" and len(msg.data) == 8:
+            data = np.array(msg.data, dtype=np.int32)
+            data[5] = 7  # person 1 took block 7 of cam_1's two people
+            msg.data = data
+
+    def no_cameras(topic, msg):
+        if topic == "/humans_3d/detections":
+            msg.layout.dim[1].label = "people_again"
+
+    _copy_without(recording / "rec", tmp_path / "far", r"^$", far_block)
+    with pytest.raises(MvposeError, match=r"topic /humans_3d/detections at stamp \d+ ns: a person took block 7 of "
+                                          r"/cam_1/people_2d, which holds 2 people"):
+        assess_recording(tmp_path / "far")
+    _copy_without(recording / "rec", tmp_path / "label", r"^$", no_cameras)
+    assert main(["quality", str(tmp_path / "label")]) == 2
+    with pytest.raises(MvposeError, match=r"topic /humans_3d/detections at stamp \d+ ns: layout.dim\[1\] is not"):
+        assess_recording(tmp_path / "label")
+
 
 def test_a_recording_without_people_2d_says_so(recording, tmp_path, capsys):
     _copy_without(recording / "rec", tmp_path / "no2d", r"^/cam_\d+/people_2d$")

@@ -117,6 +117,19 @@ def _view_people(values: np.ndarray, topic: str, stamp: int) -> tuple[np.ndarray
     return points, np.where(missed, 0.0, conf)
 
 
+def _check_taken(taken: np.ndarray, people: int, views: list, stamp: int) -> None:
+    """MvposeError naming the topic and stamp for a recorded association that does not fit the set's messages."""
+    where = f"topic {PEOPLE_DETECTIONS_TOPIC} at stamp {stamp} ns"
+    if len(taken) != people:
+        raise MvposeError(f"{where}: {len(taken)} people for {people} ids on {PEOPLE_IDS_TOPIC}")
+    for v, view in enumerate(views):
+        count = 0 if view is None else len(view[0])
+        bad = (taken[:, v] < -1) | ((taken[:, v] >= count) & (view is not None))
+        if bad.any():
+            raise MvposeError(f"{where}: a person took block {int(taken[bad, v][0])} of /cam_{v}/people_2d, which "
+                              f"holds {count} people")
+
+
 def read_people_evidence(bag: Path, V: int, J: int) -> dict:
     """The people of ``bag`` (see the module docstring) for a rig of ``V`` views and ``J``-joint skeletons.
 
@@ -178,9 +191,8 @@ def read_people_evidence(bag: Path, V: int, J: int) -> dict:
         if len(ids[key]) != len(poses[key]):
             raise MvposeError(f"topic {PEOPLE_IDS_TOPIC} at stamp {key[1]} ns: {len(ids[key])} ids for "
                               f"{len(poses[key])} people on {PEOPLE_POSES_TOPIC}")
-        if key in taken and len(taken[key]) != len(ids[key]):
-            raise MvposeError(f"topic {PEOPLE_DETECTIONS_TOPIC} at stamp {key[1]} ns: {len(taken[key])} people for "
-                              f"{len(ids[key])} ids on {PEOPLE_IDS_TOPIC}")
+        if key in taken:
+            _check_taken(taken[key], len(ids[key]), [people_2d.get(key + (v,)) for v in range(V)], key[1])
     ones = sorted(single)
     return {"runs": np.asarray([r for r, _ in sets], dtype=int),
             "stamps": np.asarray([s for _, s in sets], dtype=np.int64),
