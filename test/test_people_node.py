@@ -177,3 +177,23 @@ def _quality_keeps_the_runs_apart(record, ids):
 def test_people_nodes_exit_2_naming_a_bad_parameter(module, param, message):
     result = exit_of_bad_parameter(module, param)
     assert result.returncode == 2 and message in result.stderr, result.stderr
+
+
+def test_detections_message_round_trip_and_bad_layouts():
+    from mvpose_ros.errors import MvposeError
+    from mvpose_ros.io.people_evidence import read_detections
+    from mvpose_ros.ros.people_msgs import detections_message, multiarray_stamp_ns
+
+    taken = np.array([[0, -1, 2, 1], [1, 0, -1, 0]])
+    msg = detections_message(taken, CAMS, 42)
+    assert [(d.label, d.size, d.stride) for d in msg.layout.dim] == [
+        ("people", 2, 8), ("cameras=cam_0,cam_1,cam_2,cam_3", 4, 4), ("stamp_ns=42", 1, 1)]
+    stamp, cameras, back = read_detections(msg, "/humans_3d/detections")
+    assert stamp == 42 == multiarray_stamp_ns(msg) and cameras == CAMS and np.array_equal(back, taken)
+    nobody = read_detections(detections_message(np.zeros((0, 4)), CAMS, 7), "t")
+    assert nobody[2].shape == (0, 4)
+    with pytest.raises(MvposeError, match="hold a ','"):
+        detections_message(taken, ["a,b", "c", "d", "e"], 1)
+    msg.data = msg.data[:7]
+    with pytest.raises(MvposeError, match="/humans_3d/detections at stamp 42 ns: 7 entries for 4 cameras"):
+        read_detections(msg, "/humans_3d/detections")
