@@ -149,6 +149,10 @@ def test_a_recorded_association_is_taken_as_recorded_not_matched_again(rig, two_
     assert list(mixed["unmatched_detections_per_view"].values()) == [0, 0, 2 * (len(poses) - 3), 0]
     with pytest.raises(MvposeError, match=r"set 0 view 1: recorded detections \[2, 0\] for 2 people and 2"):
         person_evidence(ids[:1], [poses[0]], sets[:1], rig, taken=[np.array([[1, 2, 1, 0], [0, 0, 0, 1]])])
+    with pytest.raises(MvposeError, match=r"set 0: recorded detections of shape \(2, 3\) for 2 people and 4 views"):
+        person_evidence(ids[:1], [poses[0]], sets[:1], rig, taken=[np.zeros((2, 3))])
+    with pytest.raises(MvposeError, match="1 sets of recorded detections for 2 sets"):
+        person_evidence(ids[:2], list(poses[:2]), sets[:2], rig, taken=[None])
 
 
 def test_runs_keep_the_tracks_of_a_restarted_tracker_apart(rig, two_people):

@@ -134,7 +134,10 @@ def _matched_sets(ids, poses, people_2d, rig: CameraRig, gate_fraction: float, m
                      match_view(set_poses, view[0], view[1], rig[v], gates[v], min_confidence)
                      for v, view in enumerate(views)]
         else:
-            record = np.asarray(record, dtype=int).reshape(len(set_ids), len(rig))
+            record = np.asarray(record, dtype=int)
+            if record.shape != (len(set_ids), len(rig)):
+                raise MvposeError(f"set {f}: recorded detections of shape {record.shape} for {len(set_ids)} people "
+                                  f"and {len(rig)} views")
             found = [None if view is None else
                      recorded_view(set_poses, view[0], view[1], rig[v], record[:, v], min_confidence,
                                    f"set {f} view {v}") for v, view in enumerate(views)]
