@@ -141,6 +141,25 @@ def test_compiled_estimate_equals_the_numpy_reference(scene):
     np.testing.assert_allclose(fast.log_score, slow.log_score, rtol=1e-9)
 
 
+@needs_numba
+@pytest.mark.parametrize("groups", [("refine_passes",), ("refine_passes", "project_rig"),
+                                    ("refine_passes", "project_rig", "find_peaks", "peak_log_score")])
+def test_estimate_while_groups_still_compile_equals_the_numpy_reference(scene, groups):
+    """A process uses each kernel group as soon as it is compiled: every mixed path gives the reference's estimate."""
+    rig, poses, uv, affine = scene
+    maps = _noisy_maps(uv, affine, 7)[:6]
+    views = HeatmapViews.from_rig(rig, affine[:6])
+    priors = LimbPriors.default()
+    with compiled.only(*groups):
+        assert compiled.ready(*groups) and not compiled.ready("robust_points")
+        mixed = estimate_psm(maps, views, priors, RpsmConfig())
+    assert compiled.ready()  # every group usable again after the block
+    slow = estimate_psm(maps, views, priors, RpsmConfig(compiled=False))
+    np.testing.assert_allclose(mixed.joints, slow.joints, atol=1e-9)
+    np.testing.assert_allclose(mixed.std, slow.std, rtol=1e-9)
+    np.testing.assert_allclose(mixed.log_score, slow.log_score, rtol=1e-9)
+
+
 def test_peak_unary_outvotes_an_outlier_and_a_swap_and_beats_triangulation(scene):
     from mvpose_ros.core.geometry.triangulation import triangulate
     from mvpose_ros.core.heatmaps.maps import argmax_subpixel, invert_affine

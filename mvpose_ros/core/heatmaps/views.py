@@ -116,7 +116,7 @@ class HeatmapViews:
         """
         from mvpose_ros.core.pose3d import compiled
 
-        if self._compiled_rig is not None and compiled.ready():
+        if self._compiled_rig is not None and compiled.ready("project_rig"):
 
             affine = None if self._identity else self._pick(self.image_to_heatmap, frames)
             return compiled.project_rig(self._compiled_rig, points, affine)

@@ -17,12 +17,19 @@ the calls, not the arithmetic. These loops do the same arithmetic in one call ea
   affine, undistortion by the same fixed-point iteration, per point), RANSAC over view pairs, inlier
   re-selection and final normal-equation points (3x3 solves by LU with partial pivoting).
 
-The wrappers allocate every output and scratch array with numpy and the kernels only loop (an allocation
-inside a kernel compiles numpy's allocation code, ~0.5 s of CPU per process). ``AVAILABLE`` is False when
+numba's compile time is about proportional to the operations in the source (each array access, loop,
+call or branch is typed and lowered in Python, then LLVM works on the IR: a few ms of CPU each), so the
+kernels are written for it: the wrappers allocate every output and scratch array with numpy and the
+kernels only loop (an allocation inside a kernel compiles numpy's allocation code, ~0.5 s of CPU per
+process); few array arguments (each costs ~15 ms in the CPython wrapper: outputs and scratch are packed);
+one call site per helper (LLVM inlines each site again); no ``min``/``max`` builtins (each is a compiled
+overload) and no literal arguments to a helper (each literal value compiles a new specialization); one
+signature per kernel (float64, C-contiguous, the affine always a (B|1|0, V, 6) array). ``AVAILABLE`` is False when
 numba is not installed. Compiled with ``cache=True`` (numba's on-disk cache
 beside this file, or ``NUMBA_CACHE_DIR``). Kernels are compiled per group (``GROUPS``), lazily: the first
 ``ready(name, ...)`` asks a background thread for those groups and says whether they are usable; until
-then callers use the numpy forms, so no estimate waits for the compiler. ``ready()`` without names means
+then callers use the numpy forms, so no estimate waits for the compiler; each caller asks for its own group,
+so the fused passes serve as soon as they are compiled. ``ready()`` without names means
 the groups an RPSM estimate through a rig uses (``PRODUCT``); ``refine_dp`` (the per-pass DP of views
 without a rig) is compiled only where it is asked for. ``wait()`` blocks until groups are usable
 (tests, benchmarks, nodes); ``bench/bench_rpsm.py`` measures the compile per group.
@@ -34,6 +41,8 @@ import importlib.util
 import math
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import NamedTuple
 
 import numpy as np
@@ -44,7 +53,7 @@ AVAILABLE = importlib.util.find_spec("numba") is not None
 _KERNELS: list[str] = []  # the functions ``_jit`` marked, made dispatchers in place by ``_make_dispatchers``
 _INNER: list[str] = []  # those of them only kernels call
 
-__all__ = ["AVAILABLE", "GROUPS", "PRODUCT", "ready", "wait", "peak_log_score", "refine_dp", "project_rig",
+__all__ = ["AVAILABLE", "GROUPS", "PRODUCT", "ready", "wait", "only", "peak_log_score", "refine_dp", "project_rig",
            "refine_passes", "robust_points", "find_peaks", "rig_parameters"]
 
 
@@ -76,10 +85,12 @@ def _make_dispatchers() -> None:
 
 
 @_jit
-def _peak_log_score(pu, pv, relative, var, weight, u, v, floor, out):  # pragma: no cover - compiled
-    B, V, J, K = pu.shape
-    shared = u.shape[2] == 1
-    M = u.shape[3]
+def _peak_log_score(peaks, weight, uv, floor, out):  # pragma: no cover - compiled
+    """Writes out (B, J, M). peaks (B, V, J, K, 4): u, v, log relative height, variance with the spread; uv
+    (B, V, 1|J, M, 2) heatmap px.
+    """
+    B, V, J, K = peaks.shape[0], peaks.shape[1], peaks.shape[2], peaks.shape[3]
+    shared = uv.shape[2] == 1
     for b in range(B):
         for view in range(V):
             for j in range(J):
@@ -87,17 +98,14 @@ def _peak_log_score(pu, pv, relative, var, weight, u, v, floor, out):  # pragma:
                 if w == 0.0:
                     continue
                 jj = 0 if shared else j
-                for m in range(M):
-                    x, y = u[b, view, jj, m], v[b, view, jj, m]
+                for m in range(uv.shape[3]):
+                    x, y = uv[b, view, jj, m, 0], uv[b, view, jj, m, 1]
                     best = -floor
                     if x == x and y == y:  # NaN (behind a camera): the floor
                         for k in range(K):
-                            r = relative[b, view, j, k]
-                            if r == -np.inf:
-                                continue
-                            dx, dy = x - pu[b, view, j, k], y - pv[b, view, j, k]
-                            value = r - (dx * dx + dy * dy) * (0.5 / var[b, view, j, k])
-                            if value > best:
+                            dx, dy = x - peaks[b, view, j, k, 0], y - peaks[b, view, j, k, 1]
+                            value = peaks[b, view, j, k, 2] - (dx * dx + dy * dy) * (0.5 / peaks[b, view, j, k, 3])
+                            if value > best:  # a missing peak (-inf) never is
                                 best = value
                     out[b, j, m] += w * best
 
@@ -105,10 +113,9 @@ def _peak_log_score(pu, pv, relative, var, weight, u, v, floor, out):  # pragma:
 def peak_log_score(pu: np.ndarray, pv: np.ndarray, relative: np.ndarray, var: np.ndarray, weight: np.ndarray,
                    uv: np.ndarray, floor: float) -> np.ndarray:
     """(B, J, M) unary of (B, V, 1|J, M, 2) points; arrays as held by ``PeakUnary`` (var with the spread)."""
-    u = np.ascontiguousarray(uv[..., 0], dtype=np.float64)
-    v = np.ascontiguousarray(uv[..., 1], dtype=np.float64)
-    out = np.zeros((pu.shape[0], pu.shape[2], u.shape[3]))  # buffers from numpy: no allocation compiled
-    _peak_log_score(_c(pu), _c(pv), _c(relative), _c(var), _c(weight), u, v, float(floor), out)
+    peaks = np.stack([pu, pv, relative, var], axis=-1).astype(np.float64, copy=False)
+    out = np.zeros((pu.shape[0], pu.shape[2], uv.shape[3]))  # buffers from numpy: no allocation compiled
+    _peak_log_score(peaks, _c(weight), _c(uv), float(floor), out)
     return out
 
 
@@ -227,8 +234,11 @@ def _distort(x, y, view, cams):  # pragma: no cover - compiled
 
 
 @_jit_inner
-def _project_point(X, Y, Z, view, cams):  # pragma: no cover - compiled
-    """One world point -> image pixels of one view (NaN behind the camera or outside the valid radius)."""
+def _project_point(X, Y, Z, view, cams, affine, b):  # pragma: no cover - compiled
+    """One world point -> heatmap pixels of one view (NaN behind the camera or outside the valid radius).
+
+    Image pixels through frame b's (B, V, 6) image -> heatmap affine (row 0 when B is 1; none when B is 0).
+    """
     cx_ = cams[view, 0] * X + cams[view, 1] * Y + cams[view, 2] * Z + cams[view, 9]
     cy_ = cams[view, 3] * X + cams[view, 4] * Y + cams[view, 5] * Z + cams[view, 10]
     cz_ = cams[view, 6] * X + cams[view, 7] * Y + cams[view, 8] * Z + cams[view, 11]
@@ -237,17 +247,12 @@ def _project_point(X, Y, Z, view, cams):  # pragma: no cover - compiled
     if not (cz_ > 0 and (r2 <= cams[view, 22] or cams[view, 23] != 0.0)):
         return math.nan, math.nan
     x, y = _distort(x, y, view, cams)
-    return cams[view, 12] * x + cams[view, 13] * y + cams[view, 14], cams[view, 15] * y + cams[view, 16]
-
-
-@_jit_inner
-def _to_heatmap(u, v, affine, b, view):  # pragma: no cover - compiled
-    """Image pixels through the (B, V, 6) image -> heatmap affine of frame b (none when affine has B = 0)."""
+    u, v = cams[view, 12] * x + cams[view, 13] * y + cams[view, 14], cams[view, 15] * y + cams[view, 16]
     if affine.shape[0] == 0:
         return u, v
-    bb = b if affine.shape[0] > 1 else 0
-    a = affine[bb, view]
-    return a[0] * u + a[1] * v + a[2], a[3] * u + a[4] * v + a[5]
+    f = b if affine.shape[0] > 1 else 0
+    return (affine[f, view, 0] * u + affine[f, view, 1] * v + affine[f, view, 2],
+            affine[f, view, 3] * u + affine[f, view, 4] * v + affine[f, view, 5])
 
 
 @_jit
@@ -255,10 +260,8 @@ def _project_rig(points, cams, affine, out):  # pragma: no cover - compiled
     for b in range(points.shape[0]):
         for view in range(cams.shape[0]):
             for n in range(points.shape[1]):
-                u, v = _project_point(points[b, n, 0], points[b, n, 1], points[b, n, 2], view, cams)
-                u, v = _to_heatmap(u, v, affine, b, view)
-                out[b, view, n, 0] = u
-                out[b, view, n, 1] = v
+                out[b, view, n, 0], out[b, view, n, 1] = _project_point(points[b, n, 0], points[b, n, 1],
+                                                                        points[b, n, 2], view, cams, affine, b)
 
 
 def _affine6(affine: np.ndarray | None) -> np.ndarray:
@@ -278,81 +281,68 @@ def project_rig(parameters: RigArrays, points: np.ndarray, affine: np.ndarray | 
 
 
 @_jit
-def _refine_passes(joints, start, base, cells, spreads, peaks, weight, cams, affine, edges, limbs, flags, floor,
-                   history, score, cand, totals, best, values, var, current, choice):  # pragma: no cover - compiled
-    """flags: has_start, keep_current, soft, root. Writes history (T, B, J, 3) and score (B,) in place.
+def _refine_passes(starts, lattice, spreads, peaks, weight, cams, affine, edges, limbs, keep, root, floor, history,
+                   score, cand, totals, best):  # pragma: no cover - compiled
+    """Writes history (T, B, J, 3) and score (B,) in place. starts (1|2, B, J, 3): the estimate (and the first
+    pass's extra candidates); lattice (T, C0, 3): each pass's offsets; limbs (E, 4): lo2, hi2, length, std.
 
-    cand (3, J, C + 2) coordinate-major (the DP's inner loop reads each plane contiguously), totals (J, C + 2),
-    best (E, C + 2) int, values (C + 2,), var (V, J, K), current (J, 3), choice (J,) int: scratch.
+    cand (3, J, C) coordinate-major (the DP's inner loop reads each plane contiguously), totals (J + 1, C)
+    (row J: one parent's values over the child's candidates), best (E + 1, max(C, J)) int (row E: the
+    choice): scratch.
     """
-    T, B, J = cells.shape[0], joints.shape[0], joints.shape[1]
-    V, K, E, C0 = cams.shape[0], peaks.shape[3], edges.shape[0], base.shape[0]
-    has_start, keep, soft, root = flags[0] != 0, flags[1] != 0, flags[2] != 0, flags[3]
+    T, B, J = lattice.shape[0], starts.shape[1], starts.shape[2]
+    V, K, E, C0 = cams.shape[0], peaks.shape[3], edges.shape[0], lattice.shape[1]
     ninf = -math.inf
     for b in range(B):
-        for j in range(J):
-            for a in range(3):
-                current[j, a] = joints[b, j, a]
         for step in range(T):
+            for j in range(J):  # this pass starts where the last one ended
+                for a in range(3):
+                    history[step, b, j, a] = history[step - 1, b, j, a] if step > 0 else starts[0, b, j, a]
             C = C0
             for j in range(J):  # the candidates: the lattice around the estimate (+ the estimate, the start)
-                for c in range(C0):
-                    for a in range(3):
-                        cand[a, j, c] = current[j, a] + base[c, a] * cells[step]
-            if keep:
-                for j in range(J):
-                    for a in range(3):
-                        cand[a, j, C] = current[j, a]
-                C += 1
-            if step == 0 and has_start:
-                for j in range(J):
-                    for a in range(3):
-                        cand[a, j, C] = start[b, j, a]
-                C += 1
-            for view in range(V):  # the unary (``peak_log_score``): peaks' variances widened by this pass's spread
-                spread2 = spreads[step, b, view] * spreads[step, b, view]
-                for j in range(J):
-                    for k in range(K):
-                        var[view, j, k] = peaks[b, view, j, k, 3] + spread2
+                for a in range(3):
+                    for c in range(C0):
+                        cand[a, j, c] = history[step, b, j, a] + lattice[step, c, a]
+                    if keep:
+                        cand[a, j, C0] = history[step, b, j, a]
+                    if step == 0 and starts.shape[0] > 1:
+                        cand[a, j, C0 + keep] = starts[1, b, j, a]
+            C += keep + (1 if step == 0 and starts.shape[0] > 1 else 0)
             for j in range(J):
                 for c in range(C):
                     totals[j, c] = 0.0
-            for view in range(V):
+            for view in range(V):  # the unary (``peak_log_score``): peaks' variances widened by this pass's spread
+                spread2 = spreads[step, b, view] * spreads[step, b, view]
                 for j in range(J):
                     w = weight[b, view, j]
                     if w == 0.0:
                         continue
                     for c in range(C):
-                        x, y = _project_point(cand[0, j, c], cand[1, j, c], cand[2, j, c], view, cams)
-                        x, y = _to_heatmap(x, y, affine, b, view)
+                        x, y = _project_point(cand[0, j, c], cand[1, j, c], cand[2, j, c], view, cams, affine, b)
                         top = -floor
                         if x == x and y == y:  # NaN (behind a camera): the floor
                             for k in range(K):
-                                r = peaks[b, view, j, k, 2]
-                                if r == ninf:
-                                    continue
                                 dx, dy = x - peaks[b, view, j, k, 0], y - peaks[b, view, j, k, 1]
-                                value = r - (dx * dx + dy * dy) * (0.5 / var[view, j, k])
-                                if value > top:
+                                value = peaks[b, view, j, k, 2] - (dx * dx + dy * dy) * (
+                                    0.5 / (peaks[b, view, j, k, 3] + spread2))
+                                if value > top:  # a missing peak (-inf) never is
                                     top = value
                         totals[j, c] += w * top
-            for e in range(E):  # the tree DP (``refine_dp``), deepest edge first
+            for e in range(E):  # the tree DP (``refine_dp``), deepest edge first; std inf: no soft term
                 p, ch = edges[e, 0], edges[e, 1]
-                low, high, length, std = limbs[e, 0], limbs[e, 1], limbs[e, 2], limbs[e, 3]
                 for a in range(C):
-                    ax, ay, az = cand[0, p, a], cand[1, p, a], cand[2, p, a]
                     for c in range(C):  # branch-free over the child's candidates, then the first maximum
-                        dx, dy, dz = ax - cand[0, ch, c], ay - cand[1, ch, c], az - cand[2, ch, c]
+                        dx = cand[0, p, a] - cand[0, ch, c]
+                        dy = cand[1, p, a] - cand[1, ch, c]
+                        dz = cand[2, p, a] - cand[2, ch, c]
                         d2 = dx * dx + dy * dy + dz * dz
-                        value = totals[ch, c]
-                        if soft:
-                            q = (math.sqrt(d2) - length) / std
-                            value = -0.5 * (q * q) + value
-                        values[c] = value if (d2 >= low and d2 <= high) else ninf
+                        q = (math.sqrt(d2) - limbs[e, 2]) / limbs[e, 3]
+                        inside = d2 >= limbs[e, 0] and d2 <= limbs[e, 1]
+                        totals[J, c] = -0.5 * (q * q) + totals[ch, c] if inside else ninf
                     top, arg = ninf, 0
                     for c in range(C):
-                        if values[c] > top:
-                            top, arg = values[c], c
+                        if totals[J, c] > top:
+                            top, arg = totals[J, c], c
                     best[e, a] = arg
                     totals[p, a] += top
             top, arg = ninf, 0
@@ -361,15 +351,12 @@ def _refine_passes(joints, start, base, cells, spreads, peaks, weight, cams, aff
                     top, arg = totals[root, a], a
             if top > ninf:  # no candidate set fits every limb: keep the previous estimate
                 score[b] = top
-                choice[root] = arg
+                best[E, root] = arg
                 for e in range(E - 1, -1, -1):  # shallowest first: the parent's choice is known
-                    choice[edges[e, 1]] = best[e, choice[edges[e, 0]]]
+                    best[E, edges[e, 1]] = best[e, best[E, edges[e, 0]]]
                 for j in range(J):
                     for a in range(3):
-                        current[j, a] = cand[a, j, choice[j]]
-            for j in range(J):
-                for a in range(3):
-                    history[step, b, j, a] = current[j, a]
+                        history[step, b, j, a] = cand[a, j, best[E, j]]
 
 
 def refine_passes(joints: np.ndarray, start: np.ndarray | None, keep_current: bool, base: np.ndarray,
@@ -377,45 +364,111 @@ def refine_passes(joints: np.ndarray, start: np.ndarray | None, keep_current: bo
                   tree, limb_std: np.ndarray | None, root: int, score: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """All passes: joints (B, J, 3), start (B, J, 3) or None, base (C, 3) lattice for a unit cell, cells (T,),
     spreads (T, B, V) heatmap px, unary a ``PeakUnary``, rig ``rig_parameters``, tree ``max_product._RefineTree``,
-    limb_std in the tree's edge order.
+    limb_std in the tree's edge order (None: no soft limb term).
 
     Returns (history (T, B, J, 3), score (B,)).
     """
-    joints = _c(joints)
-    soft = limb_std is not None
-    std = np.asarray(limb_std, np.float64) if soft else np.ones(len(tree.parents))
+    joints = np.asarray(joints, np.float64)
+    starts = _c(joints[None] if start is None else np.stack([joints, start]))
+    std = np.full(len(tree.parents), np.inf) if limb_std is None else limb_std
     edges = np.stack([tree.parents, tree.children], axis=1).astype(np.int64)
     limbs = np.stack([tree.lo2.ravel(), tree.hi2.ravel(), tree.length, std], axis=1).astype(np.float64)
-    flags = np.array([start is not None, keep_current, soft, root], np.int64)
+    cells = np.asarray(cells, np.float64)
+    lattice = np.asarray(base, np.float64)[None] * cells[:, None, None]  # (T, C0, 3), as base * cell in the loop
     history = np.empty((len(cells),) + joints.shape)
     score = np.array(score, np.float64)  # a float32 t = 0 score must not round the passes' scores
     packed = unary.packed
-    (_, V, J, K, _), C, E = packed.shape, len(base) + 2, len(edges)
-    _refine_passes(joints, joints if start is None else _c(start), _c(base), _c(cells), _c(spreads), packed,
-                   _c(unary.weight), rig.cams, _affine6(affine), edges, limbs, flags, float(unary.floor), history,
-                   score, np.empty((3, J, C)), np.empty((J, C)), np.zeros((E, C), np.int64), np.empty(C),
-                   np.empty((V, J, K)), np.empty((J, 3)), np.zeros(J, np.int64))
+    J, E = joints.shape[1], len(edges)
+    C = len(base) + int(keep_current) + (start is not None)
+    _refine_passes(starts, lattice, _c(spreads), packed, _c(unary.weight), rig.cams, _affine6(affine), edges, limbs,
+                   int(keep_current), int(root), float(unary.floor), history, score, np.empty((3, J, C)),
+                   np.empty((J + 1, C)), np.zeros((E + 1, max(C, J)), np.int64))
     return history, score
 
 
 @_jit_inner
-def _ideal_points(uv, weight, inverse, cams, out):  # pragma: no cover - compiled
-    """(B, V, J, 2) heatmap px -> ideal-pinhole image px (``HeatmapViews.ideal_image_points``; NaN: no weight).
+def _fit(b, j, select, ideal, P, uv, weight, cams, affine, system, X, err):  # pragma: no cover - compiled
+    """The normal-equation point of the views with select[view] > 0 into X, and every view's heatmap-px error.
 
-    The undistortion is ``camera._undistort``'s fixed-point iteration, stopped per point (not when all are).
+    Rows of the views' unit-norm DLT rows times select (``robust_start._view_normals``), summed in
+    system[:4] (4, 4), solved by LU with partial pivoting in system[4:7] (3, 4) (``np.linalg.solve``). NaN
+    and False with fewer than 2 selected views or a singular system. err[view]: distance of X's
+    projection to the observation (inf: none, or no point).
+    """
+    V = P.shape[0]
+    for i in range(4):
+        for m in range(4):
+            system[i, m] = 0.0
+    count = 0
+    for view in range(V):
+        w = select[view]
+        if not w > 0:
+            continue
+        count += 1
+        u, v = ideal[view, 0], ideal[view, 1]
+        if not (u == u and v == v):
+            continue
+        for which in range(2):  # the view's two DLT rows, unit norm
+            x = u if which == 0 else v
+            norm = 0.0
+            for i in range(4):
+                system[7, i] = x * P[view, 2, i] - P[view, which, i]
+                norm += system[7, i] * system[7, i]
+            norm = math.sqrt(norm) if norm > 1e-24 else 1e-12
+            for i in range(4):
+                for m in range(4):
+                    system[i, m] += w * (system[7, i] / norm) * (system[7, m] / norm)
+    ok = count >= 2
+    for i in range(3):  # M[:3, :3] x = -M[:3, 3]
+        for m in range(3):
+            system[4 + i, m] = system[i, m]
+        system[4 + i, 3] = -system[i, 3]
+    for col in range(3):
+        pivot = col
+        for r in range(col + 1, 3):
+            if abs(system[4 + r, col]) > abs(system[4 + pivot, col]):
+                pivot = r
+        if system[4 + pivot, col] == 0.0:
+            ok = False
+            break
+        if pivot != col:
+            for m in range(4):
+                system[4 + col, m], system[4 + pivot, m] = system[4 + pivot, m], system[4 + col, m]
+        for r in range(col + 1, 3):
+            f = system[4 + r, col] / system[4 + col, col]
+            for m in range(col, 4):
+                system[4 + r, m] -= f * system[4 + col, m]
+    for i in range(2, -1, -1):
+        acc = system[4 + i, 3]
+        for m in range(i + 1, 3):
+            acc -= system[4 + i, m] * X[m]
+        X[i] = acc / system[4 + i, i] if ok else math.nan
+    for view in range(V):
+        err[view] = math.inf
+        if weight[b, view, j] > 0 and X[0] == X[0]:
+            x, y = _project_point(X[0], X[1], X[2], view, cams, affine, b)
+            e = math.hypot(x - uv[b, view, j, 0], y - uv[b, view, j, 1])
+            if e == e:
+                err[view] = e
+    return ok
+
+
+@_jit
+def _robust_points(uv, image, weight, threshold, cams, P, affine, out, ideal, work, system):  # pragma: no cover
+    """Writes out (B, J, 3 + 2V): point, inlier flags (1.0 / 0.0), heatmap-px errors (zeros in).
+
+    image (B, V, J, 2): the observations in image px; scratch: ideal (V, 2) one joint's ideal-pinhole
+    points, work (4, V) rows err, inliers, again, selection; system (8, 4).
     """
     B, V, J = weight.shape
     for b in range(B):
-        for view in range(V):
-            fx, skew, cx, fy, cy = cams[view, 12], cams[view, 13], cams[view, 14], cams[view, 15], cams[view, 16]
-            for j in range(J):
+        for j in range(J):
+            for view in range(V):  # ideal-pinhole points: ``camera._undistort``'s fixed-point iteration per point
+                ideal[view, 0], ideal[view, 1] = math.nan, math.nan
                 if not weight[b, view, j] > 0:
-                    out[b, view, j, 0] = math.nan
-                    out[b, view, j, 1] = math.nan
                     continue
-                u, v = _to_heatmap(uv[b, view, j, 0], uv[b, view, j, 1], inverse, b, view)
-                yd = (v - cy) / fy
-                xd = (u - cx - skew * yd) / fx
+                yd = (image[b, view, j, 1] - cams[view, 16]) / cams[view, 15]
+                xd = (image[b, view, j, 0] - cams[view, 14] - cams[view, 13] * yd) / cams[view, 12]
                 x, y = xd, yd
                 if cams[view, 24] != 0.0:
                     for _ in range(30):  # camera._UNDISTORT_ITERATIONS, tolerance 1e-15
@@ -424,154 +477,51 @@ def _ideal_points(uv, weight, inverse, cams, out):  # pragma: no cover - compile
                         x, y = x + step_x, y + step_y
                         if not (abs(step_x) > 1e-15 or abs(step_y) > 1e-15):
                             break
-                out[b, view, j, 0] = fx * x + skew * y + cx
-                out[b, view, j, 1] = fy * y + cy
-
-
-@_jit_inner
-def _normal_add(M, ideal, P, b, view, j, w, row):  # pragma: no cover - compiled
-    """M (4, 4) += w A^T A of view's two unit-norm DLT rows for joint j (nothing where the point is NaN)."""
-    u, v = ideal[b, view, j, 0], ideal[b, view, j, 1]
-    if not (u == u and v == v):
-        return
-    for which in range(2):
-        x = u if which == 0 else v
-        norm = 0.0
-        for i in range(4):
-            row[i] = x * P[view, 2, i] - P[view, which, i]
-            norm += row[i] * row[i]
-        norm = max(math.sqrt(norm), 1e-12)
-        for i in range(4):
-            for m in range(4):
-                M[i, m] += w * (row[i] / norm) * (row[m] / norm)
-
-
-@_jit_inner
-def _solve3(M, A, out):  # pragma: no cover - compiled
-    """Solve M[:3, :3] x = -M[:3, 3] into ``out`` (LU, partial pivoting; A (3, 4) scratch); False if singular."""
-    for i in range(3):
-        for m in range(3):
-            A[i, m] = M[i, m]
-        A[i, 3] = -M[i, 3]
-    for col in range(3):
-        pivot = col
-        for r in range(col + 1, 3):
-            if abs(A[r, col]) > abs(A[pivot, col]):
-                pivot = r
-        if A[pivot, col] == 0.0:
-            return False
-        if pivot != col:
-            for m in range(4):
-                A[col, m], A[pivot, m] = A[pivot, m], A[col, m]
-        for r in range(col + 1, 3):
-            f = A[r, col] / A[col, col]
-            for m in range(col, 4):
-                A[r, m] -= f * A[col, m]
-    for i in range(2, -1, -1):
-        acc = A[i, 3]
-        for m in range(i + 1, 3):
-            acc -= A[i, m] * out[m]
-        out[i] = acc / A[i, i]
-    return True
-
-
-@_jit_inner
-def _view_errors(X, b, j, uv, weight, cams, affine, err):  # pragma: no cover - compiled
-    """err[view] = heatmap-px distance of X's projection to the observation (inf: none)."""
-    for view in range(uv.shape[1]):
-        err[view] = math.inf
-        if weight[b, view, j] <= 0 or not (X[0] == X[0]):
-            continue
-        x, y = _project_point(X[0], X[1], X[2], view, cams)
-        x, y = _to_heatmap(x, y, affine, b, view)
-        e = math.hypot(x - uv[b, view, j, 0], y - uv[b, view, j, 1])
-        if e == e:
-            err[view] = e
-
-
-@_jit_inner
-def _weighted_point(ideal, P, weight, inl, b, j, M, A, row, out):  # pragma: no cover - compiled
-    """Write the normal-equation point of the views with weight * inlier > 0 into ``out``; False if < 2 or singular."""
-    for i in range(4):
-        for m in range(4):
-            M[i, m] = 0.0
-    count = 0
-    for view in range(P.shape[0]):
-        w = weight[b, view, j] * inl[view]
-        if w > 0:
-            _normal_add(M, ideal, P, b, view, j, w, row)
-            count += 1
-    if count < 2 or not _solve3(M, A, out):
-        for i in range(3):
-            out[i] = math.nan
-        return False
-    return True
-
-
-@_jit
-def _robust_points(uv, weight, threshold, cams, P, affine, inverse, points, inliers, errors, ideal, X, err, inl, again,
-                   M, A, row):  # pragma: no cover - compiled
-    """Writes points, inliers, errors.
-
-    inliers (B, V, J) 1.0 / 0.0; ideal (B, V, J, 2), X (3,), err (V,), inl (V,), again (V,) (1.0 / 0.0), M (4, 4),
-    A (3, 4), row (4,): scratch (float only: bool arrays cost compile time).
-    """
-    B, V, J = weight.shape
-    _ideal_points(uv, weight, inverse, cams, ideal)
-    for b in range(B):
-        for j in range(J):
-            best_cost, found = math.inf, False
-            for a in range(V):
-                for c in range(a + 1, V):
+                ideal[view, 0] = cams[view, 12] * x + cams[view, 13] * y + cams[view, 14]
+                ideal[view, 1] = cams[view, 15] * y + cams[view, 16]
+            best_cost, pairs, a, c, ok = math.inf, V * (V - 1) // 2, 0, 0, False
+            for trial in range(pairs + 2):  # one fit per trial: every view pair, then the inliers twice
+                if trial < pairs:  # the pairs in order (0, 1), (0, 2), ..., (1, 2), ...: first minimum as np.argmin
+                    c += 1
+                    if c == V:
+                        a, c = a + 1, a + 2
                     if weight[b, a, j] <= 0 or weight[b, c, j] <= 0:
                         continue
-                    for i in range(4):
-                        for m in range(4):
-                            M[i, m] = 0.0
-                    _normal_add(M, ideal, P, b, a, j, 1.0, row)
-                    _normal_add(M, ideal, P, b, c, j, 1.0, row)
-                    if not _solve3(M, A, X):
-                        continue
-                    _view_errors(X, b, j, uv, weight, cams, affine, err)
+                    for view in range(V):
+                        work[3, view] = 1.0 if (view == a or view == c) else 0.0
+                else:
+                    if best_cost == math.inf:  # no usable pair
+                        break
+                    if trial == pairs + 1:  # re-selected once: kept if no fewer views agree with the point
+                        n_inl, n_again = 0.0, 0.0
+                        for view in range(V):
+                            work[2, view] = 1.0 if (weight[b, view, j] > 0 and work[0, view] < threshold) else 0.0
+                            n_inl += work[1, view]
+                            n_again += work[2, view]
+                        if n_again >= n_inl:
+                            for view in range(V):
+                                work[1, view] = work[2, view]
+                    for view in range(V):
+                        work[3, view] = weight[b, view, j] * work[1, view]
+                ok = _fit(b, j, work[3], ideal, P, uv, weight, cams, affine, system, out[b, j], work[0])
+                if trial < pairs and ok:  # MSAC cost
                     cost = 0.0
                     for view in range(V):
-                        e = min(err[view], threshold)
+                        e = work[0, view] if work[0, view] < threshold else threshold
                         cost += e * e
-                    if cost < best_cost:  # first minimum, as np.argmin
-                        best_cost, found = cost, True
+                    if cost < best_cost:
+                        best_cost = cost
                         for view in range(V):
-                            inl[view] = 1.0 if err[view] < threshold else 0.0
-            if not found:
-                continue
-            _weighted_point(ideal, P, weight, inl, b, j, M, A, row, X)
-            _view_errors(X, b, j, uv, weight, cams, affine, err)
-            n_inl, n_again = 0.0, 0.0
-            for view in range(V):
-                again[view] = 1.0 if (weight[b, view, j] > 0 and err[view] < threshold) else 0.0
-                n_inl += inl[view]
-                n_again += again[view]
-            if n_again >= n_inl:
+                            work[1, view] = 1.0 if work[0, view] < threshold else 0.0
+            if best_cost == math.inf:
+                for i in range(3):
+                    out[b, j, i] = math.nan
                 for view in range(V):
-                    inl[view] = again[view]
-            ok = _weighted_point(ideal, P, weight, inl, b, j, M, A, row, X)
-            _view_errors(X, b, j, uv, weight, cams, affine, err)
+                    out[b, j, 3 + V + view] = math.inf
+                continue
             for view in range(V):
-                errors[b, view, j] = err[view]
-                inliers[b, view, j] = 1.0 if (ok and inl[view] > 0 and err[view] < math.inf) else 0.0
-            if ok:
-                for a in range(3):
-                    points[b, j, a] = X[a]
-
-
-def _inverse6(affine: np.ndarray | None) -> np.ndarray:
-    """Heatmap -> image affines (B, V, 6) of (B, V, 2, 3) image -> heatmap ones (closed-form 2x2 inverse)."""
-    if affine is None:
-        return np.zeros((0, 1, 6))
-    a = np.asarray(affine, np.float64)
-    det = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
-    i00, i01, i10, i11 = a[..., 1, 1] / det, -a[..., 0, 1] / det, -a[..., 1, 0] / det, a[..., 0, 0] / det
-    t0, t1 = a[..., 0, 2], a[..., 1, 2]
-    return np.stack([i00, i01, -(i00 * t0 + i01 * t1), i10, i11, -(i10 * t0 + i11 * t1)], axis=-1)
+                out[b, j, 3 + V + view] = work[0, view]
+                out[b, j, 3 + view] = 1.0 if (ok and work[1, view] > 0 and work[0, view] < math.inf) else 0.0
 
 
 def robust_points(uv: np.ndarray, weight: np.ndarray, threshold: float, rig: RigArrays,
@@ -581,35 +531,31 @@ def robust_points(uv: np.ndarray, weight: np.ndarray, threshold: float, rig: Rig
     uv : (B, V, J, 2) heatmap px of the strongest peaks (finite); weight : (B, V, J), 0 for no observation;
     affine : (B, V, 2, 3) image -> heatmap, None for the identity.
     """
-    weight = _c(weight)
+    weight, uv = _c(weight), _c(uv)
     B, V, J = weight.shape
-    points = np.full((B, J, 3), np.nan)
-    inliers = np.zeros((B, V, J))
-    errors = np.full((B, V, J), np.inf)
-    _robust_points(_c(uv), weight, float(threshold), rig.cams, rig.P, _affine6(affine), _c(_inverse6(affine)),
-                   points, inliers, errors, np.empty((B, V, J, 2)), np.empty(3), np.empty(V), np.zeros(V), np.zeros(V),
-                   np.empty((4, 4)), np.empty((3, 4)), np.empty(4))
-    return points, inliers > 0, errors
+    image = uv if affine is None else _c(_to_image(uv, affine))
+    out = np.zeros((B, J, 3 + 2 * V))
+    _robust_points(uv, image, weight, float(threshold), rig.cams, rig.P, _affine6(affine), out, np.empty((V, 2)),
+                   np.zeros((4, V)), np.empty((8, 4)))
+    points = np.ascontiguousarray(out[..., :3])
+    return points, np.moveaxis(out[..., 3:3 + V], 2, 1) > 0, np.ascontiguousarray(np.moveaxis(out[..., 3 + V:], 2, 1))
 
 
-@_jit_inner
-def _log_parabola(left, centre, right, min_var):  # pragma: no cover - compiled
-    """Offset, variance and log gain of a Gaussian through three samples (``heatmaps.peaks``)."""
-    if not (left > 0 and right > 0 and centre > 0):
-        return 0.0, min_var, 0.0
-    ll, lc, lr = math.log(left), math.log(centre), math.log(right)
-    curvature = ll - 2.0 * lc + lr
-    if not curvature < 0:
-        return 0.0, min_var, 0.0
-    offset = min(max(0.5 * (ll - lr) / curvature, -0.5), 0.5)
-    return offset, max(-1.0 / curvature, min_var), -0.5 * curvature * offset * offset
+def _to_image(uv: np.ndarray, affine: np.ndarray) -> np.ndarray:
+    """(B, V, J, 2) heatmap px -> image px through the inverse of (B, V, 2, 3) image -> heatmap affines."""
+    a = np.asarray(affine, np.float64)[:, :, None]  # (B, V, 1, 2, 3)
+    det = a[..., 0, 0] * a[..., 1, 1] - a[..., 0, 1] * a[..., 1, 0]
+    i00, i01, i10, i11 = a[..., 1, 1] / det, -a[..., 0, 1] / det, -a[..., 1, 0] / det, a[..., 0, 0] / det
+    t0, t1 = a[..., 0, 2], a[..., 1, 2]
+    u, v = uv[..., 0], uv[..., 1]
+    return np.stack([i00 * u + i01 * v + -(i00 * t0 + i01 * t1), i10 * u + i11 * v + -(i10 * t0 + i11 * t1)], axis=-1)
 
 
 @_jit
-def _find_peaks(flat, H, W, k, min_ratio, min_width, uv, height, width, prow, pcol, prad2):  # pragma: no cover
-    """Writes uv (N, k, 2), height (N, k), width (N, k) (zeros in); prow, pcol (k,) int, prad2 (k,): scratch."""
-    N = flat.shape[0]
-    min_var = min_width * min_width
+def _find_peaks(flat, H, W, min_ratio, min_width, out, disks):  # pragma: no cover - compiled
+    """Writes out (N, k, 4): u, v, height, width (zeros in); disks (k, 3) row, column, squared radius: scratch."""
+    N, k = out.shape[0], out.shape[1]
+    min_var, side = min_width * min_width, float(H if H > W else W)
     for i in range(N):
         for n in range(k):
             best, index = -np.inf, 0
@@ -619,8 +565,8 @@ def _find_peaks(flat, H, W, k, min_ratio, min_width, uv, height, width, prow, pc
                     value = np.float64(flat[i, base + c])
                     if value > best:
                         for m in range(n):  # inside an earlier peak's disk: masked (-1), as numpy's work map
-                            dr, dc = r - prow[m], c - pcol[m]
-                            if dr * dr + dc * dc <= prad2[m]:
+                            dr, dc = r - disks[m, 0], c - disks[m, 1]
+                            if dr * dr + dc * dc <= disks[m, 2]:
                                 value = -1.0
                                 break
                         if value > best:
@@ -631,29 +577,45 @@ def _find_peaks(flat, H, W, k, min_ratio, min_width, uv, height, width, prow, pc
             right = np.float64(flat[i, index + 1]) if col < W - 1 else 0.0
             up = np.float64(flat[i, index - W]) if row > 0 else 0.0
             down = np.float64(flat[i, index + W]) if row < H - 1 else 0.0
-            du, var_u, gain_u = _log_parabola(left, centre, right, min_var)
-            dv, var_v, gain_v = _log_parabola(up, centre, down, min_var)
+            du, var_u, gain_u, dv, var_v, gain_v = 0.0, min_var, 0.0, 0.0, min_var, 0.0
+            for axis in range(2):  # a Gaussian through the peak and its neighbours in u, then in v (``peaks``)
+                low, high = (left, right) if axis == 0 else (up, down)
+                offset, var, gain = 0.0, min_var, 0.0  # degenerate samples
+                if low > 0 and high > 0 and centre > 0:
+                    ll, lc, lr = math.log(low), math.log(centre), math.log(high)
+                    curvature = ll - 2.0 * lc + lr
+                    if curvature < 0:
+                        offset = 0.5 * (ll - lr) / curvature
+                        offset = -0.5 if offset < -0.5 else (0.5 if offset > 0.5 else offset)
+                        var = -1.0 / curvature
+                        var = var if var > min_var else min_var
+                        gain = -0.5 * curvature * offset * offset
+                if axis == 0:
+                    du, var_u, gain_u = offset, var, gain
+                else:
+                    dv, var_v, gain_v = offset, var, gain
             found = centre > 0 and best > 0
             if n > 0:
-                found = found and centre >= min_ratio * height[i, 0] and centre >= max(max(left, right), max(up, down))
+                found = (found and centre >= min_ratio * out[i, 0, 2] and centre >= left and centre >= right
+                         and centre >= up and centre >= down)
             sigma = math.sqrt(0.5 * (var_u + var_v))
-            width[i, n] = sigma
+            out[i, n, 3] = sigma
             if found:
-                uv[i, n, 0], uv[i, n, 1] = col + du, row + dv
-                height[i, n] = centre * math.exp(gain_u + gain_v)
-            radius = min(max(2.0 * sigma, 2.0), max(H, W))
-            prow[n], pcol[n], prad2[n] = row, col, radius * radius
+                out[i, n, 0], out[i, n, 1] = col + du, row + dv
+                out[i, n, 2] = centre * math.exp(gain_u + gain_v)
+            radius = 2.0 * sigma if 2.0 * sigma > 2.0 else 2.0
+            radius = radius if radius < side else side
+            disks[n, 0], disks[n, 1], disks[n, 2] = row, col, radius * radius
 
 
 def find_peaks(maps: np.ndarray, k: int, min_ratio: float, min_width: float) -> tuple[np.ndarray, ...]:
     """(uv (B, V, J, K, 2), height, width) of (B, V, J, H, W) float32 maps, as ``heatmaps.peaks.find_peaks``."""
     B, V, J, H, W = maps.shape
     flat = _c(maps, np.float32).reshape(B * V * J, H * W)
-    N = len(flat)
-    uv, height, width = np.zeros((N, k, 2)), np.zeros((N, k)), np.zeros((N, k))
-    _find_peaks(flat, H, W, int(k), float(min_ratio), float(min_width), uv, height, width, np.zeros(k, np.int64),
-                np.zeros(k, np.int64), np.zeros(k))
-    return uv.reshape(B, V, J, k, 2), height.reshape(B, V, J, k), width.reshape(B, V, J, k)
+    out = np.zeros((len(flat), k, 4))
+    _find_peaks(flat, H, W, float(min_ratio), float(min_width), out, np.zeros((k, 3)))
+    out = out.reshape(B, V, J, k, 4)
+    return out[..., :2], out[..., 2], out[..., 3]
 
 
 def _tiny_rig() -> RigArrays:
@@ -712,8 +674,10 @@ def _warm_find_peaks() -> None:
 GROUPS = {"find_peaks": _warm_find_peaks, "robust_points": _warm_robust_points,
           "refine_passes": _warm_refine_passes, "project_rig": _warm_project_rig,
           "peak_log_score": _warm_peak_log_score, "refine_dp": _warm_refine_dp}
-#: The groups an RPSM estimate through a rig uses, in the order it first needs them.
-PRODUCT = ("find_peaks", "robust_points", "project_rig", "peak_log_score", "refine_passes")
+#: The groups an RPSM estimate through a rig uses, most time saved per compile second first: the fused passes
+#: (and the projection they share with ``project_rig``), then peaks, the grid's unary and the robust start. Each
+#: caller switches to its kernel as soon as its group is ready.
+PRODUCT = ("refine_passes", "project_rig", "find_peaks", "peak_log_score", "robust_points")
 
 _lock = threading.Lock()
 _wanted: list[str] = []  # groups asked for, in order; the worker compiles them one after the other
@@ -791,6 +755,19 @@ def ready(*names: str) -> bool:
         return False
     _request(names or PRODUCT)  # nothing new where they were asked for already (compiling, or failed)
     return False
+
+
+@contextmanager
+def only(*names: str) -> Iterator[None]:
+    """Inside the block only the usable groups among ``names`` are used: the mixed numpy / compiled paths a
+    process takes while its other groups still compile (tests and benchmarks; not thread-safe).
+    """
+    held = set(_usable)
+    _usable.intersection_update(names)
+    try:
+        yield
+    finally:
+        _usable.update(held)
 
 
 def wait(timeout: float | None = None, names: tuple[str, ...] = PRODUCT) -> bool:

@@ -266,7 +266,7 @@ def _fused_refine(p: _Problem, unary, frames: np.ndarray, joints: np.ndarray, sc
                   start: np.ndarray | None, limb_std: np.ndarray | None) -> tuple[list[np.ndarray], np.ndarray] | None:
     """``_refine`` as one compiled call (``compiled.refine_passes``) where it applies, else None."""
     rig = p.views.compiled_rig
-    if not (isinstance(unary, PeakUnary) and unary.compiled and rig is not None and compiled.ready()):
+    if not (isinstance(unary, PeakUnary) and unary.compiled and rig is not None and compiled.ready("refine_passes")):
         return None
     config = p.config
     if config.passes == 0:

@@ -82,21 +82,20 @@ def _solve_normals(pair: np.ndarray, usable: np.ndarray) -> np.ndarray:
     return np.where(usable[..., None], points, np.nan)
 
 
-def _pair_hypotheses(ideal: np.ndarray, P: np.ndarray, weight: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """(B, H, J, 3) two-view points of every view pair: linear triangulation by the 3x3 normal equations.
+def _pair_hypotheses(normal: np.ndarray, weight: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """(B, H, J, 3) two-view points of every view pair from (B, V, J, 4, 4) ``_view_normals``: linear
+    triangulation by the 3x3 normal equations.
 
     Only picks inliers (the final points are ``triangulate_dlt``'s), so unit-norm rows and no SVD: about
     ten array calls for all pairs, joints and frames. NaN where a view of the pair is unusable.
     """
-    normal = _view_normals(ideal, P)
     usable = (weight[:, pairs[:, 0]] > 0) & (weight[:, pairs[:, 1]] > 0)  # (B, H, J)
     return _solve_normals(normal[:, pairs[:, 0]] + normal[:, pairs[:, 1]], usable)
 
 
-def _normal_points(ideal: np.ndarray, P: np.ndarray, weight: np.ndarray) -> np.ndarray:
+def _normal_points(normal: np.ndarray, weight: np.ndarray) -> np.ndarray:
     """(B, J, 3) weighted normal-equation points of all views with weight (B, V, J) > 0 (>= 2 needed)."""
-    normal = np.einsum("bvj,bvjik->bjik", weight, _view_normals(ideal, P))
-    return _solve_normals(normal, np.count_nonzero(weight > 0, axis=1) >= 2)
+    return _solve_normals(np.einsum("bvj,bvjik->bjik", weight, normal), np.count_nonzero(weight > 0, axis=1) >= 2)
 
 
 def robust_peaks(views: HeatmapViews, frames: np.ndarray, peaks: MapPeaks, usable: np.ndarray, size: int,
@@ -114,22 +113,21 @@ def robust_peaks(views: HeatmapViews, frames: np.ndarray, peaks: MapPeaks, usabl
         affine = None if views.identity else views.affines(frames)
         points, inliers, err = compiled.robust_points(np.nan_to_num(uv), weight, threshold, rig, affine)
         return _start(points, inliers, err)
-    ideal = views.ideal_image_points(uv, frames)
-    P = views.projection_matrices(frames)
+    normal = _view_normals(views.ideal_image_points(uv, frames), views.projection_matrices(frames))
     pairs = np.array(list(combinations(range(V), 2)), dtype=np.intp).reshape(-1, 2)  # (H, 2)
-    hypotheses = _pair_hypotheses(ideal, P, weight, pairs)  # (B, H, J, 3)
+    hypotheses = _pair_hypotheses(normal, weight, pairs)  # (B, H, J, 3)
     err = _errors(views, frames, hypotheses.reshape(B, -1, 3), np.tile(uv, (1, 1, len(pairs), 1)))
     err = err.reshape(B, V, len(pairs), J)
     cost = np.sum(np.minimum(err, threshold) ** 2, axis=1)  # (B, H, J)
     cost = np.where(np.all(np.isfinite(hypotheses), axis=-1), cost, np.inf)
     best = np.argmin(cost, axis=1)  # (B, J)
     inliers = np.take_along_axis(err, best[:, None, None, :], axis=2)[:, :, 0] < threshold  # (B, V, J)
-    points = _normal_points(ideal, P, weight * inliers)  # only re-selects the inliers
+    points = _normal_points(normal, weight * inliers)  # only re-selects the inliers
     err = _errors(views, frames, points, uv)
     again = (weight > 0) & (err < threshold)
     grow = (np.count_nonzero(again, axis=1) >= np.count_nonzero(inliers, axis=1))[:, None, :]
     inliers = np.where(grow, again, inliers)
-    points = _normal_points(ideal, P, weight * inliers)
+    points = _normal_points(normal, weight * inliers)
     err = _errors(views, frames, points, uv)
     inliers &= np.all(np.isfinite(points), axis=-1)[:, None, :] & np.isfinite(err)
     return _start(points, inliers, err)
