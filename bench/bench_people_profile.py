@@ -8,8 +8,10 @@ and back (``people_msgs``, CDR serialization both ways); then per set the associ
 3D stage with tracking and filter (``PeopleEstimator``); sync and DDS are not timed here (their CPU per
 process is in ``bench_people_speed.py``). Configurations: ``config/graph_real_multi.yaml`` as it is
 (``config``), the same with full-size decode (``full_size_decode``: the 2D stage before
-``decode_reduction``), and, when given, the overrides (``changed``: ``--detect-every``, ``--tile-every``,
-``--reduce``).
+``decode_reduction``), the same with the tile search at a constant pace (``no_tile_backoff``: before
+``tile_backoff``), and, when given, the overrides (``changed``: ``--detect-every``, ``--tile-every``,
+``--reduce``). ``--loops`` plays the clip that many times (stamps moved on, as a long run would see it:
+the tile search's slow-down needs a few sweeps).
 ``ms_per_set`` is the sum over a set's cameras (``per_camera_ms_per_set`` each camera's, with its
 people per set); ``calls_per_set`` how often each model ran; one thread, wall time.
 
@@ -100,7 +102,8 @@ def _graph_values() -> tuple[dict, dict]:
     return config["people_2d_node"]["ros__parameters"], config["people_node"]["ros__parameters"]
 
 
-def profile(rig, frames, detect_every: int, tile_every: int, reduce: int, threads: int = 1) -> dict:
+def profile(rig, frames, detect_every: int, tile_every: int, reduce: int, threads: int = 1,
+            tile_backoff: int = 1) -> dict:
     """Per-stage milliseconds per set over the clip with one configuration of the 2D stage."""
     from geometry_msgs.msg import PoseArray
     from rclpy.serialization import deserialize_message, serialize_message
@@ -124,6 +127,7 @@ def profile(rig, frames, detect_every: int, tile_every: int, reduce: int, thread
                       "detect", seconds, "detector", camera)
     landmarks = _Timed(LandmarkModel(num_threads=threads), "run", seconds, "landmarks", camera)
     trackers = [MultiPersonPose(detect_every=detect_every, max_people=two_d["max_people"], tile_every=tile_every,
+                                tile_backoff=tile_backoff,
                                 detector=detector, landmark_model=landmarks) for _ in rig]
     values = {s.name: s.default for s in RPSM_PARAMS}
     estimator = PeopleEstimator(three_d["method"], rpsm=rpsm_config(values), priors=LimbPriors.default(),
@@ -174,11 +178,19 @@ def profile(rig, frames, detect_every: int, tile_every: int, reduce: int, thread
     timed["tracker_other"] = timed["tracker_total"] - sum(timed.get(k, 0.0) for k in ("detector", "tile", "landmarks"))
     per_camera = {f"cam_{v}": {k: (v_ / n if k.endswith("_calls") or k == "people" else 1e3 * v_ / n)
                                for k, v_ in sorted(cam.items())} for v, cam in enumerate(camera["seconds"])}
-    return {"detect_every": detect_every, "tile_every": tile_every, "reduce": reduce, "sets": n,
+    return {"detect_every": detect_every, "tile_every": tile_every, "tile_backoff": tile_backoff, "reduce": reduce,
+            "sets": n,
             "per_camera_ms_per_set": per_camera,
             "ms_per_set": timed, "calls_per_set": calls,
             "ms_per_call": {k: timed[k] / calls[k] for k in calls if calls[k]},
             "view_people_per_set": float(np.sum(people_per_view) / n)}
+
+
+def looped(frames: list, loops: int) -> list:
+    """The clip's frames ``loops`` times in a row, stamps moved on by the clip's length each time."""
+    stamps = [f[0][0] for f in frames]
+    span = stamps[-1] - stamps[0] + (stamps[-1] - stamps[0]) // max(1, len(stamps) - 1)
+    return [[(stamp + k * span, jpeg) for stamp, jpeg in f] for k in range(loops) for f in frames]
 
 
 def main() -> int:
@@ -187,24 +199,32 @@ def main() -> int:
     parser.add_argument("--detect-every", type=int, default=None)
     parser.add_argument("--tile-every", type=int, default=None)
     parser.add_argument("--reduce", type=int, default=1)
+    parser.add_argument("--loops", type=int, default=1)
+    parser.add_argument("--configs", nargs="+", default=None, help="run only these (default: all)")
     parser.add_argument("--out", default="people_profile.json")
     args = parser.parse_args()
     two_d, _ = _graph_values()
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(args.bag) if args.bag else convert_clip(Path(tmp) / "clip")
         rig, frames = read_clip(bag)
-    configs = {"full_size_decode": (two_d["detect_every"], two_d["tile_every"], 1),
-               "config": (two_d["detect_every"], two_d["tile_every"], two_d.get("decode_reduction", 1))}
+    frames = looped(frames, args.loops)
+    every, tiles, backoff = two_d["detect_every"], two_d["tile_every"], two_d.get("tile_backoff", 1)
+    configs = {"full_size_decode": (every, tiles, 1, backoff),
+               "no_tile_backoff": (every, tiles, two_d.get("decode_reduction", 1), 1),
+               "config": (every, tiles, two_d.get("decode_reduction", 1), backoff)}
     if args.detect_every or args.tile_every is not None or args.reduce > 1:
-        configs["changed"] = (args.detect_every or two_d["detect_every"],
-                              two_d["tile_every"] if args.tile_every is None else args.tile_every, args.reduce)
-    result = {"clip": str(CLIP.relative_to(REPO.parent)), "config": str(CONFIG.relative_to(REPO)), "runs": {}}
-    for name, (every, tiles, reduce) in configs.items():
-        result["runs"][name] = profile(rig, frames, every, tiles, reduce)
-        print(name, result["runs"][name], flush=True)
+        configs["changed"] = (args.detect_every or every, tiles if args.tile_every is None else args.tile_every,
+                              args.reduce, backoff)
+    configs = {k: v for k, v in configs.items() if args.configs is None or k in args.configs or k == "changed"}
+    uptime = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    result = {"clip": str(CLIP.relative_to(REPO.parent)), "config": str(CONFIG.relative_to(REPO)),
+              "loops": args.loops, "uptime_before": uptime, "runs": {}}
+    for name, (every, tiles, reduce, backoff) in configs.items():
+        result["runs"][name] = profile(rig, frames, every, tiles, reduce, tile_backoff=backoff)
+        print(name, result["runs"][name]["ms_per_set"], result["runs"][name]["calls_per_set"], flush=True)
+    result["uptime_after"] = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     write_result(REPO / "bench" / "results" / args.out, result)
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -18,7 +18,15 @@ bystander: 4 crops per set), ``people_per_set_median`` says what was tracked.
 Configurations, each run in the same invocation: ``today`` = the 2D stage as before this benchmark
 (full-size decode, one 2D process for the 4 cameras); ``reduced`` = half-size JPEG decode, one 2D
 process; ``reduced_2proc`` = the same split over two 2D processes ({cam_0, cam_2} and {cam_1, cam_3}:
-3 of the 6 crops each); ``ratio_to_today`` compares sustained rates of one mode and number of people.
+3 of the 6 crops each), the tile search at a constant pace (``tile_backoff`` 1: the code of 17:42);
+``backoff_2proc`` = the same with the yaml's ``tile_backoff`` (sweeps that found nobody new slow the
+tile search down); ``thinned_2proc`` = that and ``max_queue_delay`` 0.5 s (under overload the 2D nodes
+drop the same sets, ``ros.set_thinning``); ``ratio_to_today`` and ``ratio_to_reduced_2proc`` compare
+sustained rates of one mode and number of people.
+Per run also: ``stage_ms_median``, where a set's latency goes (capture -> sync_node's set report ->
+the last 2D node's report -> the pose, each as received here); ``sets_short_of_people``, sets out
+with fewer people than the clip holds (a half set loses the bystander, seen by cam_0 and cam_1 only);
+the 2D nodes' thinned sets and people_node's sets that no 2D node answered.
 Each configuration runs ``--repeat`` times, interleaved with the others; its figures are the medians over
 its runs (each run whole under ``repeats``). On a loaded host more processes also take a larger share of
 the CPU from the other work (the scheduler shares per thread), which flatters the 2-process ratio there.
@@ -65,8 +73,12 @@ RATES = {2: 8.0, 1: 12.0}
 CONFIGS = {
     "today": ([CAMS], {"decode_reduction": 1}),
     "reduced": ([CAMS], {"decode_reduction": 2}),
-    "reduced_2proc": ([["cam_0", "cam_2"], ["cam_1", "cam_3"]], {"decode_reduction": 2}),
+    "reduced_2proc": ([["cam_0", "cam_2"], ["cam_1", "cam_3"]], {"decode_reduction": 2, "tile_backoff": 1}),
+    "backoff_2proc": ([["cam_0", "cam_2"], ["cam_1", "cam_3"]], {"decode_reduction": 2}),
+    "thinned_2proc": ([["cam_0", "cam_2"], ["cam_1", "cam_3"]], {"decode_reduction": 2, "max_queue_delay": 0.5}),
 }
+#: Configurations run unless --configs says otherwise (the lead's rerun: before / after this work).
+DEFAULT_CONFIGS = ["reduced_2proc", "backoff_2proc", "thinned_2proc"]
 
 
 def cpu_seconds(pid: int) -> float:
@@ -166,8 +178,8 @@ def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window:
     """
     import rclpy
     from geometry_msgs.msg import PoseArray
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import Int32MultiArray
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Int32MultiArray, String
 
     from mvpose_ros.ros.node_shell import make_executor
     from mvpose_ros.ros.qos import shm_profile_path
@@ -193,6 +205,24 @@ def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window:
             people[int(label.split("=")[1])] = len(msg.data)
 
     node.create_subscription(Int32MultiArray, "/humans_3d/ids", on_ids, qos)
+    reported: dict[str, dict[int, int]] = {"sync": {}, "two_d": {}}  # stamp -> arrival here (2D: the last node's)
+    status: dict[str, dict] = {}
+
+    def on_sync(msg) -> None:
+        reported["sync"].setdefault(json.loads(msg.data)["stamp_ns"], time.time_ns())
+
+    def on_two_d(msg) -> None:
+        reported["two_d"][json.loads(msg.data)["stamp_ns"]] = time.time_ns()
+
+    def on_status(msg) -> None:
+        data = json.loads(msg.data)
+        status[",".join(data.get("cameras", [])) if "sets_out" in data and "source" in data else "people"] = data
+
+    node.create_subscription(String, "/sync/sets", on_sync, qos)
+    node.create_subscription(String, "/people_2d/sets", on_two_d, qos)
+    latched = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_subscription(String, "/people_2d/status", on_status, latched)
+    node.create_subscription(String, "/humans_3d/status", on_status, latched)
     names = ["sync_node"] + [f"people_2d_node_{k}" for k in range(len(groups))] + ["people_node"]
     try:
         deadline = time.monotonic() + 120
@@ -213,6 +243,9 @@ def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window:
             if len(got) != size or emulator.poll() is None:
                 last = time.monotonic()
         cpu = {name: 1e3 * (cpu_seconds(pid) - cpu_start[name]) / count for name, pid in pids.items()}
+        end = time.monotonic() + 1.5  # the latest status of every node (published every status_period)
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
         lines = emulator.stdout.read().splitlines()
         if emulator.returncode != 0 or not lines:
             raise RuntimeError(f"the camera emulator failed (exit code {emulator.returncode})")
@@ -235,12 +268,24 @@ def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window:
     arrivals = sorted(got[s] for s in warm if s in got)
     span = (arrivals[-1] - arrivals[0]) / 1e9 if len(arrivals) > 1 else float("nan")
     counts = [people[s] for s in warm if s in people]
+    stages = {"sync": [], "two_d": [], "three_d": []}
+    for s in warm:
+        if s in got and s in reported["sync"] and s in reported["two_d"]:
+            stages["sync"].append((reported["sync"][s] - s) / 1e6)
+            stages["two_d"].append((reported["two_d"][s] - reported["sync"][s]) / 1e6)
+            stages["three_d"].append((got[s] - reported["two_d"][s]) / 1e6)
+    people_status = status.pop("people", {})
     return {"offered_rate": None if window else rate, "in_flight_window": window or None, "sets_sent": len(sent),
             "poses_out": len(got), "sets_dropped": len(sent) - len(got),
             "sustained_sets_per_s": (len(arrivals) - 1) / span if len(arrivals) > 1 else None,
             "latency_ms_median": float(np.median(latency)) if latency else None,
             "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
             "people_per_set_median": float(np.median(counts)) if counts else None,
+            "sets_short_of_people": int(sum(c < max(counts) for c in counts)) if counts else None,
+            "stage_ms_median": {k: float(np.median(v)) if v else None for k, v in stages.items()},
+            "thinned_2d": {k: v.get("dropped", {}).get("thinned", 0) for k, v in status.items()},
+            "unanswered_sets_people_node": people_status.get("dropped", {}).get("no_cameras_reported", 0),
+            "sets_partial_people_node": people_status.get("sets_partial"),
             "cpu_ms_per_set": cpu, "cpu_ms_per_pose_graph": sum(v for k, v in cpu.items() if k in names)
             * len(sent) / max(1, len(got)), "cpu_ms_per_set_graph": sum(v for k, v in cpu.items() if k in names),
             "load_average_1min": [load_before, os.getloadavg()[0]]}
@@ -250,7 +295,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bag")
     parser.add_argument("--sets", type=int, default=100)
-    parser.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    parser.add_argument("--configs", nargs="+", default=DEFAULT_CONFIGS, choices=list(CONFIGS))
     parser.add_argument("--people", nargs="+", type=int, default=[2, 1], choices=[1, 2])
     parser.add_argument("--out", default=str(OUT))
     parser.add_argument("--emulate")
@@ -282,16 +327,18 @@ def main() -> int:
                         entry["repeats"].append(run)
                         print(mode, n, name, repeat, {k: run[k] for k in (
                             "sustained_sets_per_s", "latency_ms_median", "sets_dropped", "cpu_ms_per_pose_graph",
-                            "load_average_1min")}, flush=True)
+                            "sets_short_of_people", "stage_ms_median", "thinned_2d", "load_average_1min")},
+                              flush=True)
                 for entry in runs.values():
                     for key in ("sustained_sets_per_s", "latency_ms_median", "cpu_ms_per_pose_graph",
-                                "people_per_set_median"):
+                                "people_per_set_median", "sets_dropped", "sets_short_of_people"):
                         values = [r[key] for r in entry["repeats"] if r[key] is not None]
                         entry[key] = float(np.median(values)) if values else None
-                today = runs.get("today", {}).get("sustained_sets_per_s")
-                for name, entry in runs.items():
-                    if today and name != "today" and entry["sustained_sets_per_s"]:
-                        entry["ratio_to_today"] = entry["sustained_sets_per_s"] / today
+                for base in ("today", "reduced_2proc"):
+                    rate = runs.get(base, {}).get("sustained_sets_per_s")
+                    for name, entry in runs.items():
+                        if rate and name != base and entry["sustained_sets_per_s"]:
+                            entry[f"ratio_to_{base}"] = entry["sustained_sets_per_s"] / rate
     result["uptime_after"] = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     write_result(Path(args.out), result)
     return 0

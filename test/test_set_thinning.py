@@ -31,12 +31,12 @@ def test_off_keeps_every_set():
 
 def test_a_peer_level_is_applied_and_forgotten_after_its_timeout():
     thinning = SetThinning(0.5, peer_timeout=5.0)
-    thinning.note_peer(("cam_1",), 3, 1000, now=10.0)  # level 3 from stamp 1000 ns
+    thinning.note_peer(("cam_1",), 3, 1000, 900, now=10.0)  # level 3 from stamp 1000 ns
     assert thinning.level_at(999, 12.0) == 0 and thinning.level_at(1000, 12.0) == 3
     assert thinning.level_at(5000, 15.5) == 0  # not heard from for 5.5 s: forgotten
     kept = [thinning.keep(1000 + k * 33_333_333, 0.0, 12.0) for k in range(4000)]
     assert abs(np.mean(kept) - KEEP ** 3) < 0.03
-    thinning.note_peer(("cam_1",), 99, 2000, now=20.0)
+    thinning.note_peer(("cam_1",), 99, 2000, 1900, now=20.0)
     assert thinning.level_at(1500, 20.0) == 3 and thinning.level_at(2000, 20.0) == MAX_LEVEL
 
 
@@ -46,22 +46,25 @@ def _simulate(max_delay: float, duration: float = 60.0) -> tuple[dict, dict]:
     free = dict.fromkeys(SERVICE, 0.0)  # when each node is done with its current set
     answered = {name: {} for name in SERVICE}
     delays = {name: [] for name in SERVICE}
-    reports: list[tuple[float, str, int, int]] = []  # (arrival, sender, level, from_ns): heard by the other
+    reports: list[tuple[float, str, int, int, int]] = []  # (arrival, sender, level, from_ns, stamp): heard by the other
     queues = {name: list(range(int(duration / PERIOD))) for name in SERVICE}
     while any(queues.values()):
         name = min((n for n in SERVICE if queues[n]), key=lambda n: max(free[n], queues[n][0] * PERIOD))
         k = queues[name].pop(0)
         start = max(free[name], k * PERIOD)
         while reports and reports[0][0] <= start:
-            heard, sender, level, from_ns = heapq.heappop(reports)
+            heard, sender, level, from_ns, position = heapq.heappop(reports)
             for other in SERVICE:
                 if other != sender:
-                    nodes[other].note_peer((sender,), level, from_ns, heard)
+                    nodes[other].note_peer((sender,), level, from_ns, position, heard)
         delays[name].append(start - k * PERIOD)
-        keep = nodes[name].keep(1_000_000_000 + k * int(PERIOD * 1e9), start - k * PERIOD, start)
+        stamp = 1_000_000_000 + k * int(PERIOD * 1e9)
+        keep = nodes[name].keep(stamp, start - k * PERIOD, start)
         answered[name][k] = keep
         free[name] = start + (SERVICE[name] if keep else SKIP)
-        heapq.heappush(reports, (free[name] + 0.002, name, nodes[name].level, nodes[name].from_ns))
+        if keep:
+            nodes[name].note_work(SERVICE[name])
+        heapq.heappush(reports, (free[name] + 0.002, name, nodes[name].level, nodes[name].from_ns, stamp))
     return answered, delays
 
 

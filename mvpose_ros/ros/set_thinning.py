@@ -8,21 +8,25 @@ drop a decision on the set stamp that every node takes alike:
 
 - each node measures its queue delay, the time from sync_node's publication of a set report to the
   node starting on that set; above ``max_delay`` and still growing, the node raises its thinning
-  ``level``; after ``lower_after`` seconds under half of it, lowers it. A change takes effect from a set
-  stamp ahead of the newest sets: the set's own stamp + its queue delay + ``margin`` (the stamps of the
-  sets sync_node publishes ``margin`` seconds from now), so the other nodes, which are ahead of a node that
-  falls behind, hear of it (in its set reports: ``level`` and ``from_ns``) before they reach those sets;
+  ``level`` to what its own pace asks for (its work per set against the sets' stamp interval, with a
+  tenth to spare; at least one more); after ``lower_after`` seconds under half of it, lowers it by one
+  while its pace allows. A change takes effect from a stamp ``margin`` seconds beyond the newest set any
+  node has reported (the others are ahead of a node that falls behind), so they hear of it (in its set
+  reports: ``level``, ``from_ns``, with the report's stamp its position) before they reach those sets;
   the next change waits until this one is in effect here, then ``hold`` seconds;
 - a set's level is the highest of every node's level in effect at its stamp (peers heard from in the
   last ``peer_timeout`` seconds); a set is kept when ``stamp_phase(stamp)`` (a hash of the stamp in
   [0, 1)) lies below ``KEEP ** level``: the same sets on every node, and the sets kept at a higher level
   are a subset of those kept at a lower one, so a change heard late costs only the sets between the two
-  thresholds, answered by some nodes and not others.
+  thresholds, answered by some nodes and not others. The sets a node had queued before its change took
+  effect are worked on at the old level: a backlog drains, it is not dropped in halves.
 
 ``max_delay`` 0 turns it off (nothing is dropped here; the DDS queues still drop what overflows them).
 """
 
 from __future__ import annotations
+
+import numpy as np
 
 __all__ = ["KEEP", "MAX_LEVEL", "SetThinning", "stamp_phase"]
 
@@ -50,9 +54,12 @@ class SetThinning:
         self.max_delay, self.hold, self.lower_after = float(max_delay), float(hold), float(lower_after)
         self.margin, self.peer_timeout = float(margin), float(peer_timeout)
         self.changes: list[tuple[int, int]] = [(-(1 << 63), 0)]  # (from stamp ns, level), oldest first
-        self.peers: dict[tuple[str, ...], tuple[list[tuple[int, int]], float]] = {}  # group -> changes, heard
+        self.peers: dict[tuple[str, ...], tuple[list[tuple[int, int]], int, float]] = {}  # changes, position, heard
         self.kept = 0
         self.skipped = 0
+        self.position: int | None = None  # the newest stamp this node started on
+        self._period: float | None = None  # EMA of the sets' stamp interval (s)
+        self._work: float | None = None  # EMA of this node's seconds per set worked on
         self._in_effect: float | None = 0.0  # when the latest change took effect here (None: not yet)
         self._delay_at_change = 0.0
         self._calm_since: float | None = None
@@ -67,25 +74,39 @@ class SetThinning:
         """The stamp from which ``level`` holds."""
         return self.changes[-1][0]
 
-    def note_peer(self, group: tuple[str, ...], level: int, from_ns: int, now: float) -> None:
-        """Another node's latest change, from its set report."""
-        changes = self.peers.get(tuple(group), ([(-(1 << 63), 0)], now))[0]
+    def note_peer(self, group: tuple[str, ...], level: int, from_ns: int, position_ns: int, now: float) -> None:
+        """Another node's latest change and position (the stamp of its set report), from its set report."""
+        changes = self.peers.get(tuple(group), ([(-(1 << 63), 0)], 0, now))[0]
         if int(from_ns) > changes[-1][0]:
             changes.append((int(from_ns), max(0, min(MAX_LEVEL, int(level)))))
             del changes[:-_HISTORY]
-        self.peers[tuple(group)] = (changes, now)
+        self.peers[tuple(group)] = (changes, int(position_ns), now)
+
+    def note_work(self, seconds: float) -> None:
+        """This node's time on one set it worked on (its pace)."""
+        self._work = seconds if self._work is None else 0.8 * self._work + 0.2 * seconds
 
     def level_at(self, stamp_ns: int, now: float) -> int:
         """The level of the set of ``stamp_ns``: the highest of this node's and the recent peers' at that stamp."""
-        schedules = [self.changes] + [c for c, heard in self.peers.values() if now - heard <= self.peer_timeout]
+        schedules = [self.changes] + [c for c, _, heard in self.peers.values() if now - heard <= self.peer_timeout]
         return max(_level_at(changes, stamp_ns) for changes in schedules)
 
-    def _change(self, step: int, stamp_ns: int, delay: float) -> None:
-        level = max(0, min(MAX_LEVEL, self.level + step))
-        if level != self.level:
-            self.changes.append((int(stamp_ns + (delay + self.margin) * 1e9), level))
-            del self.changes[:-_HISTORY]
-            self._in_effect, self._delay_at_change, self._calm_since = None, delay, None
+    def needed_level(self) -> int:
+        """The lowest level at which this node's pace keeps up with the sets (a tenth to spare); 0 unmeasured."""
+        if not self._work or not self._period:
+            return 0
+        share = 0.9 * self._period / self._work
+        return 0 if share >= 1.0 else min(MAX_LEVEL, int(np.ceil(np.log(share) / np.log(KEEP))))
+
+    def _change(self, level: int, now: float, delay: float) -> None:
+        level = max(0, min(MAX_LEVEL, level))
+        if level == self.level:
+            return
+        newest = max([self.position or 0] + [pos for _, pos, heard in self.peers.values()
+                                              if now - heard <= self.peer_timeout])
+        self.changes.append((max(newest + int(self.margin * 1e9), self.from_ns + 1), level))
+        del self.changes[:-_HISTORY]
+        self._in_effect, self._delay_at_change, self._calm_since = None, delay, None
 
     def _update(self, stamp_ns: int, delay: float, now: float) -> None:
         if self._in_effect is None:
@@ -95,11 +116,11 @@ class SetThinning:
         if delay > self.max_delay:
             self._calm_since = None
             if now - self._in_effect >= self.hold and (self.level == 0 or delay >= self._delay_at_change):
-                self._change(+1, stamp_ns, delay)
+                self._change(max(self.level + 1, self.needed_level()), now, delay)
         elif delay < 0.5 * self.max_delay:
             self._calm_since = now if self._calm_since is None else self._calm_since
-            if self.level and now - max(self._calm_since, self._in_effect) >= self.lower_after:
-                self._change(-1, stamp_ns, delay)
+            if self.level > self.needed_level() and now - max(self._calm_since, self._in_effect) >= self.lower_after:
+                self._change(self.level - 1, now, delay)
         else:
             self._calm_since = None
 
@@ -108,6 +129,10 @@ class SetThinning:
         if self.max_delay <= 0.0:
             self.kept += 1
             return True
+        if self.position is not None and stamp_ns > self.position:
+            step = (stamp_ns - self.position) * 1e-9
+            self._period = step if self._period is None else 0.8 * self._period + 0.2 * step
+        self.position = stamp_ns if self.position is None else max(self.position, stamp_ns)
         if delay is not None:
             self._update(stamp_ns, delay, now)
         keep = stamp_phase(stamp_ns) < KEEP ** self.level_at(stamp_ns, now)
@@ -117,7 +142,8 @@ class SetThinning:
 
     def stats(self) -> dict:
         """JSON-ready counters."""
-        return {"level": self.level, "kept": self.kept, "skipped": self.skipped}
+        return {"level": self.level, "kept": self.kept, "skipped": self.skipped,
+                "needed_level": self.needed_level()}
 
 
 def _level_at(changes: list[tuple[int, int]], stamp_ns: int) -> int:

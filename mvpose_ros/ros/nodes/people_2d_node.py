@@ -108,11 +108,11 @@ class People2dNode(SetNode):
         try:
             report = json.loads(msg.data)
             group, level = tuple(report["group"]), int(report["thinning"]["level"])
-            from_ns = int(report["thinning"]["from_ns"])
+            from_ns, position = int(report["thinning"]["from_ns"]), int(report["stamp_ns"])
         except (ValueError, TypeError, KeyError, AttributeError):
             return  # people_node counts malformed reports; a 2D node without thinning sends none
         if group != tuple(self.cameras):
-            self.thinning.note_peer(group, level, from_ns, time.monotonic())
+            self.thinning.note_peer(group, level, from_ns, position, time.monotonic())
 
     def _keep(self, stamp_ns: int) -> bool:
         """Whether this set is worked on (``ros.set_thinning``; always when ``max_queue_delay`` is 0)."""
@@ -138,6 +138,7 @@ class People2dNode(SetNode):
         people = None if gt is None else [gt[v.cam].reshape(-1, _J, 3) for v in views]
         found = self.source([v.camera for v in views], images, people, entry.stamp_ns)
         self.seconds += time.perf_counter() - tic
+        self.thinning.note_work(time.perf_counter() - tic)
         stamp = ns_to_stamp(entry.stamp_ns)
         for view, (points, confidence), r in zip(views, found, reductions):
             info = view.parts["info"]
