@@ -17,14 +17,17 @@ Scene (``rpsm_scene``): real H36M S11 walking frames through the real H36M S11 c
 
 - ``vs_acb2ad8``: the whole estimate (4 views, 17 joints, 64x64 maps, one frame per call, as rpsm_node
   calls it) of this commit against commit acb2ad8's (``legacy_rpsm``: that commit's package loaded beside
-  this one) and against ``SPEED_BASE`` (the commit before the issue-15 speed work on the kernels), alternated
-  frame by frame in this process; median wall and CPU ms, and their ratios; this commit also with
-  ``RpsmConfig(compiled=False)`` (the numpy reference path);
-- ``numba``: the background compile of the kernels an RPSM estimate uses (``compiled.PRODUCT``) in a fresh
-  process with an empty cache (per group in the order compiled, a later group reusing the callees of the
-  earlier ones), the cache load in a second fresh process, each group alone in a fresh process with an empty
-  cache (numba's import and first-compile set-up included), and ``SPEED_BASE``'s kernels the same way, per
-  kernel in the order its ``_warm`` compiled them.
+  this one), against ``SPEED_BASE`` (the commit before the issue-15 speed work on the kernels) and
+  ``COMPILE_BASE`` (the commit before the kernels were rewritten for compile time), alternated frame by frame
+  in this process; median wall and CPU ms, and their ratios; this commit also with
+  ``RpsmConfig(compiled=False)`` (the numpy reference path) and with only ``FIRST_GROUPS`` usable (what
+  estimates take while the other groups still compile);
+- ``numba``: the background compile of the kernels an RPSM estimate uses (``compiled.PRODUCT``) in fresh
+  processes with an empty cache each (``--compile-repeats``, medians; per group in the order compiled, a later
+  group reusing the callees of the earlier ones; until ``FIRST_GROUPS`` serve), the cache load in a fresh
+  process, ``COMPILE_BASE``'s kernels the same way, each group alone in a fresh process with an empty cache
+  (numba's import and first-compile set-up included), and ``SPEED_BASE``'s kernels, per kernel in the order
+  its ``_warm`` compiled them.
 
 The machine is shared with other jobs: the load average (and ``uptime``) is recorded at the start and the
 end, and wall times carry that noise (CPU times less so). Run:
@@ -99,10 +102,17 @@ def lift_case(poses: np.ndarray, method: str, workdir: Path) -> dict:
 #: The commit before the issue-15 work on the kernels' speed and compile time (its kernels are the baseline).
 SPEED_BASE = "8d9142d"
 _BASE_NAME = "mvpose_speed_base"
+#: The commit before the kernels were rewritten for compile time (its kernels: the 17:54 rpsm_speed.json's).
+COMPILE_BASE = "6a50cc8"
+_COMPILE_BASE_NAME = "mvpose_compile_base"
+#: The groups that serve first (``compiled.PRODUCT``'s order): the per-frame time while the others compile.
+FIRST_GROUPS = ("refine_passes", "project_rig")
 
 
 def versus_acb2ad8(rig, maps, views, priors, frames: int) -> dict:
-    """Single-frame estimates of this commit, of acb2ad8 and of ``SPEED_BASE``, alternated; medians and ratios."""
+    """Single-frame estimates of this commit (also on the numpy path and with only ``FIRST_GROUPS``), of acb2ad8,
+    ``SPEED_BASE`` and ``COMPILE_BASE``, alternated; medians and ratios.
+    """
     import legacy_rpsm
 
     from mvpose_ros.core.pose3d import compiled
@@ -110,22 +120,36 @@ def versus_acb2ad8(rig, maps, views, priors, frames: int) -> dict:
 
     compiled.wait()
     old, old_views = legacy_rpsm.pictorial(), legacy_rpsm.views()
-    base = legacy_rpsm.load(SPEED_BASE, name=_BASE_NAME).__name__
-    base_pictorial, base_views = (importlib.import_module(f"{base}.core.{m}") for m in ("pose3d.pictorial",
-                                                                                         "heatmaps.views"))
-    importlib.import_module(f"{base}.core.pose3d.compiled").wait()
-    tracker = LimbTracker(priors)
-    base_tracker = importlib.import_module(f"{base}.core.pose3d.limb_online").LimbTracker(priors)
+    bases = {}
+    for commit, name in ((SPEED_BASE, _BASE_NAME), (COMPILE_BASE, _COMPILE_BASE_NAME)):
+        package = legacy_rpsm.load(commit, name=name).__name__
+        modules = [importlib.import_module(f"{package}.core.{m}") for m in ("pose3d.pictorial", "heatmaps.views",
+                                                                             "pose3d.limb_online")]
+        importlib.import_module(f"{package}.core.pose3d.compiled").wait()
+        bases[commit] = (modules[0], modules[1], modules[2].LimbTracker(priors))
+    tracker, first_tracker, numpy_tracker = LimbTracker(priors), LimbTracker(priors), LimbTracker(priors)
+
+    def first_groups_only(i: int):
+        with compiled.only(*FIRST_GROUPS):
+            return estimate_psm(maps[i], HeatmapViews.from_rig(rig, views.to_heatmap[i]), priors,
+                                RpsmConfig(batch_size=1), tracker=first_tracker)
+
+    def base_run(commit: str):
+        pictorial, base_views, base_tracker = bases[commit]
+        return lambda i: pictorial.estimate_psm(maps[i], base_views.HeatmapViews.from_rig(rig, views.to_heatmap[i]),
+                                                priors, pictorial.RpsmConfig(batch_size=1), tracker=base_tracker)
+
     runs = {
         "this_commit": lambda i: estimate_psm(maps[i], HeatmapViews.from_rig(rig, views.to_heatmap[i]), priors,
                                               RpsmConfig(batch_size=1), tracker=tracker),
+        "this_commit_first_groups_only": first_groups_only,
         "this_commit_numpy_path": lambda i: estimate_psm(maps[i], HeatmapViews.from_rig(rig, views.to_heatmap[i]),
-                                                         priors, RpsmConfig(batch_size=1, compiled=False)),
+                                                         priors, RpsmConfig(batch_size=1, compiled=False),
+                                                         tracker=numpy_tracker),
         "acb2ad8": lambda i: old.estimate_psm(maps[i], old_views.HeatmapViews.from_rig(rig, views.to_heatmap[i]),
                                               priors, old.RpsmConfig(batch_size=1)),
-        SPEED_BASE: lambda i: base_pictorial.estimate_psm(
-            maps[i], base_views.HeatmapViews.from_rig(rig, views.to_heatmap[i]), priors,
-            base_pictorial.RpsmConfig(batch_size=1), tracker=base_tracker),
+        SPEED_BASE: base_run(SPEED_BASE),
+        COMPILE_BASE: base_run(COMPILE_BASE),
     }
     for run in runs.values():
         run(0)  # warm-up
@@ -141,27 +165,41 @@ def versus_acb2ad8(rig, maps, views, priors, frames: int) -> dict:
             results[name].append(result.joints)
     out = {name: {"ms_per_frame": round(1000 * float(np.median(wall[name])), 3),
                   "cpu_ms_per_frame": round(1000 * float(np.median(cpu[name])), 3)} for name in runs}
-    for name in ("this_commit", "this_commit_numpy_path"):
-        for other in ("acb2ad8", SPEED_BASE):
+    for name in ("this_commit", "this_commit_first_groups_only", "this_commit_numpy_path"):
+        for other in ("acb2ad8", SPEED_BASE, COMPILE_BASE, "this_commit_numpy_path"):
+            if other == name:
+                continue
             out[name][f"ratio_{other}_over_this"] = round(out[other]["ms_per_frame"] / out[name]["ms_per_frame"], 2)
             out[name][f"cpu_ratio_{other}_over_this"] = round(
                 out[other]["cpu_ms_per_frame"] / out[name]["cpu_ms_per_frame"], 2)
-    same = [np.nanmax(np.abs(a - b)) for a, b in zip(results["this_commit"], results[SPEED_BASE])]
-    out["max_joint_difference_to_" + SPEED_BASE + "_m"] = float(np.max(same))
+    for other in (SPEED_BASE, COMPILE_BASE, "this_commit_first_groups_only", "this_commit_numpy_path"):
+        same = [np.nanmax(np.abs(a - b)) for a, b in zip(results["this_commit"], results[other])]
+        out[f"max_joint_difference_to_{other}_m"] = float(np.max(same))
+    out["first_groups"] = list(FIRST_GROUPS)
     out["frames"] = frames
     out["target_ms"] = 5.0
     return out
 
 
 _GROUPS_CODE = """
-import json, sys, time
-from mvpose_ros.core.pose3d import compiled
+import importlib, json, sys, time
+if sys.argv[1] == "-":
+    from mvpose_ros.core.pose3d import compiled
+else:  # a commit's package beside this one (legacy_rpsm)
+    sys.path.insert(0, sys.argv[1])
+    import legacy_rpsm
+    compiled = importlib.import_module(legacy_rpsm.load(sys.argv[2], name=sys.argv[3]).__name__
+                                       + ".core.pose3d.compiled")
 start, cpu = time.perf_counter(), time.process_time()
-names = tuple(sys.argv[1:]) or compiled.PRODUCT
-ok = compiled.wait(600, names)
+names = tuple(sys.argv[4:]) or compiled.PRODUCT
+first = [n for n in names if n in FIRST] if names == compiled.PRODUCT and names[:2] == FIRST else []
+ok = compiled.wait(600, tuple(first)) if first else True
+first_wall, first_cpu = time.perf_counter() - start, time.process_time() - cpu
+ok = compiled.wait(600, names) and ok
 print(json.dumps({"ok": ok, "wall": time.perf_counter() - start, "cpu": time.process_time() - cpu,
+                  "first_wall": first_wall if first else None, "first_cpu": first_cpu if first else None,
                   "import": compiled.import_seconds, "groups": compiled.group_seconds}))
-"""
+""".replace("FIRST", repr(FIRST_GROUPS))
 
 # SPEED_BASE's compiled module compiled everything in one ``_warm``; the same calls, each timed.
 _BASE_CODE = """
@@ -217,36 +255,66 @@ def _rounded(values: dict) -> dict:
     return {k: round(v, 3) for k, v in values.items()}
 
 
-def numba_warm_times() -> dict:
-    """Cold compile (empty cache) and cache load of the kernels, in fresh processes, now and at ``SPEED_BASE``."""
-    with tempfile.TemporaryDirectory() as cache:
-        cold = _fresh(_GROUPS_CODE, cache=cache)
-        cached = _fresh(_GROUPS_CODE, cache=cache)
-    alone = {}
-    for group in ("find_peaks", "robust_points", "refine_passes", "project_rig", "peak_log_score", "refine_dp"):
+def _median(runs: list[dict], key: str) -> float:
+    return round(float(np.median([r[key] for r in runs])), 3)
+
+
+def _cold(args: tuple[str, ...], repeats: int) -> dict:
+    """``repeats`` cold compiles (fresh process, empty cache each) of ``_GROUPS_CODE`` and one cache load."""
+    runs = []
+    for _ in range(repeats):
         with tempfile.TemporaryDirectory() as cache:
-            run = _fresh(_GROUPS_CODE, group, cache=cache)
+            runs.append(_fresh(_GROUPS_CODE, *args, cache=cache))
+            if len(runs) == 1:
+                cached = _fresh(_GROUPS_CODE, *args, cache=cache)
+    out = {"cold_compile_seconds": _median(runs, "wall"), "cold_compile_cpu_seconds": _median(runs, "cpu"),
+           "cold_compile_seconds_each": [round(r["wall"], 3) for r in runs],
+           "cold_compile_cpu_seconds_each": [round(r["cpu"], 3) for r in runs],
+           "numba_import_seconds": _median(runs, "import"),
+           "groups_seconds_in_order": {g: round(float(np.median([r["groups"][g] for r in runs])), 3)
+                                       for g in runs[0]["groups"]},
+           "cached_load_seconds": round(cached["wall"], 3)}
+    if runs[0]["first_wall"] is not None:
+        out["first_groups_seconds"] = _median(runs, "first_wall")
+        out["first_groups_cpu_seconds"] = _median(runs, "first_cpu")
+    return out
+
+
+def numba_warm_times(repeats: int) -> dict:
+    """Cold compile (empty cache) and cache load of the kernels in fresh processes: now, at ``COMPILE_BASE``
+    (same code path) and at ``SPEED_BASE``; each group alone now.
+    """
+    bench_dir = str(Path(__file__).resolve().parent)
+    this = _cold(("-", "-", "-"), repeats)
+    compile_base = _cold((bench_dir, COMPILE_BASE, _COMPILE_BASE_NAME), repeats)
+    alone = {}
+    for group in ("refine_passes", "project_rig", "find_peaks", "peak_log_score", "robust_points", "refine_dp"):
+        with tempfile.TemporaryDirectory() as cache:
+            run = _fresh(_GROUPS_CODE, "-", "-", "-", group, cache=cache)
         alone[group] = {"seconds": round(run["wall"], 3), "cpu_seconds": round(run["cpu"], 3),
                         "numba_import_seconds": round(run["import"], 3)}
-    bench_dir = str(Path(__file__).resolve().parent)
     with tempfile.TemporaryDirectory() as cache:
         base_cold = _fresh(_BASE_CODE, bench_dir, SPEED_BASE, _BASE_NAME, cache=cache)
         base_cached = _fresh(_BASE_CODE, bench_dir, SPEED_BASE, _BASE_NAME, cache=cache)
     return {
-        "cold_compile_seconds": round(cold["wall"], 3), "cold_compile_cpu_seconds": round(cold["cpu"], 3),
-        "numba_import_seconds": round(cold["import"], 3), "groups_seconds_in_order": _rounded(cold["groups"]),
-        "cached_load_seconds": round(cached["wall"], 3),
+        **this,
+        "repeats": repeats,
         "groups_alone": alone,
+        COMPILE_BASE: compile_base,
         SPEED_BASE: {"cold_compile_seconds": round(base_cold["wall"], 3),
                      "cold_compile_cpu_seconds": round(base_cold["cpu"], 3),
                      "kernels_seconds_in_order": _rounded(base_cold["kernels"]),
                      "cached_load_seconds": round(base_cached["wall"], 3)},
         "target_seconds": 2.0,
-        "note": "compiled.PRODUCT (what an RPSM estimate through a rig uses) in a background thread: estimates use "
-                "the numpy path until it is done; a group's time in order excludes the callees an earlier group "
-                "compiled (_project_point, _distort, ...); alone: a fresh process with an empty cache for that group "
-                "only (numba's import and first-compile set-up included); refine_dp is compiled only where asked for "
-                f"(views without a rig); {SPEED_BASE} compiled all its kernels at once (import = numba import).",
+        "note": "compiled.PRODUCT (what an RPSM estimate through a rig uses) in a background thread, medians of "
+                "`repeats` fresh processes with an empty cache each: every estimate takes the numpy path for a group "
+                f"until that group is usable; first_groups_seconds: until {' and '.join(FIRST_GROUPS)} (compiled "
+                "first) serve, the per-frame time then is vs_acb2ad8's this_commit_first_groups_only; a group's time "
+                "in order excludes the callees an earlier group compiled (_project_point, _distort); alone: a fresh "
+                "process with an empty cache for that group only (numba's import and first-compile set-up "
+                f"included); refine_dp is compiled only where asked for (views without a rig); {COMPILE_BASE}: the "
+                f"kernels before the compile-time rewrite, same measurement (its PRODUCT order, all groups needed "
+                f"for the fused passes); {SPEED_BASE} compiled all its kernels at once (import = numba import).",
     }
 
 
@@ -264,6 +332,7 @@ def main() -> None:
     parser.add_argument("--dense-frames", type=int, default=2, help="frames for the dense 16^3 run (default 2)")
     parser.add_argument("--out", default=str(scene.RESULTS / "rpsm_speed.json"))
     parser.add_argument("--only-ratio", action="store_true", help="only the vs_acb2ad8 and numba sections")
+    parser.add_argument("--compile-repeats", type=int, default=3, help="cold compiles per commit (default 3)")
     args = parser.parse_args()
     scene.require_shared()
     rig = scene.load_rig("S11")
@@ -283,7 +352,7 @@ def main() -> None:
 
     report["vs_acb2ad8"] = versus_acb2ad8(rig, maps, views, priors, args.frames)
     print(json.dumps(report["vs_acb2ad8"], indent=1), flush=True)
-    report["numba"] = numba_warm_times()
+    report["numba"] = numba_warm_times(args.compile_repeats)
     print(report["numba"], flush=True)
     if args.only_ratio:
         report["load_average_end"], report["uptime_end"] = scene.machine()["load_average"], uptime()

@@ -330,15 +330,14 @@ def _refine_passes(starts, lattice, spreads, peaks, weight, cams, affine, edges,
                         totals[j, c] += w * top
             for e in range(E):  # the tree DP (``refine_dp``), deepest edge first; std inf: no soft term
                 p, ch = edges[e, 0], edges[e, 1]
-                for a in range(C):
+                low, high, length, std = limbs[e, 0], limbs[e, 1], limbs[e, 2], limbs[e, 3]  # locals: the
+                for a in range(C):  # inner loop stores to totals, so LLVM would reload anything read from arrays
+                    ax, ay, az = cand[0, p, a], cand[1, p, a], cand[2, p, a]
                     for c in range(C):  # branch-free over the child's candidates, then the first maximum
-                        dx = cand[0, p, a] - cand[0, ch, c]
-                        dy = cand[1, p, a] - cand[1, ch, c]
-                        dz = cand[2, p, a] - cand[2, ch, c]
+                        dx, dy, dz = ax - cand[0, ch, c], ay - cand[1, ch, c], az - cand[2, ch, c]
                         d2 = dx * dx + dy * dy + dz * dz
-                        q = (math.sqrt(d2) - limbs[e, 2]) / limbs[e, 3]
-                        inside = d2 >= limbs[e, 0] and d2 <= limbs[e, 1]
-                        totals[J, c] = -0.5 * (q * q) + totals[ch, c] if inside else ninf
+                        q = (math.sqrt(d2) - length) / std
+                        totals[J, c] = -0.5 * (q * q) + totals[ch, c] if (d2 >= low and d2 <= high) else ninf
                     top, arg = ninf, 0
                     for c in range(C):
                         if totals[J, c] > top:
