@@ -172,7 +172,8 @@ def graph_processes(groups: list[list[str]], overrides: dict, env: dict) -> list
             for module, name, values in runs]
 
 
-def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window: int = 0) -> dict:
+def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window: int = 0, people_in_clip: int = 2
+            ) -> dict:
     """One run: start the graph, offer ``count`` sets at ``rate`` (or closed loop with ``window`` sets in
     flight), gather latency, rate and CPU per process.
     """
@@ -281,7 +282,7 @@ def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window:
             "latency_ms_median": float(np.median(latency)) if latency else None,
             "latency_ms_p95": float(np.percentile(latency, 95)) if latency else None,
             "people_per_set_median": float(np.median(counts)) if counts else None,
-            "sets_short_of_people": int(sum(c < max(counts) for c in counts)) if counts else None,
+            "sets_short_of_people": int(sum(c < people_in_clip for c in counts)),
             "stage_ms_median": {k: float(np.median(v)) if v else None for k, v in stages.items()},
             "thinned_2d": {k: v.get("dropped", {}).get("thinned", 0) for k, v in status.items()},
             "unanswered_sets_people_node": people_status.get("dropped", {}).get("no_cameras_reported", 0),
@@ -321,7 +322,7 @@ def main() -> int:
                     for name in args.configs:
                         groups, overrides = CONFIGS[name]
                         overrides = overrides | ({"tile_every": 0} if n == 1 else {})
-                        run = measure(bag, groups, overrides, RATES[n], args.sets, window)
+                        run = measure(bag, groups, overrides, RATES[n], args.sets, window, n)
                         entry = runs.setdefault(name, {"processes_2d": len(groups), "camera_groups": groups,
                                                        "people_2d_overrides": overrides, "repeats": []})
                         entry["repeats"].append(run)

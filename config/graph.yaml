@@ -117,6 +117,7 @@ people_2d_node:
     decode_reduction: 1    # blazepose_multi: JPEGs decoded at 1/N size (1, 2, 4, 8); keypoints in full-size px
     num_threads: 1         # blazepose_multi: LiteRT threads (1: one core per process; split cameras over processes)
     max_queue_delay: 0.0   # blazepose_multi: s of queueing above which the 2D nodes drop the same sets (0: never)
+    max_queued_sets: 3.0   # ... and above this many times the node's own work per set
     min_cameras: 1
     set_timeout: 0.5
     camera_timeout: 1.0

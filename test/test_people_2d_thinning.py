@@ -1,11 +1,12 @@
 """Under overload the two people_2d_node processes drop the same sets (``max_queue_delay``, ros.set_thinning).
 
 Every node its own process over real DDS (replay, sync, two 2D nodes, people_node) on a two-person bag.
-Node 0 is told it is behind on every set (``max_queue_delay`` 1 ns: it raises its thinning level as it
-would under a real overload), node 1 never is (100 s). Were each node to drop on its own, node 1 would
-answer every set and node 0 only some: people_node would get half sets. With the shared rule node 1
-drops what node 0 drops (it hears node 0's level in its set reports), and people_node drops the sets
-nobody answered at once instead of holding the newer ones back for ``set_timeout``.
+Node 0 is told it is behind on every set (``max_queue_delay`` 1 ns, ``max_queued_sets`` 0: it raises
+its thinning level as it would under a real overload), node 1 never is (100 s). Were each node to drop
+on its own, node 1 would answer every set and node 0 only some: people_node would get half sets. With
+the shared rule node 1 drops what node 0 drops (it hears node 0's level in its set reports), and
+people_node drops the sets nobody answered at once instead of holding the newer ones back for
+``set_timeout``.
 """
 
 import json
@@ -62,7 +63,7 @@ def test_two_2d_nodes_drop_the_same_sets_and_people_node_goes_on(tmp_path):
             name = f"people_2d_node_{k}"
             params = tmp_path / f"{name}.yaml"
             params.write_text(yaml.safe_dump({name: {"ros__parameters": two_d | {
-                "cameras": group, "max_queue_delay": delay, "status_period": 0.2}}}))
+                "cameras": group, "max_queue_delay": delay, "max_queued_sets": 0.0, "status_period": 0.2}}}))
             procs.start(name, "people_2d_node", ["-r", f"__node:={name}", "--params-file", str(params)])
         procs.start("people", "people_node", ["--params-file", str(config), *cams, "-p", "status_period:=0.2"])
         ready = ("/cam_0/sync/camera_info", "/cam_0/people_2d", "/cam_1/people_2d", "/humans_3d/ids")

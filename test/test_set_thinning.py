@@ -40,6 +40,21 @@ def test_a_peer_level_is_applied_and_forgotten_after_its_timeout():
     assert thinning.level_at(1500, 20.0) == 3 and thinning.level_at(2000, 20.0) == MAX_LEVEL
 
 
+def test_a_set_or_two_waiting_behind_the_current_one_is_not_an_overload():
+    """A closed loop on a busy host: every set waits about one set's work (0.4 s), above max_delay 0.3 s."""
+    thinning = SetThinning(0.3)
+    for k in range(200):
+        assert thinning.keep(k * 100_000_000, 0.4, 0.1 * k)
+        thinning.note_work(0.4)
+    assert thinning.level == 0 and thinning.skipped == 0
+    eager = SetThinning(0.3, queued=0.0)  # the delay alone decides
+    kept = []
+    for k in range(200):
+        kept.append(eager.keep(k * 100_000_000, 0.4, 0.1 * k))
+        eager.note_work(0.4)
+    assert eager.level > 0 and not all(kept)
+
+
 def _simulate(max_delay: float, duration: float = 60.0) -> tuple[dict, dict]:
     """Each node's {stamp index: kept} and its queue delays, for sets offered every PERIOD s."""
     nodes = {name: SetThinning(max_delay) for name in SERVICE}

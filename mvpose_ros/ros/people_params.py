@@ -66,6 +66,8 @@ PEOPLE_2D_PARAMS = (
     ParamSpec("max_queue_delay", "float", 0.0, "s from sync_node's set report to the start of work on it above "
               "which the 2D nodes drop the same sets (a rule on the stamp, shared through their set reports; "
               "0: never; clocks of the machines synchronized)", 0.0, 3600.0),
+    ParamSpec("max_queued_sets", "float", 3.0, "a queue delay under this many times the node's own work per set is "
+              "not an overload (max_queue_delay > 0 only)", 0.0, 1000.0),
 ) + _SET_PARAMS
 
 _RPSM_NAMES = ("limb_priors", "world_frame", "bins", "cube_size", "epsilon", "passes", "refine_grid",

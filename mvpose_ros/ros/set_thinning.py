@@ -7,9 +7,11 @@ is lost with them) and waits ``set_timeout`` for reports that never come. ``SetT
 drop a decision on the set stamp that every node takes alike:
 
 - each node measures its queue delay, the time from sync_node's publication of a set report to the
-  node starting on that set; above ``max_delay`` and still growing, the node raises its thinning
+  node starting on that set; above ``max_delay`` and ``queued`` times its own work per set (so a set or
+  two waiting behind the current one, as in a closed loop on a busy host, is not an overload) and still
+  growing, the node raises its thinning
   ``level`` to what its own pace asks for (its work per set against the sets' stamp interval, with a
-  tenth to spare; at least one more); after ``lower_after`` seconds under half of it, lowers it by one
+  tenth to spare; at least one more); after ``lower_after`` seconds under half that bound, lowers it by one
   while its pace allows. A change takes effect from a stamp ``margin`` seconds beyond the newest set any
   node has reported (the others are ahead of a node that falls behind), so they hear of it (in its set
   reports: ``level``, ``from_ns``, with the report's stamp its position) before they reach those sets;
@@ -28,12 +30,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["KEEP", "MAX_LEVEL", "SetThinning", "stamp_phase"]
+__all__ = ["KEEP", "MAX_LEVEL", "QUEUED", "SetThinning", "stamp_phase"]
 
 #: Share of the sets kept per level: level L keeps KEEP ** L of them.
 KEEP = 0.75
 MAX_LEVEL = 10
 _MASK = (1 << 64) - 1
+#: Default ``queued``: a queue delay under this many times the node's own work per set is not an overload.
+QUEUED = 3.0
 #: Level changes remembered per node (the sets in flight span a few).
 _HISTORY = 16
 
@@ -49,9 +53,10 @@ def stamp_phase(stamp_ns: int) -> float:
 class SetThinning:
     """One 2D node's side of the shared thinning; see the module docstring. Times in seconds (monotonic)."""
 
-    def __init__(self, max_delay: float, hold: float = 1.0, lower_after: float = 3.0, margin: float = 0.5,
-                 peer_timeout: float = 5.0) -> None:
-        self.max_delay, self.hold, self.lower_after = float(max_delay), float(hold), float(lower_after)
+    def __init__(self, max_delay: float, queued: float = QUEUED, hold: float = 1.0, lower_after: float = 3.0,
+                 margin: float = 0.5, peer_timeout: float = 5.0) -> None:
+        self.max_delay, self.queued = float(max_delay), float(queued)
+        self.hold, self.lower_after = float(hold), float(lower_after)
         self.margin, self.peer_timeout = float(margin), float(peer_timeout)
         self.changes: list[tuple[int, int]] = [(-(1 << 63), 0)]  # (from stamp ns, level), oldest first
         self.peers: dict[tuple[str, ...], tuple[list[tuple[int, int]], int, float]] = {}  # changes, position, heard
@@ -113,11 +118,12 @@ class SetThinning:
             if stamp_ns < self.from_ns:
                 return  # the latest change is not in effect yet: wait for it
             self._in_effect = now
-        if delay > self.max_delay:
+        bound = max(self.max_delay, self.queued * (self._work or 0.0))
+        if delay > bound:
             self._calm_since = None
             if now - self._in_effect >= self.hold and (self.level == 0 or delay >= self._delay_at_change):
                 self._change(max(self.level + 1, self.needed_level()), now, delay)
-        elif delay < 0.5 * self.max_delay:
+        elif delay < 0.5 * bound:
             self._calm_since = now if self._calm_since is None else self._calm_since
             if self.level > self.needed_level() and now - max(self._calm_since, self._in_effect) >= self.lower_after:
                 self._change(self.level - 1, now, delay)

@@ -76,7 +76,7 @@ class People2dNode(SetNode):
                                     output_qos(10))
                 self.subscribe_part(Image, cam, "image", camera_topics(cam)["sync_image"], output_qos(10))
             self.subscribe_part(CameraInfo, cam, "info", camera_topics(cam)["sync_info"], output_qos(10))
-        self.thinning = SetThinning(p["max_queue_delay"])
+        self.thinning = SetThinning(p["max_queue_delay"], p["max_queued_sets"])
         self._published: OrderedDict[int, int] = OrderedDict()  # set stamp -> sync_node's publication (wall ns)
         reports = self.resolve_topic_name("sync/sets")  # noted before the set they may complete is handed out
         self.create_subscription(String, "sync/sets", lambda msg: (self._on_sync_published(msg), self._on_report(
