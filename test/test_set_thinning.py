@@ -55,6 +55,15 @@ def test_a_set_or_two_waiting_behind_the_current_one_is_not_an_overload():
     assert eager.level > 0 and not all(kept)
 
 
+def test_a_restarted_stream_forgets_the_levels():
+    thinning = SetThinning(0.3, queued=0.0)
+    for k in range(50):
+        thinning.keep(10**12 + k * 100_000_000, 5.0, 0.1 * k)
+    assert thinning.level > 0
+    thinning.note_peer(("cam_1",), 4, 10**12, 10**12, now=5.0)
+    assert thinning.keep(0, None, 5.0) and thinning.level == 0 and thinning.level_at(0, 5.0) == 0
+
+
 def _simulate(max_delay: float, duration: float = 60.0) -> tuple[dict, dict]:
     """Each node's {stamp index: kept} and its queue delays, for sets offered every PERIOD s."""
     nodes = {name: SetThinning(max_delay) for name in SERVICE}

@@ -38,6 +38,8 @@ MAX_LEVEL = 10
 _MASK = (1 << 64) - 1
 #: Default ``queued``: a queue delay under this many times the node's own work per set is not an overload.
 QUEUED = 3.0
+#: A stamp this far (ns) before the newest one is a restarted stream: every level and position is forgotten.
+_RESTART_NS = 1_000_000_000
 #: Level changes remembered per node (the sets in flight span a few).
 _HISTORY = 16
 
@@ -135,6 +137,9 @@ class SetThinning:
         if self.max_delay <= 0.0:
             self.kept += 1
             return True
+        if self.position is not None and stamp_ns < self.position - _RESTART_NS:  # a restarted stream (bag)
+            self.changes, self.peers, self.position, self._period, self._in_effect = [(-(1 << 63), 0)], {}, None, \
+                None, 0.0
         if self.position is not None and stamp_ns > self.position:
             step = (stamp_ns - self.position) * 1e-9
             self._period = step if self._period is None else 0.8 * self._period + 0.2 * step
