@@ -226,9 +226,11 @@ def _methods(rig, priors, legacy) -> dict:
 
     def new(passes):
         def run(maps, to_heatmap, tracker):
-            config = RpsmConfig() if passes else RpsmConfig(passes=0)
+            config, views = (RpsmConfig() if passes else RpsmConfig(passes=0)), HeatmapViews.from_rig(rig, to_heatmap)
+            if not passes:  # the PSM: no std variants
+                return estimate_psm(maps, views, priors, config, tracker=tracker).joints
             with _StdVariants(maps.shape[:3:2]) as variants:  # (F, J)
-                result = estimate_psm(maps, HeatmapViews.from_rig(rig, to_heatmap), priors, config, tracker=tracker)
+                result = estimate_psm(maps, views, priors, config, tracker=tracker)
             run.std = result.std  # the last call's per-joint std, for the calibration check
             run.std_variants = variants.std
             if not np.array_equal(np.isfinite(variants.std["default"]), np.isfinite(result.std)) or not np.allclose(
@@ -262,6 +264,9 @@ class _StdVariants:
     pictorial's reference for the time of one call); ``std[name]`` (F, J) metres, NaN where not solved.
     """
 
+    seconds = dict.fromkeys(STD_VARIANTS, 0.0)  # time in joint_std per variant, over every instance
+    calls = 0
+
     def __init__(self, shape: tuple[int, int]) -> None:
         self.std = {name: np.full(shape, np.nan) for name in STD_VARIANTS}
 
@@ -269,9 +274,12 @@ class _StdVariants:
         self._saved = pictorial.joint_std
 
         def record(views, frames, joints, unary, uv, skeleton, limb_std):
+            _StdVariants.calls += 1
             for name, parts in STD_VARIANTS.items():
+                begin = time.perf_counter()
                 self.std[name][frames] = uncertainty.joint_std(views, frames, joints, unary, uv, skeleton, limb_std,
                                                                parts)
+                _StdVariants.seconds[name] += time.perf_counter() - begin
             return self._saved(views, frames, joints, unary, uv, skeleton, limb_std)
 
         pictorial.joint_std = record
@@ -415,6 +423,11 @@ def detector_suite(args: argparse.Namespace) -> None:
         "acb2ad8_columns": f"reused from {Path(args.reuse_acb2ad8).name}" if reused else "run here",
         "ms_per_frame": seconds,
         "rpsm_std_calibration": calibration,
+        "rpsm_std_ms_per_call": {name: round(1000 * s / max(1, _StdVariants.calls), 3)
+                                 for name, s in _StdVariants.seconds.items()},
+        "rpsm_std_ms_note": "joint_std per call (one frame: the RPSM with a LimbTracker solves frame by frame) per "
+                            "variant, all in this process; curvature is the std before the a posteriori, rejected-view "
+                            "and limb-ridge terms",
         "seconds": round(time.perf_counter() - STARTED, 1),
     }
     out = args.out or str(scene.RESULTS / "rpsm_accuracy_detector.json")

@@ -15,8 +15,9 @@ a time (neighbours held fixed). Three things make it rank joints by their error 
   the views that were kept). Each adds the shift one Gauss-Newton step towards it would make, squared,
   times the posterior odds of that hypothesis: even prior odds times exp(-(score drop of the step)).
 - **Limb-only placement.** A joint pinned by one ray and its limbs has a direction only the limb length
-  bounds; the ridge is 3 / L^2 (L its longest limb at the estimate), a per-axis std of at most L / sqrt(3)
-  for a point on the sphere around its neighbour, instead of a flat 1 m.
+  bounds: the curvature is raised to at least 3 / L^2 in every direction (L its longest limb at the
+  estimate), a std of at most L / sqrt(3) per axis, as for a point on the sphere around its neighbour,
+  instead of the flat ridge's 1 m; directions the views see keep their own curvature.
 
 ``joint_std`` returns sqrt(trace(cov) / 3): the per-axis standard deviation, metres.
 """
@@ -39,6 +40,7 @@ _LIMB_RANGE_M = (0.05, 1.0)  # the limb length that bounds a joint's ridge, clip
 _PSEUDO_DOF = 2.0  # k: pseudo-observations at the frame's noise that the a posteriori scale is shrunk with
 _REJECTED_ODDS = 1.0  # prior odds that a view the floor rejected is the right one
 _STEPS = np.vstack([_STEP_M * np.eye(3), -_STEP_M * np.eye(3)])  # (6, 3) central differences
+_EYE3 = np.eye(3)
 #: The terms beyond the plain curvature (module docstring); ``joint_std(parts=())`` is the curvature alone.
 PARTS = ("a_posteriori", "rejected_views", "limb_ridge")
 
@@ -92,36 +94,44 @@ def joint_std(views: HeatmapViews, frames: np.ndarray, joints: np.ndarray, unary
         scale = np.ones_like(scale)
     per_view = info[..., None, None] * np.einsum("bvjax,bvjcx->bvjac", jac, jac)  # (B, V, J, 3, 3)
     hessian = np.sum(np.where(agree[..., None, None], per_view, 0.0), axis=1) / scale[..., None, None]
-    ridge = _ridge(joints, skeleton) if "limb_ridge" in parts else np.full((B, J), _RIDGE)
-    hessian += ridge[..., None, None] * np.eye(3)
-    if limb_std is not None:
-        hessian += _limb_terms(joints, skeleton, limb_std)
+    hessian += _RIDGE * _EYE3
+    edges, ends = _limb_ends(skeleton)
+    bone = joints[:, edges[:, 1]] - joints[:, edges[:, 0]]  # (B, E, 3)
+    length = np.linalg.norm(bone, axis=-1)
+    if limb_std is not None and len(edges):
+        hessian += _limb_terms(bone, length, ends, limb_std)
     cov = np.linalg.inv(hessian)
+    if "limb_ridge" in parts and len(edges):  # curvature at least 3 / L^2 in every direction; seen ones keep theirs
+        ridge = _ridge(length, ends)
+        loose = np.trace(cov, axis1=-2, axis2=-1) > 1.0 / ridge  # else every curvature is above the ridge already
+        if np.any(loose):
+            curvature, axes = np.linalg.eigh(hessian[loose])
+            curvature = np.maximum(curvature, ridge[loose][:, None])
+            hessian[loose] = np.einsum("nak,nk,nck->nac", axes, curvature, axes)
+            cov[loose] = np.einsum("nak,nk,nck->nac", axes, 1.0 / curvature, axes)
     var3 = np.trace(cov, axis1=-2, axis2=-1) / 3.0
     if "rejected_views" in parts:
         var3 = var3 + _rejected_spread(hessian, per_view, jac, residual, info, var, usable, agree, unary)
     return np.sqrt(var3)
 
 
-def _ridge(joints: np.ndarray, skeleton: Skeleton) -> np.ndarray:
-    """(B, J) 3 / L^2 with L the joint's longest limb at the estimate; 1 / m^2 for a joint without limbs."""
-    edges, ends = _limb_ends(skeleton)
-    if not len(edges):
-        return np.full(joints.shape[:2], _RIDGE)
-    length = np.clip(np.linalg.norm(joints[:, edges[:, 1]] - joints[:, edges[:, 0]], axis=-1), *_LIMB_RANGE_M)
-    longest = np.max(np.where(ends[None] > 0, length[:, None, :], 0.0), axis=-1)  # (B, J)
+def _ridge(length: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """(B, J) 3 / L^2 with L the joint's longest limb at the estimate ((B, E) ``length``, m; (J, E) ``ends``);
+    1 / m^2 for a joint without limbs.
+    """
+    longest = np.max(np.clip(length, *_LIMB_RANGE_M)[:, None, :] * ends, axis=-1)  # (B, J); 0 without limbs
     return np.where(longest > 0, 3.0 / np.maximum(longest, _LIMB_RANGE_M[0]) ** 2, _RIDGE)
 
 
-def _limb_terms(joints: np.ndarray, skeleton: Skeleton, limb_std: np.ndarray) -> np.ndarray:
-    """(B, J, 3, 3) the soft limbs' curvature u u^T / sigma_L^2, added to both ends of every limb."""
-    B, J = joints.shape[:2]
-    edges, ends = _limb_ends(skeleton)
-    bone = joints[:, edges[:, 1]] - joints[:, edges[:, 0]]  # (B, E, 3)
-    unit = bone / np.maximum(np.linalg.norm(bone, axis=-1, keepdims=True), 1e-9)
-    sigma = np.broadcast_to(np.asarray(limb_std, dtype=np.float64), (B, len(edges)))[:, :, None, None]
-    term = unit[..., :, None] * unit[..., None, :] / sigma ** 2
-    return (ends @ term.reshape(B, len(edges), 9)).reshape(B, J, 3, 3)
+def _limb_terms(bone: np.ndarray, length: np.ndarray, ends: np.ndarray, limb_std: np.ndarray) -> np.ndarray:
+    """(B, J, 3, 3) the soft limbs' curvature u u^T / sigma_L^2, added to both ends of every limb; bone
+    (B, E, 3) and its length (B, E) at the estimate, m; ends (J, E); limb_std (E,) or (B, E), m.
+    """
+    B, E = length.shape
+    unit = bone / np.maximum(length, 1e-9)[..., None]
+    sigma = np.broadcast_to(np.asarray(limb_std, dtype=np.float64), (B, E))
+    term = unit[..., :, None] * (unit / sigma[..., None] ** 2)[..., None, :]
+    return (ends @ term.reshape(B, E, 9)).reshape(B, -1, 3, 3)
 
 
 def _rejected_spread(hessian: np.ndarray, per_view: np.ndarray, jac: np.ndarray, residual: np.ndarray,
@@ -130,19 +140,19 @@ def _rejected_spread(hessian: np.ndarray, per_view: np.ndarray, jac: np.ndarray,
     """(B, J) per-axis variance added by the views the floor rejected: each one's Gauss-Newton step
     towards its peak, squared, times the posterior odds of the hypothesis that it is right.
     """
-    rejected = usable & ~agree
-    if not np.any(rejected):
-        return np.zeros(hessian.shape[:2])
-    gradient = -np.einsum("bvj,bvjax,bvjx->bvja", info, jac, residual)  # (B, V, J, 3) towards each peak
-    step = np.linalg.solve(hessian[:, None] + per_view, gradient[..., None])[..., 0]
-    step = np.where(rejected[..., None], step, 0.0)
-    moved = residual[:, None] + np.einsum("bijax,bvja->bvijx", jac, step)  # (B, hypothesis V, view V, J, 2)
+    out = np.zeros(hessian.shape[:2])
+    b, v, j = np.nonzero(usable & ~agree)  # the (frame, view, joint) entries the floor left out: few
+    if not len(b):
+        return out
+    gradient = -np.einsum("n,nax,nx->na", info[b, v, j], jac[b, v, j], residual[b, v, j])  # towards its peak
+    step = np.linalg.solve(hessian[b, j] + per_view[b, v, j], gradient[..., None])[..., 0]  # (n, 3)
+    before = residual[b, :, j]  # (n, V, 2): every view of that joint
+    after = before + np.einsum("niax,na->nix", jac[b, :, j], step)
+    weight, variance = np.where(usable[b, :, j], unary.weight[b, :, j], 0.0), var[b, :, j]
 
-    def score(r: np.ndarray, v: np.ndarray) -> np.ndarray:  # the unary's robust sum over usable views
-        ll = np.maximum(-np.sum(r ** 2, axis=-1) / (2.0 * v), -unary.floor)
-        return np.sum(np.where(usable, unary.weight, 0.0)[:, None] * ll, axis=-2)
+    def score(r: np.ndarray) -> np.ndarray:  # the unary's robust sum over the joint's usable views
+        return np.sum(weight * np.maximum(-np.sum(r ** 2, axis=-1) / (2.0 * variance), -unary.floor), axis=-1)
 
-    drop = np.maximum(score(residual[:, None], var[:, None]) - score(moved, var[:, None]), 0.0)  # (B, V, J)
-    odds = _REJECTED_ODDS * np.exp(-drop)
-    weight = np.where(rejected, odds / (1.0 + odds), 0.0)
-    return np.sum(weight * np.sum(step ** 2, axis=-1), axis=1) / 3.0
+    odds = _REJECTED_ODDS * np.exp(-np.maximum(score(before) - score(after), 0.0))
+    np.add.at(out, (b, j), odds / (1.0 + odds) * np.sum(step ** 2, axis=-1) / 3.0)
+    return out
