@@ -27,6 +27,10 @@ with detector-like 2D noise (``rpsm_scene.detections``: Gaussian 3-5 px, 5 % out
 left/right swaps in one view in 5 % of frames, one view missing in 2 %), rendered at 64 / 128 / 256 px
 with sigma 1-3 heatmap px (``ROWS``), plus noise-free and Gaussian-only rows; MPJPE of triangulation,
 robust triangulation, and the PSM / RPSM of acb2ad8 and of this commit (one ``LimbTracker`` per clip).
+Per-joint rows (``per_joint_detections``): 2D noise that differs per joint, view and frame, occluded
+(view, joint) entries and joints seen by one view, with confidences blind to the error or following it;
+there the std has errors to rank. ``rpsm_std_calibration`` scores the RPSM's per-joint std on every row,
+for each of ``STD_VARIANTS`` (the curvature alone = the std before issue 15 item 5, each added term, all).
 Run: ``.venv/bin/python bench/bench_rpsm_accuracy.py [--reuse-acb2ad8 bench/results/
 rpsm_accuracy_detector_acb2ad8.json]`` (a few minutes; the acb2ad8 columns take most of it). Writes
 ``bench/results/rpsm_accuracy_detector.json``.
