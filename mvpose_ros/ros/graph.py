@@ -8,9 +8,10 @@ file (``config/graph.yaml``); the cameras come from the bag (``/cam_<i>/image_ra
 ``record`` every topic the graph nodes publish goes into a new bag (``recorder``) except the images
 (``record_images`` adds the synchronized ones), with the played bag's latched ``/rig/calibration`` and
 ``/tf_static`` and its small topics (2D / 3D ground truth, metadata), so ``mvpose quality`` needs
-nothing else. A fusion_node source that reads pixels (network, blazepose) takes seconds per set on a CPU:
-replay then waits ``SLOW_SET_TIMEOUT`` for each pose (``in_flight_timeout``, unless the parameter file sets
-it) instead of 2 s, past which it would count the set lost and the run would end before the first pose.
+nothing else. A fusion_node source that reads pixels (network, blazepose; people_2d_node's blazepose_multi)
+takes seconds per set on a CPU: replay then waits ``SLOW_SET_TIMEOUT`` for each pose (``in_flight_timeout``,
+unless the parameter file sets it) instead of 2 s, past which it would count the set lost and the run would end
+before the first pose.
 
 A parameter file with a ``people_node`` section and none for fusion_node or rpsm_node (e.g.
 ``config/graph_keypoints.yaml``) runs the people graph instead: people_2d_node and
@@ -222,7 +223,9 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
             waits += [f"{people_gt}={gt_readers}"] if people_gt else []
         elif has_gt:
             waits += ["/human_pose_3d/ground_truth=2"]
-        slow = not people and fusion.stage.needs_images  # network / blazepose: seconds per set on a CPU
+        # network / blazepose (blazepose_multi for people): seconds per set on a loaded CPU; a people graph on the
+        # real clip lost 4 of 20 frames to the 2 s with 2 busy processes on the 2 cores (p95 4.0 s)
+        slow = (fusion.source if people else fusion.stage).needs_images
         replay = make(ReplayNode, "replay_node", {"bag": str(bag), "rate": 0.0, "loop": False,
                                                   "max_in_flight": max_in_flight, "start_delay": 0.3,
                                                   "frame_topic": camera_image_topic(topics, cameras[0]),
