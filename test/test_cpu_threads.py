@@ -22,6 +22,7 @@ def run_python(code: str) -> str:
 
 @pytest.mark.parametrize("threads", [None, 2])
 def test_fusion_node_sets_torch_threads_for_its_process(threads):
+    """With epipolar fusion (torch) on the ground-truth source: the parameter, or its default, is set."""
     pytest.importorskip("rclpy", reason="rclpy is not installed")
     extra = "" if threads is None else f", Parameter('torch_threads', value={threads})"
     code = f"""
@@ -31,7 +32,8 @@ from mvpose_ros.ros.nodes.fusion_node import FusionNode
 torch.set_num_threads(3)
 context = rclpy.Context()
 rclpy.init(context=context, domain_id=180 + os.getpid() % 40)
-node = FusionNode(context=context, parameter_overrides=[Parameter('source', value='ground_truth'){extra}])
+params = [Parameter('source', value='ground_truth'), Parameter('epipolar', value='sum'){extra}]
+node = FusionNode(context=context, parameter_overrides=params)
 print(torch.get_num_threads())
 node.destroy_node()
 rclpy.shutdown(context=context)

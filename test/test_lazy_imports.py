@@ -42,20 +42,46 @@ LIGHT = [
     "mvpose_ros.ros.nodes.rpsm_node",
     "mvpose_ros.ros.nodes.eval_node",
     "mvpose_ros.ros.nodes.people_node",
+    "mvpose_ros.ros.nodes.fusion_node",
 ]
 
 
-def test_graph_nodes_without_a_network_import_no_torch_opencv_numba_or_litert():
+def test_graph_modules_without_a_network_import_no_torch_opencv_numba_or_litert():
     pytest.importorskip("rclpy", reason="rclpy is not installed")
     report = loaded_by(LIGHT)
     assert report == {name: [] for name in LIGHT}
 
 
+@pytest.mark.parametrize("node,cls,params,heavy", [
+    ("rpsm_node", "RpsmNode", {"method": "triangulation"}, []),
+    ("fusion_node", "FusionNode", {"source": "ground_truth"}, []),
+    ("rpsm_node", "RpsmNode", {"method": "rpsm"}, ["numba", "torch"]),  # the PSM samples with torch
+    ("fusion_node", "FusionNode", {"source": "ground_truth", "epipolar": "sum"}, ["torch"]),
+])
+def test_a_started_node_loads_what_its_parameters_use(node, cls, params, heavy):
+    """Constructed as ``mvpose run`` builds it: torch only for the methods and stages that run it."""
+    pytest.importorskip("rclpy", reason="rclpy is not installed")
+    code = f"""
+import json, os, sys, rclpy
+from rclpy.parameter import Parameter
+from mvpose_ros.ros.nodes.{node} import {cls}
+context = rclpy.Context()
+rclpy.init(context=context, domain_id=180 + os.getpid() % 40)
+made = {cls}(context=context, parameter_overrides=[Parameter(k, value=v) for k, v in {params!r}.items()])
+print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)))
+made.destroy_node()
+rclpy.shutdown(context=context)
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == heavy
+
+
 def test_the_probe_sees_a_heavy_import():
-    """The check is real: the 2D stage's module does load torch and OpenCV."""
-    report = loaded_by(["mvpose_ros.core.heatmaps.maps", "mvpose_ros.stages.heatmap_sources"])
+    """The check is real: the network's modules do load torch, the person crops OpenCV."""
+    report = loaded_by(["mvpose_ros.core.heatmaps.maps", "mvpose_ros.core.fusion", "mvpose_ros.stages.person_crops"])
     assert report["mvpose_ros.core.heatmaps.maps"] == []
-    assert {"torch", "cv2"} <= set(report["mvpose_ros.stages.heatmap_sources"])
+    assert "torch" in report["mvpose_ros.core.fusion"] and "cv2" in report["mvpose_ros.stages.person_crops"]
 
 
 def test_triangulation_runs_without_torch():

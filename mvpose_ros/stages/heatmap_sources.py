@@ -11,7 +11,8 @@ the tracked pose (``stages.person_crops``).
 ``blazepose`` runs MediaPipe BlazePose on each view (``core.detectors.blazepose.BlazePoseHeatmapSource``;
 ``image_rgb8`` brings the decoded image to RGB first). ``EpipolarFuser`` applies the training-free
 epipolar fusion (``core.fusion.EpipolarFusion``) on top of any source. ``SetHeatmapSource`` is the
-one the fusion node runs: the source its parameters name, with their checks.
+one the fusion node runs: the source its parameters name, with their checks. torch and OpenCV are imported by
+the functions that use them, so a fusion node rendering the ground truth starts without either.
 """
 
 from __future__ import annotations
@@ -19,17 +20,14 @@ from __future__ import annotations
 from collections import OrderedDict
 from collections.abc import Sequence
 
-import cv2
 import numpy as np
-import torch
 
-from mvpose_ros.core.fusion.operator_cache import camera_geometry_key
 from mvpose_ros.core.geometry.camera import Camera
 from mvpose_ros.core.heatmaps.corruption import corruption_preset, render_corrupted
 from mvpose_ros.core.heatmaps.grid import heatmap_camera, render_ground_truth
 from mvpose_ros.core.heatmaps.maps import flush_tiny
 from mvpose_ros.errors import MvposeError
-from mvpose_ros.stages.source_choices import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES, NETWORK_FUSIONS
+from mvpose_ros.stages.source_choices import EPIPOLAR_REDUCTIONS, HEATMAP_SOURCES, NETWORK_CROPS, NETWORK_FUSIONS
 
 __all__ = ["HEATMAP_SOURCES", "NETWORK_FUSIONS", "EPIPOLAR_REDUCTIONS", "FUSE_FLOOR", "preview_rgb", "image_rgb8",
            "camera_key", "EpipolarFuser", "NetworkSource", "SetHeatmapSource"]
@@ -44,6 +42,8 @@ def image_rgb8(pixels: np.ndarray, encoding: str, topic: str = "image") -> np.nd
 
     Raises MvposeError naming ``topic`` for another encoding.
     """
+    import cv2
+
     pixels = np.asarray(pixels)
     codes = {"rgb8": None, "bgr8": cv2.COLOR_BGR2RGB, "rgba8": cv2.COLOR_RGBA2RGB, "bgra8": cv2.COLOR_BGRA2RGB,
              "mono8": cv2.COLOR_GRAY2RGB}
@@ -56,11 +56,15 @@ def image_rgb8(pixels: np.ndarray, encoding: str, topic: str = "image") -> np.nd
 
 def camera_key(camera: Camera) -> tuple:
     """Everything a heatmap-grid camera's geometry depends on, hashable (``camera_geometry_key``)."""
+    from mvpose_ros.core.fusion.operator_cache import camera_geometry_key
+
     return camera_geometry_key(camera)
 
 
 def preview_rgb(maps: np.ndarray) -> np.ndarray:
     """(J, h, w) heatmaps -> (h, w, 3) uint8 RGB: the max over joints, scaled to [0, 255], JET colours."""
+    import cv2
+
     peak = np.nan_to_num(np.max(np.asarray(maps, dtype=np.float32), axis=0), nan=0.0, posinf=0.0, neginf=0.0)
     top = float(peak.max())
     grey = np.zeros(peak.shape, np.uint8) if top <= 0 else np.clip(peak * (255.0 / top), 0, 255).astype(np.uint8)
@@ -106,6 +110,8 @@ class EpipolarFuser:
         """
         if len(cameras) < 2:
             return maps
+        import torch
+
         layer = self.layer(cameras)
         x = np.array(maps, dtype=np.float32)
         x[np.abs(x) < FUSE_FLOOR] = 0.0
@@ -159,6 +165,8 @@ class NetworkSource:
         """(V, H, W, 3) uint8 RGB at the input size, their heatmap-grid cameras and image -> heatmap affines
         (V, 2, 3; a region fusion needs them: crops) -> (V, J, h, w) float32 heatmaps, fused as ``fusion`` says.
         """
+        import torch
+
         from mvpose_ros.core.fusion.inputs import normalize_images
         from mvpose_ros.core.fusion.region_fusion import RegionCrossViewFusion
 
@@ -179,6 +187,8 @@ class NetworkSource:
 
     def __call__(self, images: Sequence[np.ndarray], cameras: Sequence[Camera]) -> np.ndarray:
         """V images of ``cameras`` -> (V, J, h, w) float32 heatmaps on ``grid_camera`` grids."""
+        import cv2
+
         resized = np.stack([cv2.resize(np.asarray(im), self.input_size, interpolation=cv2.INTER_AREA) for im in images])
         return self.heatmaps(resized, [self.grid_camera(c) for c in cameras], None)
 
@@ -201,8 +211,6 @@ class SetHeatmapSource:
                  input_size: tuple[int, int] = (256, 256), corruption: str = "none", corruption_seed: int = 0,
                  min_confidence: float = 0.3, crop: str = "whole", fusion: str = "learned",
                  box_step: float = 1.0) -> None:
-        from mvpose_ros.stages.person_crops import NETWORK_CROPS
-
         if source not in HEATMAP_SOURCES:
             raise MvposeError(f"parameter 'source' must be one of {list(HEATMAP_SOURCES)}, got '{source}'")
         self.source, self.heatmap_size, self.sigma = source, (int(heatmap_size[0]), int(heatmap_size[1])), sigma

@@ -19,8 +19,10 @@ subscribed), then
 World poses (needed to project the ground truth) come from ``rig_file`` or ``/rig/calibration``.
 Without MediaPipe, ``source: blazepose`` fails at start: one line naming the parameter and the install
 command, exit code 2 (no heatmaps at all is better found at launch than as a silent graph).
-``torch_threads`` (default 1, ``core.cpu_threads``) sets torch's CPU threads for the process: with torch's
-default (one per core) a network set on a host whose cores other processes hold took several times as long.
+``torch_threads`` (default 1, ``core.cpu_threads``) sets torch's CPU threads for the process where the stage runs
+torch (network source, epipolar fusion): with torch's default (one per core) a network set on a host whose
+cores other processes hold took several times as long. A ground-truth or BlazePose stage without epipolar
+fusion never imports torch.
 """
 
 from __future__ import annotations
@@ -34,7 +36,6 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import String
 
 from mvpose_ros.core.cpu_threads import set_torch_threads
-from mvpose_ros.core.timing.motion_compensation import ViewMotion
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.graph_params import FUSION_PARAMS
@@ -55,9 +56,14 @@ class FusionNode(SetNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("fusion_node", FUSION_PARAMS, **kwargs)
         p = self.p
-        set_torch_threads(p["torch_threads"], "fusion_node: parameter 'torch_threads'")
+        if p["source"] == "network" or p["epipolar"] != "none":  # the stages that run torch
+            set_torch_threads(p["torch_threads"], "fusion_node: parameter 'torch_threads'")
         self.stage = HeatmapStage(p)
-        self.motion = ViewMotion() if p["motion_compensation"] else None
+        self.motion = None
+        if p["motion_compensation"]:
+            from mvpose_ros.core.timing.motion_compensation import ViewMotion  # OpenCV: only where it is used
+
+            self.motion = ViewMotion()
         images = self.stage.needs_images
         self.assemble(("image", "info") if images else ("info",), (), p["min_cameras"], () if images else ("gt",))
         self.camera_cache = CameraCache(self.stage.grid_view)
