@@ -10,9 +10,10 @@ the bag stores them), for BlazePose evidence on real video.
 
 The bag plays as fast as the graph keeps up (at most N frames without a pose back, none dropped for
 speed; for a network or BlazePose fusion_node, or a blazepose_multi people_2d_node, replay waits up to 120 s per
-set, ``ros.graph.SLOW_SET_TIMEOUT``, unless the file sets replay_node's ``in_flight_timeout``). ``--json`` prints one JSON object: frames_in,
-poses_out, sets_dropped, latency_ms_median, latency_ms_p95 (replay's publication of a frame -> receipt of its
-/human_pose_3d), poses_per_s, in_flight_timeout_s, and mpjpe_mm when the bag has /human_pose_3d/ground_truth.
+set, ``ros.graph.SLOW_SET_TIMEOUT``, unless the file sets replay_node's ``in_flight_timeout``). ``--json`` prints
+one JSON object: frames_in, poses_out, sets_dropped, latency_ms_median, latency_ms_p95 (replay's publication of
+a frame -> receipt of its /human_pose_3d), poses_per_s, in_flight_timeout_s, and mpjpe_mm when the bag has
+/human_pose_3d/ground_truth.
 """
 
 from __future__ import annotations

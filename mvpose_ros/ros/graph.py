@@ -223,8 +223,8 @@ def run_graph(config: str | Path | None, bag: str | Path, record: str | Path | N
             waits += [f"{people_gt}={gt_readers}"] if people_gt else []
         elif has_gt:
             waits += ["/human_pose_3d/ground_truth=2"]
-        # network / blazepose (blazepose_multi for people): seconds per set on a loaded CPU; a people graph on the
-        # real clip lost 4 of 20 frames to the 2 s with 2 busy processes on the 2 cores (p95 4.0 s)
+        # network / blazepose (blazepose_multi for people): seconds per set on a loaded CPU; with 2 s a people graph
+        # on the real clip had 18 of 20 frames counted lost in flight (bench/results/people_timeout.json)
         slow = (fusion.source if people else fusion.stage).needs_images
         replay = make(ReplayNode, "replay_node", {"bag": str(bag), "rate": 0.0, "loop": False,
                                                   "max_in_flight": max_in_flight, "start_delay": 0.3,
