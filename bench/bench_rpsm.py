@@ -198,7 +198,9 @@ first_wall, first_cpu = time.perf_counter() - start, time.process_time() - cpu
 ok = compiled.wait(600, names) and ok
 print(json.dumps({"ok": ok, "wall": time.perf_counter() - start, "cpu": time.process_time() - cpu,
                   "first_wall": first_wall if first else None, "first_cpu": first_cpu if first else None,
-                  "import": compiled.import_seconds, "groups": compiled.group_seconds}))
+                  "import": compiled.import_seconds, "groups": compiled.group_seconds,
+                  "import_cpu": getattr(compiled, "import_cpu_seconds", None),
+                  "groups_cpu": getattr(compiled, "group_cpu_seconds", None)}))
 """.replace("FIRST", repr(FIRST_GROUPS))
 
 # SPEED_BASE's compiled module compiled everything in one ``_warm``; the same calls, each timed.
@@ -274,6 +276,10 @@ def _cold(args: tuple[str, ...], repeats: int) -> dict:
            "groups_seconds_in_order": {g: round(float(np.median([r["groups"][g] for r in runs])), 3)
                                        for g in runs[0]["groups"]},
            "cached_load_seconds": round(cached["wall"], 3)}
+    if runs[0]["groups_cpu"] is not None:  # the compiling thread's CPU (this commit; older ones lack it)
+        out["numba_import_cpu_seconds"] = _median(runs, "import_cpu")
+        out["groups_cpu_seconds_in_order"] = {g: round(float(np.median([r["groups_cpu"][g] for r in runs])), 3)
+                                              for g in runs[0]["groups_cpu"]}
     if runs[0]["first_wall"] is not None:
         out["first_groups_seconds"] = _median(runs, "first_wall")
         out["first_groups_cpu_seconds"] = _median(runs, "first_cpu")

@@ -690,19 +690,22 @@ _started: float | None = None
 #: Seconds each group's compile (or cache load) took in this process, in the order they ran; a group shares
 #: callees with the ones before it (``_project_point`` ...), which it then does not compile again.
 group_seconds: dict[str, float] = {}
+#: The same in CPU seconds of the compiling thread (what a busy host does not inflate).
+group_cpu_seconds: dict[str, float] = {}
 #: Seconds from the first request until every ``PRODUCT`` group was usable (import of numba included).
 warm_seconds: float | None = None
 import_seconds: float | None = None
+import_cpu_seconds: float | None = None
 
 
 def _worker() -> None:
     """Import numba (once), then compile the asked-for groups in order until none is left."""
-    global _made, import_seconds, _thread, _next, warm_seconds
+    global _made, import_seconds, import_cpu_seconds, _thread, _next, warm_seconds
     if not _made:
         try:
-            begin = time.perf_counter()
+            begin, cpu = time.perf_counter(), time.thread_time()
             _make_dispatchers()
-            import_seconds = time.perf_counter() - begin
+            import_seconds, import_cpu_seconds = time.perf_counter() - begin, time.thread_time() - cpu
             _made = True
         except Exception:  # noqa: BLE001 - a broken numba install: the numpy path stays in use
             _failed.update(GROUPS)
@@ -716,12 +719,13 @@ def _worker() -> None:
                 return
             name = _wanted[_next]
             _next += 1
-        begin = time.perf_counter()
+        begin, cpu = time.perf_counter(), time.thread_time()
         try:
             GROUPS[name]()
         except Exception:  # noqa: BLE001 - this group stays on its numpy form
             _failed.add(name)
         group_seconds[name] = time.perf_counter() - begin
+        group_cpu_seconds[name] = time.thread_time() - cpu
         if name not in _failed:
             _usable.add(name)
         _done[name].set()
