@@ -155,47 +155,34 @@ JOINT_NOISE_SCALE = np.array([0.7, 0.8, 1.2, 1.8, 0.8, 1.2, 1.8, 0.6, 0.6, 0.8, 
 
 
 def per_joint_detections(truth: np.ndarray, seed: int, informative: bool = False, occluded_rate: float = 0.1,
-                         single_view_rate: float = 0.05, outlier_rate: float = 0.05,
-                         outlier_px: tuple[float, float] = (20.0, 80.0), swap_rate: float = 0.05,
-                         missing_rate: float = 0.02) -> scene.Detections:
+                         single_view_rate: float = 0.05, **detector) -> scene.Detections:
     """Detector-like 2D noise whose size differs per joint and view, so a per-joint std has errors to rank.
 
-    Each (frame, view, joint) gets its own Gaussian std: U(2, 4) px per frame and view, times the joint's
-    ``JOINT_NOISE_SCALE``, times a log-normal factor (sigma 0.5). A fraction ``occluded_rate`` of the
-    (view, joint) entries is occluded (no peak: that view is out for that joint), and in a fraction
-    ``single_view_rate`` of the frames one joint is seen by one view only; outliers, swaps and missing
-    views as ``rpsm_scene.detections``. Confidences: U(0.5, 1) independent of the error, or with
-    ``informative`` 2 px / the entry's std (clipped to [0.2, 1], times U(0.9, 1)): a detector that knows
-    which joints it is unsure of (but not its outliers).
+    Outliers, swaps and missing views as ``rpsm_scene.detections`` (its keyword arguments in ``detector``),
+    then each (frame, view, joint) gets its own Gaussian std: U(2, 4) px per frame and view, times the joint's
+    ``JOINT_NOISE_SCALE``, times a log-normal factor (sigma 0.5). A fraction ``occluded_rate`` of the (view,
+    joint) entries is occluded (no peak: that view is out for that joint), and in a fraction
+    ``single_view_rate`` of the frames one joint is seen by one view only. Confidences: U(0.5, 1) independent
+    of the error, or with ``informative`` 2 px / the entry's std (clipped to [0.2, 1], times U(0.9, 1)): a
+    detector that knows which joints it is unsure of (but not its outliers).
     """
-    rng = np.random.default_rng(seed)
+    base = scene.detections(truth, seed, noise_px=(0.0, 0.0), **detector)
+    rng = np.random.default_rng(seed + 1)
     F, V, J = truth.shape[:3]
     entry_std = rng.uniform(2.0, 4.0, (F, V, 1)) * JOINT_NOISE_SCALE * rng.lognormal(0.0, 0.5, (F, V, J))
-    uv = truth + rng.normal(size=truth.shape) * entry_std[..., None]
-    outlier = rng.random((F, V, J)) < outlier_rate
-    angle = rng.uniform(0, 2 * np.pi, size=(F, V, J))
-    radius = rng.uniform(*outlier_px, size=(F, V, J))
-    uv += (outlier * radius)[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
-    swapped = np.zeros((F, V), bool)
-    frames = np.flatnonzero(rng.random(F) < swap_rate)
-    swapped[frames, rng.integers(0, V, len(frames))] = True
-    for left, right in scene.LEFT_RIGHT:
-        uv[swapped, left], uv[swapped, right] = uv[swapped, right].copy(), uv[swapped, left].copy()
+    uv = base.uv + rng.normal(size=truth.shape) * entry_std[..., None]
     occluded = rng.random((F, V, J)) < occluded_rate
     frames = np.flatnonzero(rng.random(F) < single_view_rate)
     joint, seen = rng.integers(0, J, len(frames)), rng.integers(0, V, len(frames))
     occluded[frames, :, joint] = True
     occluded[frames, seen, joint] = False
-    missing = np.zeros((F, V), bool)
-    frames = np.flatnonzero(rng.random(F) < missing_rate)
-    missing[frames, rng.integers(0, V, len(frames))] = True
-    gone = occluded | missing[..., None]
+    gone = occluded | base.missing[..., None]
     uv[gone] = np.nan
     if informative:
         confidence = np.clip(2.0 / entry_std, 0.2, 1.0) * rng.uniform(0.9, 1.0, (F, V, J))
     else:
         confidence = rng.uniform(0.5, 1.0, size=(F, V, J))
-    return scene.Detections(uv, np.where(gone, 0.0, confidence), outlier & ~gone, swapped, missing)
+    return scene.Detections(uv, np.where(gone, 0.0, confidence), base.outlier & ~gone, base.swapped, base.missing)
 
 
 #: (condition, heatmap size, sigma in heatmap px). Same image footprint: 64/1 ~ 128/2, 128/1 ~ 256/2.
@@ -236,9 +223,9 @@ def _methods(rig, priors, legacy) -> dict:
             with _StdVariants(maps.shape[:3:2]) as variants:  # (F, J)
                 result = estimate_psm(maps, views, priors, config, tracker=tracker)
             run.std = result.std  # the last call's per-joint std, for the calibration check
-            run.std_variants = variants.std
-            if not np.array_equal(np.isfinite(variants.std["default"]), np.isfinite(result.std)) or not np.allclose(
-                    variants.std["default"], result.std, equal_nan=True):
+            known = np.isfinite(result.std)  # NaN for a joint no view saw and for a frame without a root
+            run.std_variants = {name: np.where(known, std, np.nan) for name, std in variants.std.items()}
+            if not np.allclose(variants.std["default"][known], result.std[known]):
                 raise SystemExit("the recorded default std differs from estimate_psm's: pictorial's call changed")
             return result.joints
         run.tracked = True  # one LimbTracker per clip (one person), kept across its chunks
