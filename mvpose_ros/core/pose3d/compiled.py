@@ -103,9 +103,12 @@ def _peak_log_score(peaks, weight, uv, floor, out):  # pragma: no cover - compil
                     best = -floor
                     if x == x and y == y:  # NaN (behind a camera): the floor
                         for k in range(K):
+                            r = peaks[b, view, j, k, 2]
+                            if r == -np.inf:  # no such peak (skipped: its division costs more than the test)
+                                continue
                             dx, dy = x - peaks[b, view, j, k, 0], y - peaks[b, view, j, k, 1]
-                            value = peaks[b, view, j, k, 2] - (dx * dx + dy * dy) * (0.5 / peaks[b, view, j, k, 3])
-                            if value > best:  # a missing peak (-inf) never is
+                            value = r - (dx * dx + dy * dy) * (0.5 / peaks[b, view, j, k, 3])
+                            if value > best:
                                 best = value
                     out[b, j, m] += w * best
 
@@ -322,10 +325,12 @@ def _refine_passes(starts, lattice, spreads, peaks, weight, cams, affine, edges,
                         top = -floor
                         if x == x and y == y:  # NaN (behind a camera): the floor
                             for k in range(K):
+                                r = peaks[b, view, j, k, 2]
+                                if r == ninf:  # no such peak
+                                    continue
                                 dx, dy = x - peaks[b, view, j, k, 0], y - peaks[b, view, j, k, 1]
-                                value = peaks[b, view, j, k, 2] - (dx * dx + dy * dy) * (
-                                    0.5 / (peaks[b, view, j, k, 3] + spread2))
-                                if value > top:  # a missing peak (-inf) never is
+                                value = r - (dx * dx + dy * dy) * (0.5 / (peaks[b, view, j, k, 3] + spread2))
+                                if value > top:
                                     top = value
                         totals[j, c] += w * top
             for e in range(E):  # the tree DP (``refine_dp``), deepest edge first; std inf: no soft term
