@@ -266,7 +266,9 @@ class _StdVariants:
 
         def record(views, frames, joints, unary, uv, skeleton, limb_std):
             _StdVariants.calls += 1
-            for name, parts in STD_VARIANTS.items():
+            order = list(STD_VARIANTS.items())
+            shift = _StdVariants.calls % len(order)  # each variant first in turn: the first call pays cold caches
+            for name, parts in order[shift:] + order[:shift]:
                 begin = time.perf_counter()
                 self.std[name][frames] = uncertainty.joint_std(views, frames, joints, unary, uv, skeleton, limb_std,
                                                                parts)
