@@ -53,6 +53,8 @@ def run_demo_graph(bag: Path, folder: Path, options, corruption: str, stage_info
         if "corruption_seed" in names:
             fusion["corruption_seed"] = int(options.corruption.seed)
     rpsm = {"method": DEFAULT_METHOD, "bins": options.config.bins, "passes": options.config.passes}
+    if options.config.torch_threads is not None and "torch_threads" in names:  # --torch-threads reaches the graph
+        fusion["torch_threads"] = rpsm["torch_threads"] = int(options.config.torch_threads)
     config = folder / "graph_demo.yaml"
     sections = {"fusion_node": {"ros__parameters": fusion}, "rpsm_node": {"ros__parameters": rpsm}}
     config.write_text(yaml.safe_dump(sections))

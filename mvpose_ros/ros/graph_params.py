@@ -146,7 +146,9 @@ def node_rpsm_config(values: dict) -> RpsmConfig:
     """
     config = rpsm_config(values)
     if values["method"] != "triangulation":
+        # torch before the kernels, not beside them: imports in two threads at once can deadlock on module locks
+        import torch  # noqa: F401
+
         if config.compiled:
             compiled.wait(COMPILE_WAIT_S)
-        import torch  # noqa: F401
     return config
