@@ -10,8 +10,8 @@ import yaml
 pytest.importorskip("rclpy", reason="rclpy is not installed")
 
 from geometry_msgs.msg import PoseArray  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from std_msgs.msg import Int32MultiArray  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_msgs.msg import Int32MultiArray, String  # noqa: E402
 
 from mvpose_ros.ros.qos import use_shm_profile  # noqa: E402
 
@@ -126,8 +126,12 @@ def test_people_nodes_as_processes_keep_ids_over_dds(tmp_path):
     config = keypoints_config(tmp_path)
     ros = RosDomain("people_procs")
     node = ros.node
-    got = {"poses": {}, "ids": {}}
+    got = {"poses": {}, "ids": {}, "finished": False}
     qos = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_subscription(  # replay_node stays up after the bag: its latched status says when it has played
+        String, "/replay/status", lambda m: got.update(finished=got["finished"] or json.loads(m.data)["finished"]),
+        latched)
     node.create_subscription(PoseArray, "/humans_3d/poses",
                              lambda m: got["poses"].setdefault(stamp_ns(m), pose_array_to_numpy(m)), qos)
     node.create_subscription(Int32MultiArray, "/humans_3d/ids",
@@ -149,8 +153,8 @@ def test_people_nodes_as_processes_keep_ids_over_dds(tmp_path):
         waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw/compressed", "camera_info")]
                          + ["/humans_3d/ground_truth=1", "/rig/calibration=2"])
         play = ["-p", f"bag:={bag}", "-p", "rate:=2.0", "-p", "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"]
-        replay = procs.start("replay", "replay_node", play)
-        ros.spin_until(lambda: replay.poll() is not None, 90)  # the bag played
+        procs.start("replay", "replay_node", play)
+        assert ros.spin_until(lambda: got["finished"], 90, alive=procs.alive), procs.logs()  # the bag played
         ros.spin_until(quiet_for(3.0, lambda: len(got["ids"])), 90)  # and no new ids for 3 s
     finally:
         procs.stop()
