@@ -105,7 +105,7 @@ class ReplayNode(GraphNode):
 
 
 def main(args=None) -> int:
-    """Run replay_node until the bag ends (when not looping), Ctrl-C or shutdown; 2 on a parameter error."""
+    """Run replay_node until Ctrl-C or shutdown (it stays up after the bag: status stays); 2 on bad params."""
     return spin_main(ReplayNode, args, "replay_node")
 
 
