@@ -214,6 +214,12 @@ def swap_diagnosis(data: MultiViewDataset, own: torch.Tensor) -> dict:
     return out
 
 
+def per_joint(data: MultiViewDataset, maps: torch.Tensor) -> dict[str, float]:
+    """Single-view JDR of each joint (is a miss the backbone's fit or its generalization?)."""
+    hit, (valid, _) = hits(data, maps), masks(data)
+    return {NAMES[j]: round(float(hit[..., j][valid[..., j]].mean()), 3) for j in range(data.num_joints)}
+
+
 def consistent_flips(data: MultiViewDataset, own: torch.Tensor, cap: float = 3.0) -> np.ndarray:
     """(N, V, 6) bool: swap a view's left/right joints where the other labelling triangulates more consistently.
 
@@ -357,6 +363,8 @@ def main() -> None:
                       "(8160 joint-views, 267 occluded); shipped backbone frozen; JDR @ 0.5 head size, pooled",
               "table": table, "runs": runs, "crossing_bound": crossing_bound(test, own_te, tr_te, summed),
               "swaps": swap_diagnosis(test, own_te),
+              "swaps_training_groups": swap_diagnosis(train, maps_tr.clamp(min=0)),
+              "single_jdr_per_joint_training_groups": per_joint(train, maps_tr),
               "relabel_flipped_share": round(float(flips.mean()), 3), "unseen_rig": unseen,
               "prep_s": round(prep_s, 1), "total_s": round(time.perf_counter() - t0, 1), **environment()}
     OUT.write_text(json.dumps(result, indent=1) + "\n")
