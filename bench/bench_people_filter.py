@@ -11,7 +11,19 @@ own is given) and ``step_jitter_mm`` (RMS change of the error vector between fra
 the delay d minimising the MPJPE of output(t) against truth(t - d) (truth interpolated, 1 ms
 steps), also over the wrists alone (``lag_wrists_ms``, the fastest joints); and ``coverage`` (share
 of finite output joints). ``per_joint_std`` settings get a per-joint std from the geometry (sigma *
-mean depth / focal * sqrt(2 / views)); others use the fixed default.
+mean depth / focal * sqrt(2 / views)) with ``measurement_noise: solver``; others use the fixed
+default.
+
+Solver (``solver`` part). The filter on the 3D stage's own output and per-joint std, as people_node
+runs it: ``PeopleEstimator`` (method ``rpsm``, its filter off) on one person per frame of three
+shared clips resampled to 25 Hz (at most 12 s each) through the same cameras, with two kinds of
+2D noise: ``uniform`` (3 px per axis for every joint, 5 % missed, 1 % confident outliers 30-80 px)
+and ``per_joint`` (per frame and view U(2, 4) px times a per-joint scale, torso 0.6 .. wrists and
+ankles 2.2, times a log-normal factor per entry (sigma 0.5); 5 % missed, 3 % confident outliers
+30-80 px): the weighting can only show where joints differ. Each setting then filters that output
+(``fixed`` = ``measurement_std_m`` for every joint, the filter before; ``solver`` = the RPSM std
+with the floor ``min_measurement_std_m``), scored as above; ``std_spearman``: rank correlation of
+the RPSM std with its joint error.
 
 Tracking (``tracking`` part). Synthetic rooms at 25 Hz (4 H36M cameras; real mocap walking in place
 moved along straight paths): two walkers passing each other 0.6 m apart (pelvis to pelvis), a third
@@ -27,8 +39,8 @@ confirmation keeps most out of the tracks), and MPJPE of the matched tracks raw 
 Also the association cost per set (2 and 6 people, 4 and 8 cameras) against the exhaustive
 combination search it replaced, timed in this process.
 
-Run: ``.venv/bin/python bench/bench_people_filter.py [filter|tracking]`` (a few minutes on 2 busy
-cores). Writes ``bench/results/people_filter.json``; a single part keeps the other part's entry.
+Run: ``.venv/bin/python bench/bench_people_filter.py [filter|solver|tracking]`` (a few minutes each on 2
+busy cores). Writes ``bench/results/people_filter.json``; parts not run keep their previous entry.
 """
 
 from __future__ import annotations
@@ -45,9 +57,11 @@ from _common import best_time, environment, write_result
 from mvpose_ros.core.geometry.camera import CameraRig
 from mvpose_ros.core.geometry.triangulation import reprojection_errors, triangulate
 from mvpose_ros.core.people.association import associate
+from mvpose_ros.core.people.estimator import PeopleEstimator
 from mvpose_ros.core.people.filtering import FilterConfig, PeopleFilter, PoseFilter
 from mvpose_ros.core.people.simulated_detections import on_path, resample_motion, turned_rig, view_detections
 from mvpose_ros.core.people.tracking import Tracker, TrackerConfig, assign, pose_distances
+from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.io.synthetic import load_motion, resolve_rig
 
@@ -135,14 +149,27 @@ def filter_settings() -> dict[str, tuple[FilterConfig, bool]]:
     for noise in (1.0, 2.0, 3.0, 5.0, 8.0):
         settings[f"kalman_a{noise:g}"] = (FilterConfig(method="kalman", acceleration_noise=noise), False)
     for noise in (0.5, 1.0, 2.0):
-        settings[f"kalman_a{noise:g}_per_joint_std"] = (FilterConfig(method="kalman", acceleration_noise=noise), True)
+        settings[f"kalman_a{noise:g}_per_joint_std"] = (
+            FilterConfig(method="kalman", acceleration_noise=noise, measurement_noise="solver"), True)
     for gate in (0.0, 3.0, 6.0):
         settings[f"kalman_default_gate{gate:g}"] = (FilterConfig(gate_sigma=gate), False)
     settings["kalman_default"] = (FilterConfig(), False)
-    settings["kalman_default_per_joint_std"] = (FilterConfig(), True)
+    settings["kalman_default_per_joint_std"] = (FilterConfig(measurement_noise="solver"), True)
     settings["kalman_default_bones"] = (FilterConfig(bone_lengths=True), False)
-    settings["kalman_default_bones_per_joint_std"] = (FilterConfig(bone_lengths=True), True)
+    settings["kalman_default_bones_per_joint_std"] = (FilterConfig(bone_lengths=True, measurement_noise="solver"),
+                                                      True)
     return settings
+
+
+def summarize(rows: dict[str, list[dict]]) -> dict:
+    """Per setting, the mean over clips of each metric, and its ratios to / lag over ``unfiltered``."""
+    summary = {name: {key: float(np.mean([r[key] for r in rs])) for key in rs[0]} for name, rs in rows.items()}
+    base = summary["unfiltered"]
+    for values in summary.values():
+        values["accel_ratio"] = values["accel_rms_mps2"] / base["accel_rms_mps2"]
+        values["mpjpe_ratio"] = values["mpjpe_mm"] / base["mpjpe_mm"]
+        values["added_lag_ms"] = values["lag_ms"] - base["lag_ms"]
+    return summary
 
 
 def filter_part(rng) -> dict:
@@ -159,13 +186,7 @@ def filter_part(rng) -> dict:
             for name, (config, with_std) in settings.items():
                 rows[name].append(filter_metrics(run_filter(config, points, motion.fps, std if with_std else None),
                                                  truth, motion.fps))
-        summary = {name: {key: float(np.mean([r[key] for r in rs])) for key in rs[0]} for name, rs in rows.items()}
-        base = summary["unfiltered"]
-        for values in summary.values():
-            values["accel_ratio"] = values["accel_rms_mps2"] / base["accel_rms_mps2"]
-            values["mpjpe_ratio"] = values["mpjpe_mm"] / base["mpjpe_mm"]
-            values["added_lag_ms"] = values["lag_ms"] - base["lag_ms"]
-        result["sigma_px"][f"{sigma:g}"] = {"settings": summary, "per_clip": rows}
+        result["sigma_px"][f"{sigma:g}"] = {"settings": summarize(rows), "per_clip": rows}
     result["truth_accel_rms_mps2"] = float(np.mean([
         np.sqrt(np.nanmean(np.sum((np.diff(m.joints[: int(MAX_CLIP_S * m.fps)], 2, axis=0) * m.fps ** 2) ** 2, -1)))
         for m in clips()]))
@@ -174,6 +195,98 @@ def filter_part(rng) -> dict:
     for method in ("one_euro", "kalman"):
         filt, clock = PoseFilter(17, FilterConfig(method=method)), iter(np.arange(0, 1e6, 0.04))
         result["update_us"][method] = mean_us(lambda f=filt, c=clock: f.update(next(c), pose), 2000)
+    return result
+
+
+SOLVER_CLIPS = ("h36m_S11_walking_1", "bandai_dataset-1_kick_normal_001", "cmu_131_01")
+SOLVER_RATE_HZ, SOLVER_MAX_S = 25.0, 12.0
+#: per-joint 2D noise scale of the ``per_joint`` rows (H36M17 order): torso 0.6 .. wrists / ankles 2.2
+JOINT_SCALE = np.array([0.6, 0.8, 1.5, 2.2, 0.8, 1.5, 2.2, 0.6, 0.6, 1.0, 1.2, 1.0, 1.5, 2.2, 1.0, 1.5, 2.2])
+
+
+def noisy_views(rig: CameraRig, truth: np.ndarray, kind: str, rng) -> tuple[np.ndarray, np.ndarray]:
+    """(F, V, J, 2) detections (NaN missed) and (F, V, J) confidences (1, blind to the error) of one person."""
+    uv = np.moveaxis(rig.project(truth), 0, 1)
+    if kind == "uniform":
+        sigma, outliers = np.full(uv.shape[:-1], 3.0), 0.01
+    else:
+        sigma = (rng.uniform(2, 4, uv.shape[:2])[..., None] * JOINT_SCALE
+                 * rng.lognormal(0.0, 0.5, uv.shape[:-1]))
+        outliers = 0.03
+    uv = uv + sigma[..., None] * rng.normal(0.0, 1.0, uv.shape)
+    angle = rng.uniform(0, 2 * np.pi, uv.shape[:-1])
+    push = np.where(rng.random(uv.shape[:-1]) < outliers, rng.uniform(30, 80, uv.shape[:-1]), 0.0)
+    uv = uv + push[..., None] * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+    uv[rng.random(uv.shape[:-1]) < 0.05] = np.nan
+    return uv, np.where(np.isfinite(uv).all(axis=-1), 1.0, 0.0)
+
+
+def solver_output(rig: CameraRig, truth: np.ndarray, kind: str, rng, priors) -> tuple[np.ndarray, np.ndarray]:
+    """(F, J, 3) RPSM joints and (F, J) RPSM std of ``PeopleEstimator`` (filter off; NaN where nobody)."""
+    uv, conf = noisy_views(rig, truth, kind, rng)
+    estimator = PeopleEstimator("rpsm", people_filter=FilterConfig(method="none", measurement_noise="solver"),
+                                priors=priors)
+    joints, std = np.full(truth.shape, np.nan), np.full(truth.shape[:2], np.nan)
+    for f in range(len(truth)):
+        found = estimator(f / SOLVER_RATE_HZ, [uv[f, v][None] for v in range(len(rig))],
+                          [conf[f, v][None] for v in range(len(rig))], rig)
+        if len(found.ids):
+            joints[f], std[f] = found.joints[0], found.std[0]
+    return joints, std
+
+
+def solver_settings() -> dict[str, FilterConfig]:
+    kalman = {"kalman_default": FilterConfig()}
+    for floor in (0.002, 0.005, 0.01):
+        kalman[f"kalman_solver_floor{floor * 1000:g}mm"] = FilterConfig(measurement_noise="solver",
+                                                                      min_measurement_std_m=floor)
+    for scale in (0.5, 1.5, 2.0, 3.0):
+        kalman[f"kalman_solver_scale{scale:g}"] = FilterConfig(measurement_noise="solver", std_scale=scale)
+    for fixed in (0.01, 0.03, 0.04):  # the same filter at other fixed levels: the level apart from the ranking
+        kalman[f"kalman_fixed_{fixed * 1000:g}mm"] = FilterConfig(measurement_std_m=fixed)
+    kalman["kalman_bones_solver_scale2"] = FilterConfig(bone_lengths=True, measurement_noise="solver", std_scale=2.0)
+    kalman["kalman_bones"] = FilterConfig(bone_lengths=True)
+    kalman["kalman_bones_solver"] = FilterConfig(bone_lengths=True, measurement_noise="solver")
+    euro = dict(method="one_euro", min_cutoff_hz=0.1, beta_s_per_m=40.0, derivative_cutoff_hz=1.0)
+    return {"unfiltered": FilterConfig(method="none"), **kalman,
+            "one_euro_mediapipe": FilterConfig(**euro),
+            "one_euro_mediapipe_solver": FilterConfig(**euro, measurement_noise="solver"),
+            "one_euro_1hz_beta10": FilterConfig(method="one_euro", min_cutoff_hz=1.0, beta_s_per_m=10.0),
+            "one_euro_1hz_beta10_solver": FilterConfig(method="one_euro", min_cutoff_hz=1.0, beta_s_per_m=10.0,
+                                                       measurement_noise="solver"),
+            "one_euro_1hz_beta10_solver_scale2": FilterConfig(method="one_euro", min_cutoff_hz=1.0, beta_s_per_m=10.0,
+                                                              measurement_noise="solver", std_scale=2.0)}
+
+
+def _spearman(a: np.ndarray, b: np.ndarray) -> float:
+    ok = np.isfinite(a) & np.isfinite(b)
+    ra, rb = np.argsort(np.argsort(a[ok])), np.argsort(np.argsort(b[ok]))
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def solver_part(rng) -> dict:
+    rig = resolve_rig("h36m:S9")
+    priors = LimbPriors.default()
+    motions = {m.name: m for m in clips()}
+    chosen = [motions[n] for n in SOLVER_CLIPS if n in motions] or list(motions.values())[:1]
+    settings = solver_settings()
+    result: dict = {"rate_hz": SOLVER_RATE_HZ, "clips": [m.name for m in chosen], "noise": {}}
+    for kind in ("uniform", "per_joint"):
+        rows: dict[str, list[dict]] = {name: [] for name in settings}
+        spearman, stds, rpsm_s = [], [], 0.0
+        for motion in chosen:
+            truth = resample_motion(motion.joints, motion.fps, SOLVER_RATE_HZ,
+                                    min(SOLVER_MAX_S, len(motion.joints) / motion.fps))
+            start = time.perf_counter()
+            points, std = solver_output(rig, truth, kind, rng, priors)
+            rpsm_s += time.perf_counter() - start
+            stds.append(std.ravel())
+            spearman.append(_spearman(std.ravel(), np.linalg.norm(points - truth, axis=-1).ravel()))
+            for name, config in settings.items():
+                rows[name].append(filter_metrics(run_filter(config, points, SOLVER_RATE_HZ, std), truth,
+                                                 SOLVER_RATE_HZ))
+        result["noise"][kind] = {"settings": summarize(rows), "per_clip": rows, "std_spearman": spearman,
+                                 "std_median_m": float(np.nanmedian(np.concatenate(stds))), "rpsm_wall_s": rpsm_s}
     return result
 
 
@@ -323,12 +436,13 @@ def tracking_part(rng) -> dict:
 
 
 def main(argv: list[str]) -> None:
-    parts = argv[1:] or ["filter", "tracking"]
+    parts = argv[1:] or ["filter", "solver", "tracking"]
     rng = np.random.default_rng(0)
     previous = json.loads(OUT.read_text()) if OUT.exists() else {}
     payload = {"shared_data": SHARED.is_dir()}
     start = time.perf_counter()
     payload["filter"] = filter_part(rng) if "filter" in parts else previous.get("filter")
+    payload["solver"] = solver_part(rng) if "solver" in parts else previous.get("solver")
     payload["tracking"] = tracking_part(rng) if "tracking" in parts else previous.get("tracking")
     payload["wall_s"] = time.perf_counter() - start
     write_result(OUT, payload)
@@ -339,6 +453,12 @@ def main(argv: list[str]) -> None:
                 print(f"{sigma} px {name:34s} mpjpe {row['mpjpe_mm']:6.1f} mm  accel x{row['accel_ratio']:.2f}  "
                       f"jitter {row['step_jitter_mm']:5.1f} mm  lag {row['lag_ms']:3.0f} ms  "
                       f"wrists {row['lag_wrists_ms']:3.0f} ms  cov {row['coverage']:.3f}")
+    for kind, block in (payload["solver"] or {}).get("noise", {}).items():
+        print(f"solver {kind}: std Spearman {np.round(block['std_spearman'], 3).tolist()}")
+        for name, row in block["settings"].items():
+            print(f"{kind:9s} {name:30s} mpjpe {row['mpjpe_mm']:6.1f} mm  accel x{row['accel_ratio']:.2f}  "
+                  f"jitter {row['step_jitter_mm']:5.1f} mm  lag {row['lag_ms']:3.0f} ms  "
+                  f"wrists {row['lag_wrists_ms']:3.0f} ms  cov {row['coverage']:.3f}")
     if payload["tracking"]:
         print(json.dumps(payload["tracking"]["total"], indent=1))
         print(json.dumps(payload["tracking"]["association_cost"], indent=1))

@@ -7,7 +7,9 @@ subject S9's four real Human3.6M cameras (1000 x 1002 px) into a bag; each perso
 bag of the same frames and place. The 2D stage is the ``keypoints`` source of
 ``config/graph_keypoints.yaml`` (identities removed, order shuffled per view, 3 px noise, 5 %
 missed joints, seeded by stamp and view: the same draws for a person alone and in company), the 3D
-stage ``people_node`` with each method. Per run: the summary's ``persons_mpjpe_mm``,
+stage ``people_node`` with each method (``rpsm`` also with each ``people_filter.measurement_noise``:
+``fixed`` weights every joint alike, ``solver`` by the RPSM's per-joint std; triangulation has no std,
+so both are the same there). Per run: the summary's ``persons_mpjpe_mm``,
 ``id_switches``, missed / false person-frames, sets/s and latency; ``ratio_to_alone`` = a person's
 MPJPE in the scene over the same person's alone.
 
@@ -44,10 +46,20 @@ def _head() -> str:
     return git.stdout.strip()
 
 
-def config_for(method: str, folder: Path) -> Path:
+#: run name -> (method, people_filter overrides)
+VARIANTS = {"triangulation": ("triangulation", {}),
+            "rpsm_fixed": ("rpsm", {"measurement_noise": "fixed"}),
+            "rpsm_solver": ("rpsm", {"measurement_noise": "solver", "std_scale": 1.0}),
+            "rpsm_solver_scale2": ("rpsm", {"measurement_noise": "solver", "std_scale": 2.0})}
+
+
+def config_for(name: str, folder: Path) -> Path:
+    method, overrides = VARIANTS[name]
     config = yaml.safe_load((REPO / "config" / "graph_keypoints.yaml").read_text())
-    config["people_node"]["ros__parameters"]["method"] = method
-    path = folder / f"people_{method}.yaml"
+    params = config["people_node"]["ros__parameters"]
+    params["method"] = method
+    params["people_filter"] = {**params.get("people_filter", {}), **overrides}
+    path = folder / f"people_{name}.yaml"
     path.write_text(yaml.safe_dump(config))
     return path
 
@@ -65,7 +77,7 @@ def main(frames: int = 100, stride: int = 2) -> dict:
         bags |= {f"alone_{k}": SyntheticScene(rig, m) for k, m in enumerate(placed)}
         for name, scene in bags.items():
             write_synthetic_bag(folder / name, scene, num_frames=frames, stride=stride)
-        for method in ("triangulation", "rpsm"):
+        for method in VARIANTS:
             config = config_for(method, folder)
             runs = {name: run_graph(config, folder / name, domain_id=170) for name in bags}
             out = {name: {k: run.get(k) for k in KEYS} for name, run in runs.items()}

@@ -6,6 +6,7 @@ import pytest
 
 from mvpose_ros.core.evaluation.people_metrics import PeopleScore, match_people
 from mvpose_ros.core.people.estimator import PeopleEstimator
+from mvpose_ros.core.people.filtering import FilterConfig
 from mvpose_ros.core.people.simulated_detections import on_path, view_detections
 from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.errors import MvposeError
@@ -43,6 +44,20 @@ def test_two_people_keep_their_ids_and_errors_of_one_alone(method):
     assert both["missed_person_frames"] <= 2  # the first set: tracks are tentative until their second hit
     assert max(both["persons_mpjpe_mm"]) < 40.0
     assert both["persons_mpjpe_mm"][0] <= 1.2 * alone["persons_mpjpe_mm"][0]
+
+
+def test_the_3d_stage_std_reaches_the_filter_and_triangulation_falls_back():
+    people = two_people(8)
+    raw = FilterConfig(method="none", measurement_noise="solver")
+    _, rpsm = run(PeopleEstimator("rpsm", people_filter=raw, priors=LimbPriors.default()), people, noise_px=3.0)
+    std = rpsm.std[rpsm.confirmed]
+    assert np.isfinite(std).all() and np.ptp(std) > 1e-3  # the RPSM's own std, per joint, unfloored
+    _, tri = run(PeopleEstimator("triangulation", people_filter=raw), people, noise_px=3.0)
+    np.testing.assert_array_equal(tri.std[tri.confirmed], raw.measurement_std_m)  # none from triangulation
+    filtered = {noise: run(PeopleEstimator("rpsm", people_filter=FilterConfig(measurement_noise=noise),
+                                           priors=LimbPriors.default()), people, noise_px=3.0)[1]
+                for noise in ("solver", "fixed")}
+    assert not np.allclose(filtered["solver"].joints, filtered["fixed"].joints)
 
 
 def test_spurious_people_and_hidden_views_make_no_false_person():

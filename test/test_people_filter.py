@@ -103,7 +103,7 @@ def test_nan_joints_are_predicted_then_dropped_then_restarted(clip):
 
 def test_uncertain_joints_move_less_and_outliers_barely(clip):
     truth, points, fps = clip
-    filt = PoseFilter(17, FilterConfig(gate_sigma=0.0))
+    filt = PoseFilter(17, FilterConfig(gate_sigma=0.0, measurement_noise="solver"))
     still = truth[0]
     for k in range(25):
         filt.update(k / fps, still)
@@ -122,6 +122,46 @@ def test_uncertain_joints_move_less_and_outliers_barely(clip):
     for k in range(26, 50):  # it stays there: after max_gap_s the joint restarts at the new place
         out, _ = gated.update(k / fps, jump)
     assert np.linalg.norm(out[3] - jump[3]) < 0.02
+
+
+def _step_response(config, std):
+    """Joint 0..16 held still for 1 s, then every joint offset 5 cm for one set: each joint's move (m)."""
+    filt = PoseFilter(17, config)
+    still = np.zeros((17, 3))
+    for k in range(25):
+        filt.update(k / 25, still, std)
+    out, _ = filt.update(1.0, still + np.array([0.05, 0.0, 0.0]), std)
+    return np.linalg.norm(out - still, axis=-1)
+
+
+#: One Euro with a small beta: its per-joint cutoff (the part the std scales) is what sets the step response
+SLOW_EURO = {"method": "one_euro", "min_cutoff_hz": 1.0, "beta_s_per_m": 0.5}
+
+
+@pytest.mark.parametrize("base", [{"method": "kalman"}, SLOW_EURO], ids=["kalman", "one_euro"])
+def test_solver_std_weights_each_joint_and_fixed_ignores_it(base):
+    std = np.full(17, 0.01)
+    std[5] = 0.1  # the solver reports joint 5 ten times less certain
+    solver = _step_response(FilterConfig(**base, gate_sigma=0.0, measurement_noise="solver"), std)
+    assert solver[5] < 0.6 * solver[4]
+    fixed = _step_response(FilterConfig(**base, gate_sigma=0.0), std)
+    np.testing.assert_array_equal(fixed, _step_response(FilterConfig(**base, gate_sigma=0.0), None))
+    assert np.ptp(fixed) < 1e-12  # every joint alike
+
+
+def test_solver_std_has_a_floor_and_falls_back_where_it_is_missing():
+    floor = FilterConfig(measurement_noise="solver", min_measurement_std_m=0.01, gate_sigma=0.0)
+    tiny, at_floor = _step_response(floor, np.full(17, 1e-5)), _step_response(floor, np.full(17, 0.01))
+    np.testing.assert_allclose(tiny, at_floor)
+    missing = _step_response(FilterConfig(measurement_noise="solver", gate_sigma=0.0), np.full(17, np.nan))
+    np.testing.assert_array_equal(missing, _step_response(FilterConfig(gate_sigma=0.0), None))
+    scaled = _step_response(FilterConfig(measurement_noise="solver", std_scale=4.0, gate_sigma=0.0),
+                            np.full(17, 0.01))
+    assert scaled.max() < 0.8 * at_floor.min()  # std x 4: the same step moves it less
+    filt = PoseFilter(17, FilterConfig(method="none", measurement_noise="solver"))
+    reported = np.linspace(0.001, 0.05, 17)
+    _, out_std = filt.update(0.0, np.zeros((17, 3)), reported)
+    np.testing.assert_array_equal(out_std, reported)  # unfiltered: the solver's std as given, no floor
 
 
 def test_bone_lengths_steady_the_skeleton(clip):
@@ -163,6 +203,10 @@ def test_config_from_a_graph_section():
         FilterConfig(method="butterworth")
     with pytest.raises(MvposeError, match="'max_gap_s'"):
         FilterConfig(max_gap_s=-1.0)
+    with pytest.raises(MvposeError, match="'measurement_noise'"):
+        FilterConfig(measurement_noise="confidence")
+    with pytest.raises(MvposeError, match="'std_scale' must be > 0"):
+        FilterConfig(std_scale=0.0)
     with pytest.raises(MvposeError, match="'measurement_std_m' must be > 0"):
         FilterConfig(measurement_std_m=0.0)
     with pytest.raises(MvposeError, match="parents"):

@@ -13,9 +13,10 @@ people (keypoints in image pixels with confidences, any order, no identities):
    enters its unary; a confirmed id keeps its own ``LimbTracker`` (that person's limb lengths,
    online; it lowered the error of both people of ``bench_people_graph``'s scene by about 1 mm);
 4. ``PeopleFilter`` smooths confirmed people per joint (causal) and gives each joint's std (m). The
-   3D stage's own per-joint std (``pose3d.uncertainty``) is not used to weight it: on maps rendered
-   from keypoints it follows the map width, not the detector's noise, and made the filtered error
-   about 0.5 mm worse in the same scene.
+   3D stage's own per-joint std (``pose3d.uncertainty``, psm / rpsm; NaN from triangulation) goes
+   with each pose; the filter weights by it with ``people_filter.measurement_noise: solver`` and
+   ignores it with ``fixed`` (``core.people.filtering``; bench/bench_people_filter.py's ``solver``
+   part compares the two).
 
 A stamp earlier than the last one (a bag played again, a restarted source) starts tracker and
 filter afresh; ``restarts`` counts it.
@@ -115,17 +116,20 @@ class PeopleEstimator:
         self.filter = PeopleFilter(self.skeleton.num_joints, self.filter_config, self.skeleton.parents)
 
     def _pose(self, person: Person, track: int, points, confidences, rig: CameraRig) -> tuple[np.ndarray, ...]:
-        """(J, 3) joints and (J,) confidence of one associated person (``track``: its id, -1 tentative)."""
+        """(J, 3) joints, (J,) confidence and (J,) std (m, NaN unknown) of one associated person (``track``:
+        its id, -1 tentative).
+        """
         if self.method == "triangulation":
             conf = np.stack([np.nan_to_num(confidences[v][i]) for v, i in enumerate(person.views) if i >= 0])
-            return person.joints, np.where(np.isfinite(person.joints).all(-1), conf.mean(axis=0), 0.0)
+            return (person.joints, np.where(np.isfinite(person.joints).all(-1), conf.mean(axis=0), 0.0),
+                    np.full(len(person.joints), np.nan))
         maps, grids = person_heatmaps(person, points, confidences, rig, self.grid_size, self.sigma,
                                       self.min_confidence)
         if track >= 0 and track not in self.limbs:
             self.limbs[track] = LimbTracker(self.priors, self.skeleton)
         limbs = self.limbs.get(track) if track >= 0 else None
         found = estimate_pose_std(maps, grids, self.method, self.rpsm, self.priors, self.skeleton, tracker=limbs)
-        return found.joints, found.confidence
+        return found.joints, found.confidence, found.std
 
     def __call__(self, stamp_s: float, points: Sequence[np.ndarray], confidences: Sequence[np.ndarray],
                  rig: CameraRig) -> PeopleSet:
@@ -140,9 +144,10 @@ class PeopleEstimator:
         ids = self.tracker.update(stamp_s, np.stack([p.joints for p in persons]) if persons else np.zeros((0, J, 3)))
         self._last_stamp = float(stamp_s)
         poses = [self._pose(p, int(i), points, confidences, rig) for p, i in zip(persons, ids)]
-        joints = np.stack([j for j, _ in poses]) if poses else np.zeros((0, J, 3))
-        confidence = np.stack([c for _, c in poses]).astype(np.float64) if poses else np.zeros((0, J))
-        filtered, std = self.filter.update(stamp_s, ids, joints)
+        joints = np.stack([j for j, _, _ in poses]) if poses else np.zeros((0, J, 3))
+        confidence = np.stack([c for _, c, _ in poses]).astype(np.float64) if poses else np.zeros((0, J))
+        solver_std = np.stack([s for _, _, s in poses]).astype(np.float64) if poses else np.zeros((0, J))
+        filtered, std = self.filter.update(stamp_s, ids, joints, solver_std)
         self.limbs = {k: v for k, v in self.limbs.items() if k in self.filter.ids}  # forgotten people
         longest = np.flatnonzero((ids == self.tracker.longest()) & (ids >= 0))
         taken = np.array([p.views for p in persons], dtype=int).reshape(len(persons), len(rig))

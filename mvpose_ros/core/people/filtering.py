@@ -13,6 +13,13 @@ Two filters, both causal (the output at a stamp depends only on inputs up to tha
   ``gate_sigma`` standard deviations is ignored (an outlier), so one bad triangulation moves
   nothing. Its posterior std is returned as the per-joint uncertainty.
 
+Where the per-joint std comes from is ``measurement_noise``: ``solver`` takes the std the set gives
+(the 3D stage's ``PsmResult.std``, times ``std_scale``, at least ``min_measurement_std_m``; a joint
+or a set without one, e.g. the triangulation paths, gets ``measurement_std_m``), ``fixed`` uses
+``measurement_std_m`` for every joint whatever the set gives (the filter before the solver's std
+was fed in). One Euro has no measurement noise; with ``solver`` its ``min_cutoff_hz`` is scaled per
+joint by ``measurement_std_m / std`` (clipped to 1/4 .. 4): a noisier joint is smoothed harder.
+
 A NaN joint is no measurement: the filter's prediction (Kalman) or last output (One Euro) stands in
 for up to ``max_gap_s``; after that the joint comes out NaN and restarts at its next measurement.
 ``bone_lengths`` optionally pulls each bone towards its running mean length (over this person's
@@ -30,9 +37,10 @@ import numpy as np
 from mvpose_ros.core.people.sections import from_section
 from mvpose_ros.errors import MvposeError
 
-__all__ = ["FilterConfig", "PoseFilter", "PeopleFilter", "FILTER_METHODS"]
+__all__ = ["FilterConfig", "PoseFilter", "PeopleFilter", "FILTER_METHODS", "NOISE_SOURCES"]
 
 FILTER_METHODS = ("none", "one_euro", "kalman")
+NOISE_SOURCES = ("solver", "fixed")
 
 
 @dataclass(frozen=True)
@@ -49,6 +57,8 @@ class FilterConfig:
     max_gap_s : longest time a joint is predicted without a measurement before it comes out NaN.
     bone_lengths : pull bones towards their running mean length (needs ``parents``).
     forget_s : ``PeopleFilter`` drops a person's filter after this long unseen.
+    measurement_noise : ``solver`` (the set's per-joint std) or ``fixed`` (``measurement_std_m`` always).
+    std_scale : factor on the set's std (``solver``); min_measurement_std_m : its floor (m).
     """
 
     method: str = "kalman"
@@ -62,15 +72,21 @@ class FilterConfig:
     max_gap_s: float = 0.25
     bone_lengths: bool = False
     forget_s: float = 2.0
+    measurement_noise: str = "fixed"
+    std_scale: float = 1.0
+    min_measurement_std_m: float = 0.005
 
     def __post_init__(self) -> None:
         if self.method not in FILTER_METHODS:
             raise MvposeError(f"people_filter: 'method' must be one of {list(FILTER_METHODS)}, got {self.method!r}")
+        if self.measurement_noise not in NOISE_SOURCES:
+            raise MvposeError(f"people_filter: 'measurement_noise' must be one of {list(NOISE_SOURCES)}, "
+                              f"got {self.measurement_noise!r}")
         for f in fields(self):
             value = getattr(self, f.name)
             if f.type == "float" and (not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0):
                 raise MvposeError(f"people_filter: '{f.name}' must be a finite number >= 0, got {value!r}")
-        for name in ("min_cutoff_hz", "derivative_cutoff_hz", "measurement_std_m"):
+        for name in ("min_cutoff_hz", "derivative_cutoff_hz", "measurement_std_m", "std_scale"):
             if getattr(self, name) <= 0:
                 raise MvposeError(f"people_filter: '{name}' must be > 0, got {getattr(self, name)!r}")
 
@@ -116,7 +132,8 @@ class PoseFilter:
                ) -> tuple[np.ndarray, np.ndarray]:
         """Filtered (J, 3) joints and (J,) std in metres at ``stamp_s``; NaN joints are not measured.
 
-        std_m : (J,) per-joint measurement std in metres (NaN or None: ``measurement_std_m``).
+        std_m : (J,) per-joint measurement std in metres (NaN or None: ``measurement_std_m``); used with
+        ``measurement_noise: solver`` only.
         Raises MvposeError for a stamp before the previous one or a malformed array.
         """
         J = self._x.shape[0]
@@ -127,16 +144,20 @@ class PoseFilter:
         if not np.isfinite(stamp_s) or stamp_s < self._stamp:
             raise MvposeError(f"people_filter: stamp {stamp_s} s is not after the previous {self._stamp} s")
         cfg = self.config
-        std = np.full(J, cfg.measurement_std_m) if std_m is None else np.asarray(std_m, dtype=np.float64)
+        std = np.full(J, np.nan) if std_m is None else np.asarray(std_m, dtype=np.float64)
         if std.shape != (J,):
             raise MvposeError(f"people_filter: std_m must be ({J},) metres, got shape {std.shape}")
-        std = np.where(np.isfinite(std) & (std > 0), std, cfg.measurement_std_m)
+        given = np.where(np.isfinite(std) & (std > 0), std, cfg.measurement_std_m)  # reported by ``none``
+        if cfg.measurement_noise == "solver":
+            std = np.maximum(std * cfg.std_scale, cfg.min_measurement_std_m)
+        std = np.where(np.isfinite(std) & (std > 0) & (cfg.measurement_noise == "solver"), std,
+                       cfg.measurement_std_m)
         dt = stamp_s - self._stamp if np.isfinite(self._stamp) else 0.0
         self._stamp = stamp_s
         measured = np.isfinite(joints).all(axis=1)
         fresh = measured & (stamp_s - self._seen > cfg.max_gap_s)  # first sight, or back after a long gap
         if cfg.method == "none":
-            out, out_std = np.where(measured[:, None], joints, np.nan), np.where(measured, std, np.nan)
+            out, out_std = np.where(measured[:, None], joints, np.nan), np.where(measured, given, np.nan)
             self._seen[measured] = stamp_s
         elif cfg.method == "one_euro":
             out, out_std = self._one_euro(joints, std, measured, fresh, dt)
@@ -157,7 +178,8 @@ class PoseFilter:
             since = np.maximum(dt, 1e-9)
             speed = (z[step] - self._raw[step]) / since
             self._v[step] += _alpha(np.array(cfg.derivative_cutoff_hz), since) * (speed - self._v[step])
-            cutoff = cfg.min_cutoff_hz + cfg.beta_s_per_m * np.abs(self._v[step])
+            floor = cfg.min_cutoff_hz * np.clip(cfg.measurement_std_m / std[step], 0.25, 4.0)[:, None]
+            cutoff = floor + cfg.beta_s_per_m * np.abs(self._v[step])
             self._x[step] += _alpha(cutoff, since) * (z[step] - self._x[step])
             self._raw[step] = z[step]
         self._seen[fresh | (step if dt > 0 else False)] = self._stamp  # same stamp twice: the first stands
