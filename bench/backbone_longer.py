@@ -1,0 +1,118 @@
+"""Issue 18: is the shipped backbone's left/right leg swapping underfitting? Train it longer and compare.
+
+    nice -n 10 .venv/bin/python bench/backbone_longer.py train [--out DIR] [--epochs 30] [--batch 8]
+    nice -n 10 .venv/bin/python bench/backbone_longer.py eval --candidate DIR/model.pt [--name NAME]
+
+``train``: the backbone stage of ``bench/train_small_model.py`` (same 643 training groups, same ResNet-18
+width 16, 128 px in / 32 px heatmaps, Adam 1e-3, no augmentation) with only the amount of training changed:
+full passes over the groups (``--epochs``, ``--batch`` groups of 4 views a step) and the paper's schedule
+(lr x 0.1 at 2/3 and 5/6 of the epochs), one thread. The shipped stage had 900 steps of 2 groups (2.8 passes).
+Writes ``DIR/model.pt`` (never the shipped checkpoint) and ``DIR/train_summary.json``.
+
+``eval``: the shipped backbone and the candidate on the same groups (held-out ``h36m_S11_walking_1``,
+120 groups, and the 643 training groups): pooled single-view JDR all / occluded, epipolar Sum / Max on
+each group's own crop cameras, per-joint single-view JDR, and the left/right swap diagnosis of
+``bench/fusion_crossing.py``. Writes ``bench/results/backbone_longer.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import fusion_crossing as fc  # noqa: E402
+import fusion_experiments as fe  # noqa: E402
+import train_small_model as tsm  # noqa: E402
+from _common import environment  # noqa: E402
+
+from mvpose_ros.core.fusion.checkpoints import load_checkpoint  # noqa: E402
+from mvpose_ros.training.fusion_fit import backbone_maps  # noqa: E402
+from mvpose_ros.training.train import train  # noqa: E402
+
+OUT = fe.ROOT / "bench" / "results" / "backbone_longer.json"
+
+
+def run_train(args: argparse.Namespace) -> None:
+    torch.set_num_threads(1)
+    data = fe.train_groups(Path(args.work))
+    steps_per_epoch = len(data) // args.batch
+    lr_steps = [round(args.epochs * 2 / 3), round(args.epochs * 5 / 6)]
+    cfg = tsm.stage_config(Path(args.out), {"kind": "none"}, args.epochs, steps_per_epoch, 1e-3, lr_steps,
+                           args.batch, None)
+    cfg["threads"] = 1
+    result = train(cfg, dataset=data, resume=args.resume)
+    summary = {"groups": len(data), "batch_groups": args.batch, "epochs": args.epochs, "lr_steps": lr_steps,
+               "steps": result.steps, "seconds": round(result.seconds, 1), "final_loss": result.final_loss,
+               "shipped_stage": "900 steps x 2 groups (bench/results/fusion_train.json)", **environment()}
+    (Path(args.out) / "train_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    print(json.dumps(summary), flush=True)
+
+
+def left_right(per_joint: dict[str, float]) -> dict[str, list[float]]:
+    """{pair: [left, right]} single-view JDR of the six left/right joint pairs."""
+    return {n: [per_joint["l_" + n], per_joint["r_" + n]] for n in ("hip", "knee", "ankle", "shoulder", "elbow",
+                                                                    "wrist")}
+
+
+def diagnose(backbone: torch.nn.Module, train_data, test) -> dict:
+    """Every figure of one backbone on the held-out and the training groups."""
+    out = {}
+    for name, data in (("held_out", test), ("training_groups", train_data)):
+        maps = backbone_maps(backbone, data).clamp(min=0)
+        table = {"Single": fe.scores(data, maps)}
+        if name == "held_out":
+            table["Sum"] = fe.scores(data, fe.per_group_fusion(data, maps, "sum"))
+            table["Max"] = fe.scores(data, fe.per_group_fusion(data, maps, "max"))
+        joints = fc.per_joint(data, maps)
+        out[name] = {"jdr": table, "single_per_joint": joints, "single_left_right": left_right(joints),
+                     "swaps": fc.swap_diagnosis(data, maps)}
+        print(name, json.dumps(out[name]["jdr"]), json.dumps(out[name]["single_left_right"]), flush=True)
+    return out
+
+
+def run_eval(args: argparse.Namespace) -> None:
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    work = Path(args.work)
+    train_data, test = fe.train_groups(work), fe.held_out_groups(work)
+    candidate = Path(args.candidate)
+    summary_path = candidate.parent / "train_summary.json"
+    result = {"script": "bench/backbone_longer.py",
+              "data": "643 training groups (6 clips, H36M rig S9, 4 occluders), held-out h36m_S11_walking_1 "
+                      "120 groups; JDR @ 0.5 head size, pooled over (group, view, joint); Sum / Max on each "
+                      "group's own crop cameras",
+              "shipped": {"checkpoint": str(fe.CHECKPOINT.relative_to(fe.ROOT)), "training": "900 steps x 2 groups",
+                          **diagnose(fe.load_checkpoint(fe.CHECKPOINT).backbone, train_data, test)},
+              "candidate": {"checkpoint": str(candidate), "name": args.name,
+                            "training": json.loads(summary_path.read_text()) if summary_path.is_file() else None,
+                            **diagnose(load_checkpoint(candidate).backbone, train_data, test)},
+              "eval_s": round(time.perf_counter() - t0, 1), **environment()}
+    OUT.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {OUT}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("train")
+    p.add_argument("--out", default="/tmp/mvpose_backbone_longer")
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--batch", type=int, default=8, help="groups (of 4 views) per step")
+    p.add_argument("--resume", action="store_true")
+    e = sub.add_parser("eval")
+    e.add_argument("--candidate", required=True, help="backbone checkpoint to compare with the shipped one")
+    e.add_argument("--name", default="longer")
+    for q in (p, e):
+        q.add_argument("--work", default="/tmp/mvpose_fusion_exp", help="fusion_experiments data cache")
+    args = parser.parse_args()
+    run_train(args) if args.command == "train" else run_eval(args)
+
+
+if __name__ == "__main__":
+    main()
