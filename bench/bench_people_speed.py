@@ -21,7 +21,9 @@ process; ``reduced_2proc`` = the same split over two 2D processes ({cam_0, cam_2
 3 of the 6 crops each), the tile search at a constant pace (``tile_backoff`` 1: the code of 17:42);
 ``backoff_2proc`` = the same with the yaml's ``tile_backoff`` (sweeps that found nobody new slow the
 tile search down); ``thinned_2proc`` = that and ``max_queue_delay`` 0.5 s (under overload the 2D nodes
-drop the same sets, ``ros.set_thinning``); ``ratio_to_today`` and ``ratio_to_reduced_2proc`` compare
+drop the same sets, ``ros.set_thinning``); ``thinned_2proc_t1`` = that with ``set_timeout`` 1 s in the 2D
+nodes and people_node (the yaml's 5 s suits the one-process ``mvpose run``: under overload a set whose
+report or image DDS lost holds every newer set back for it); ``ratio_to_today`` and ``ratio_to_reduced_2proc`` compare
 sustained rates of one mode and number of people.
 Per run also: ``stage_ms_median``, where a set's latency goes (capture -> sync_node's set report ->
 the last 2D node's report -> the pose, each as received here); ``sets_short_of_people``, sets out
@@ -76,7 +78,11 @@ CONFIGS = {
     "reduced_2proc": ([["cam_0", "cam_2"], ["cam_1", "cam_3"]], {"decode_reduction": 2, "tile_backoff": 1}),
     "backoff_2proc": ([["cam_0", "cam_2"], ["cam_1", "cam_3"]], {"decode_reduction": 2}),
     "thinned_2proc": ([["cam_0", "cam_2"], ["cam_1", "cam_3"]], {"decode_reduction": 2, "max_queue_delay": 0.5}),
+    "thinned_2proc_t1": ([["cam_0", "cam_2"], ["cam_1", "cam_3"]], {"decode_reduction": 2, "max_queue_delay": 0.5,
+                                                                   "set_timeout": 1.0}),
 }
+#: people_node overrides of a configuration (beside the yaml's).
+PEOPLE_OVERRIDES = {"thinned_2proc_t1": {"set_timeout": 1.0}}
 #: Configurations run unless --configs says otherwise (the lead's rerun: before / after this work).
 DEFAULT_CONFIGS = ["reduced_2proc", "backoff_2proc", "thinned_2proc"]
 
@@ -156,13 +162,14 @@ def _node_args(values: dict) -> list[str]:
     return [a for k, v in values.items() for a in ("-p", f"{k}:={json.dumps(v)}")]
 
 
-def graph_processes(groups: list[list[str]], overrides: dict, env: dict) -> list[subprocess.Popen]:
+def graph_processes(groups: list[list[str]], overrides: dict, env: dict, people_overrides: dict | None = None
+                    ) -> list[subprocess.Popen]:
     """sync_node, one people_2d_node per camera group, people_node; parameters from graph_real_multi.yaml."""
     config = yaml.safe_load(CONFIG.read_text())
     common = {"rig_file": RIG}
     sync = config.get("sync_node", {}).get("ros__parameters", {}) | {"cameras": CAMS, "input_qos": "reliable"}
     two_d = config["people_2d_node"]["ros__parameters"] | overrides | common
-    people = config["people_node"]["ros__parameters"] | common | {"cameras": CAMS}
+    people = config["people_node"]["ros__parameters"] | common | {"cameras": CAMS} | (people_overrides or {})
     runs = [("sync_node", "sync_node", sync)]
     runs += [("people_2d_node", f"people_2d_node_{k}", two_d | {"cameras": group}) for k, group in enumerate(groups)]
     runs.append(("people_node", "people_node", people))
@@ -172,8 +179,8 @@ def graph_processes(groups: list[list[str]], overrides: dict, env: dict) -> list
             for module, name, values in runs]
 
 
-def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window: int = 0, people_in_clip: int = 2
-            ) -> dict:
+def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window: int = 0, people_in_clip: int = 2,
+            people_overrides: dict | None = None) -> dict:
     """One run: start the graph, offer ``count`` sets at ``rate`` (or closed loop with ``window`` sets in
     flight), gather latency, rate and CPU per process.
     """
@@ -190,7 +197,7 @@ def measure(bag: Path, groups, overrides: dict, rate: float, count: int, window:
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                FASTDDS_DEFAULT_PROFILES_FILE=str(shm_profile_path()))
     load_before = os.getloadavg()[0]
-    procs = graph_processes(groups, overrides, env)
+    procs = graph_processes(groups, overrides, env, people_overrides)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
     node = rclpy.create_node("bench_people_speed", context=context)
@@ -322,9 +329,12 @@ def main() -> int:
                     for name in args.configs:
                         groups, overrides = CONFIGS[name]
                         overrides = overrides | ({"tile_every": 0} if n == 1 else {})
-                        run = measure(bag, groups, overrides, RATES[n], args.sets, window, n)
+                        run = measure(bag, groups, overrides, RATES[n], args.sets, window, n,
+                                      PEOPLE_OVERRIDES.get(name))
                         entry = runs.setdefault(name, {"processes_2d": len(groups), "camera_groups": groups,
-                                                       "people_2d_overrides": overrides, "repeats": []})
+                                                       "people_2d_overrides": overrides,
+                                                       "people_node_overrides": PEOPLE_OVERRIDES.get(name, {}),
+                                                       "repeats": []})
                         entry["repeats"].append(run)
                         print(mode, n, name, repeat, {k: run[k] for k in (
                             "sustained_sets_per_s", "latency_ms_median", "sets_dropped", "cpu_ms_per_pose_graph",
