@@ -150,14 +150,14 @@ def filter_settings() -> dict[str, tuple[FilterConfig, bool]]:
         settings[f"kalman_a{noise:g}"] = (FilterConfig(method="kalman", acceleration_noise=noise), False)
     for noise in (0.5, 1.0, 2.0):
         settings[f"kalman_a{noise:g}_per_joint_std"] = (
-            FilterConfig(method="kalman", acceleration_noise=noise, measurement_noise="solver"), True)
+            FilterConfig(method="kalman", acceleration_noise=noise, measurement_noise="solver", std_scale=1.0), True)
     for gate in (0.0, 3.0, 6.0):
         settings[f"kalman_default_gate{gate:g}"] = (FilterConfig(gate_sigma=gate), False)
     settings["kalman_default"] = (FilterConfig(), False)
-    settings["kalman_default_per_joint_std"] = (FilterConfig(measurement_noise="solver"), True)
+    settings["kalman_default_per_joint_std"] = (FilterConfig(measurement_noise="solver", std_scale=1.0), True)
     settings["kalman_default_bones"] = (FilterConfig(bone_lengths=True), False)
-    settings["kalman_default_bones_per_joint_std"] = (FilterConfig(bone_lengths=True, measurement_noise="solver"),
-                                                      True)
+    settings["kalman_default_bones_per_joint_std"] = (
+        FilterConfig(bone_lengths=True, measurement_noise="solver", std_scale=1.0), True)
     return settings
 
 
@@ -236,24 +236,25 @@ def solver_output(rig: CameraRig, truth: np.ndarray, kind: str, rng, priors) -> 
 
 
 def solver_settings() -> dict[str, FilterConfig]:
-    kalman = {"kalman_default": FilterConfig()}
+    fixed, solver = {"measurement_noise": "fixed"}, {"measurement_noise": "solver", "std_scale": 1.0}
+    kalman = {"kalman_fixed": FilterConfig(**fixed),  # the filter before the solver's std was fed in
+              "kalman_default": FilterConfig()}  # the shipped default
     for floor in (0.002, 0.005, 0.01):
-        kalman[f"kalman_solver_floor{floor * 1000:g}mm"] = FilterConfig(measurement_noise="solver",
-                                                                      min_measurement_std_m=floor)
+        kalman[f"kalman_solver_floor{floor * 1000:g}mm"] = FilterConfig(**solver, min_measurement_std_m=floor)
     for scale in (0.5, 1.5, 2.0, 3.0):
         kalman[f"kalman_solver_scale{scale:g}"] = FilterConfig(measurement_noise="solver", std_scale=scale)
-    for fixed in (0.01, 0.03, 0.04):  # the same filter at other fixed levels: the level apart from the ranking
-        kalman[f"kalman_fixed_{fixed * 1000:g}mm"] = FilterConfig(measurement_std_m=fixed)
+    for level in (0.01, 0.03, 0.04):  # the same filter at other fixed levels: the level apart from the ranking
+        kalman[f"kalman_fixed_{level * 1000:g}mm"] = FilterConfig(**fixed, measurement_std_m=level)
     kalman["kalman_bones_solver_scale2"] = FilterConfig(bone_lengths=True, measurement_noise="solver", std_scale=2.0)
-    kalman["kalman_bones"] = FilterConfig(bone_lengths=True)
-    kalman["kalman_bones_solver"] = FilterConfig(bone_lengths=True, measurement_noise="solver")
+    kalman["kalman_bones"] = FilterConfig(**fixed, bone_lengths=True)
+    kalman["kalman_bones_solver"] = FilterConfig(**solver, bone_lengths=True)
     euro = dict(method="one_euro", min_cutoff_hz=0.1, beta_s_per_m=40.0, derivative_cutoff_hz=1.0)
     return {"unfiltered": FilterConfig(method="none"), **kalman,
-            "one_euro_mediapipe": FilterConfig(**euro),
-            "one_euro_mediapipe_solver": FilterConfig(**euro, measurement_noise="solver"),
-            "one_euro_1hz_beta10": FilterConfig(method="one_euro", min_cutoff_hz=1.0, beta_s_per_m=10.0),
+            "one_euro_mediapipe": FilterConfig(**euro, **fixed),
+            "one_euro_mediapipe_solver": FilterConfig(**euro, **solver),
+            "one_euro_1hz_beta10": FilterConfig(method="one_euro", min_cutoff_hz=1.0, beta_s_per_m=10.0, **fixed),
             "one_euro_1hz_beta10_solver": FilterConfig(method="one_euro", min_cutoff_hz=1.0, beta_s_per_m=10.0,
-                                                       measurement_noise="solver"),
+                                                       **solver),
             "one_euro_1hz_beta10_solver_scale2": FilterConfig(method="one_euro", min_cutoff_hz=1.0, beta_s_per_m=10.0,
                                                               measurement_noise="solver", std_scale=2.0)}
 

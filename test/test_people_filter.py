@@ -144,13 +144,13 @@ def test_solver_std_weights_each_joint_and_fixed_ignores_it(base):
     std[5] = 0.1  # the solver reports joint 5 ten times less certain
     solver = _step_response(FilterConfig(**base, gate_sigma=0.0, measurement_noise="solver"), std)
     assert solver[5] < 0.6 * solver[4]
-    fixed = _step_response(FilterConfig(**base, gate_sigma=0.0), std)
+    fixed = _step_response(FilterConfig(**base, gate_sigma=0.0, measurement_noise="fixed"), std)
     np.testing.assert_array_equal(fixed, _step_response(FilterConfig(**base, gate_sigma=0.0), None))
     assert np.ptp(fixed) < 1e-12  # every joint alike
 
 
 def test_solver_std_has_a_floor_and_falls_back_where_it_is_missing():
-    floor = FilterConfig(measurement_noise="solver", min_measurement_std_m=0.01, gate_sigma=0.0)
+    floor = FilterConfig(measurement_noise="solver", std_scale=1.0, min_measurement_std_m=0.01, gate_sigma=0.0)
     tiny, at_floor = _step_response(floor, np.full(17, 1e-5)), _step_response(floor, np.full(17, 0.01))
     np.testing.assert_allclose(tiny, at_floor)
     missing = _step_response(FilterConfig(measurement_noise="solver", gate_sigma=0.0), np.full(17, np.nan))

@@ -58,7 +58,8 @@ class FilterConfig:
     bone_lengths : pull bones towards their running mean length (needs ``parents``).
     forget_s : ``PeopleFilter`` drops a person's filter after this long unseen.
     measurement_noise : ``solver`` (the set's per-joint std) or ``fixed`` (``measurement_std_m`` always).
-    std_scale : factor on the set's std (``solver``); min_measurement_std_m : its floor (m).
+    std_scale : factor on the set's std (``solver``; 2 measured best for the Kalman filter on RPSM output in
+        bench_people_filter.py's ``solver`` part); min_measurement_std_m : its floor (m).
     """
 
     method: str = "kalman"
@@ -72,8 +73,8 @@ class FilterConfig:
     max_gap_s: float = 0.25
     bone_lengths: bool = False
     forget_s: float = 2.0
-    measurement_noise: str = "fixed"
-    std_scale: float = 1.0
+    measurement_noise: str = "solver"
+    std_scale: float = 2.0
     min_measurement_std_m: float = 0.005
 
     def __post_init__(self) -> None:
