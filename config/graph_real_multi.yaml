@@ -10,7 +10,9 @@
 #   ros2 run mvpose_ros people_2d_node --ros-args -r __node:=people_2d_a -p "cameras:=[cam_0, cam_2]" ...
 #   ros2 run mvpose_ros people_2d_node --ros-args -r __node:=people_2d_b -p "cameras:=[cam_1, cam_3]" ...
 # (these sections' other values as -p, or a parameter file section per node name); people_node merges their
-# set reports (bench/bench_people_speed.py runs it so).
+# set reports (bench/bench_people_speed.py runs it so). On live cameras that may come faster than the graph
+# keeps up, add -p max_queue_delay:=0.5 (the 2D nodes drop the same sets) and -p set_timeout:=1.0 to the 2D
+# nodes and people_node (5 s below suits the one-process run; README: people_speed_overload.json).
 sync_node:
   ros__parameters:
     camera_timeout: 10.0   # s: the in-process graph is one thread; a set's 2D work stalls the others
