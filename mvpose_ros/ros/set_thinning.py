@@ -9,13 +9,13 @@ drop a decision on the set stamp that every node takes alike:
 - each node measures its queue delay, the time from sync_node's publication of a set report to the
   node starting on that set; above ``max_delay`` and ``queued`` times its own work per set (so a set or
   two waiting behind the current one, as in a closed loop on a busy host, is not an overload) and still
-  growing, the node raises its thinning
-  ``level`` to what its own pace asks for (its work per set against the sets' stamp interval, with a
-  tenth to spare; at least one more); after ``lower_after`` seconds under half that bound, lowers it by one
-  while its pace allows. A change takes effect from a stamp ``margin`` seconds beyond the newest set any
-  node has reported (the others are ahead of a node that falls behind), so they hear of it (in its set
-  reports: ``level``, ``from_ns``, with the report's stamp its position) before they reach those sets;
-  the next change waits until this one is in effect here, then ``hold`` seconds;
+  growing, the node raises its thinning ``level`` to what its own pace asks for (its work per set against
+  the sets' stamp interval, with a tenth to spare; at least one more); after ``lower_after`` seconds under
+  half that bound, lowers it by one while its pace allows. A change takes effect from a stamp ``margin``
+  seconds beyond the newest set any node has reported (the others are ahead of a node that falls behind),
+  so they hear of it (in its set reports: ``level``, ``from_ns``, with the report's stamp its position)
+  before they reach those sets; the next change waits until this one is in effect here, then ``hold``
+  seconds;
 - a set's level is the highest of every node's level in effect at its stamp (peers heard from in the
   last ``peer_timeout`` seconds); a set is kept when ``stamp_phase(stamp)`` (a hash of the stamp in
   [0, 1)) lies below ``KEEP ** level``: the same sets on every node, and the sets kept at a higher level
