@@ -53,6 +53,7 @@ def test_a_set_goes_out_under_its_shared_stamp_with_its_report():
             items.append((parse_image(serialize_message(image), f"/cam_{k}/image_raw"),
                           camera_to_camera_info(rig[k], ns_to_stamp(capture))))
         sync_set = SyncSet(1_000_000_000, (1_000_000_005, 1_000_000_000, None), (*items, None))
+        before = time.time_ns()
         pubs.publish(sync_set)
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and not (got["image"] and got["info"] and got["sets"]):
@@ -61,7 +62,9 @@ def test_a_set_goes_out_under_its_shared_stamp_with_its_report():
         assert got["image"][0].header.frame_id == "cam_0_optical"
         np.testing.assert_array_equal(image_to_array(got["image"][0]), pixels)
         assert [stamp_ns(m) for m in got["info"]] == [1_000_000_000] and got["info"][0].width == rig[0].width
+        published = [report.pop("published_ns") for report in got["sets"]]  # its wall clock (2D queue delays)
         assert got["sets"] == [set_report(sync_set, CAMS)] and got["sets"][0]["missing"] == ["cam_2"]
+        assert before <= published[0] <= time.time_ns()
     finally:
         executor.shutdown()
         node.destroy_node()
