@@ -135,7 +135,7 @@ def rpsm_config(values: dict) -> RpsmConfig:
 COMPILE_WAIT_S = 120.0
 
 
-def node_rpsm_config(values: dict) -> RpsmConfig:
+def node_rpsm_config(values: dict, wait_kernels: bool = True) -> RpsmConfig:
     """``rpsm_config`` with its compiled kernels ready before the node subscribes, where its method uses them.
 
     Compiling in the background while sets flow holds the GIL long enough that a node lost 2-4 of 20 sets
@@ -149,6 +149,6 @@ def node_rpsm_config(values: dict) -> RpsmConfig:
         # torch before the kernels, not beside them: imports in two threads at once can deadlock on module locks
         import torch  # noqa: F401
 
-        if config.compiled:
+        if config.compiled and wait_kernels:  # False: the node runs ``kernel_warmup.KernelWarmup`` itself
             compiled.wait(COMPILE_WAIT_S)
     return config

@@ -32,7 +32,9 @@ then callers use the numpy forms, so no estimate waits for the compiler; each ca
 so the fused passes serve as soon as they are compiled. ``ready()`` without names means
 the groups an RPSM estimate through a rig uses (``PRODUCT``); ``refine_dp`` (the per-pass DP of views
 without a rig) is compiled only where it is asked for. ``wait()`` blocks until groups are usable
-(tests, benchmarks, nodes); ``bench/bench_rpsm.py`` measures the compile per group.
+(tests, benchmarks, nodes); ``bench/bench_rpsm.py`` measures the compile per group. ``cached()`` says, from
+numba's cache indexes alone, whether a ``wait`` would load rather than compile; ``hold(True)`` keeps ``ready``
+from asking while another process fills the cache (``kernel_warmup``: a node's cold start).
 """
 
 from __future__ import annotations
@@ -53,8 +55,9 @@ AVAILABLE = importlib.util.find_spec("numba") is not None
 _KERNELS: list[str] = []  # the functions ``_jit`` marked, made dispatchers in place by ``_make_dispatchers``
 _INNER: list[str] = []  # those of them only kernels call
 
-__all__ = ["AVAILABLE", "GROUPS", "PRODUCT", "ready", "wait", "only", "peak_log_score", "refine_dp", "project_rig",
-           "refine_passes", "robust_points", "find_peaks", "rig_parameters"]
+__all__ = ["AVAILABLE", "GROUPS", "PRODUCT", "ready", "wait", "only", "hold", "cached", "cache_counts",
+           "peak_log_score", "refine_dp", "project_rig", "refine_passes", "robust_points", "find_peaks",
+           "rig_parameters"]
 
 
 def _c(array: np.ndarray, dtype: type = np.float64) -> np.ndarray:
@@ -691,6 +694,9 @@ _usable: set[str] = set()  # compiled and working
 _thread: threading.Thread | None = None
 _next = 0  # the next of ``_wanted`` to compile
 _made = False  # the dispatchers exist
+_make_lock = threading.Lock()
+_make_failed = False  # importing numba or making a dispatcher failed (no retry: some may be dispatchers already)
+_held = False  # ``hold``: another process compiles the groups; ``ready`` asks for nothing meanwhile
 _started: float | None = None
 #: Seconds each group's compile (or cache load) took in this process, in the order they ran; a group shares
 #: callees with the ones before it (``_project_point`` ...), which it then does not compile again.
@@ -705,18 +711,12 @@ import_cpu_seconds: float | None = None
 
 def _worker() -> None:
     """Import numba (once), then compile the asked-for groups in order until none is left."""
-    global _made, import_seconds, import_cpu_seconds, _thread, _next, warm_seconds
-    if not _made:
-        try:
-            begin, cpu = time.perf_counter(), time.thread_time()
-            _make_dispatchers()
-            import_seconds, import_cpu_seconds = time.perf_counter() - begin, time.thread_time() - cpu
-            _made = True
-        except Exception:  # noqa: BLE001 - a broken numba install: the numpy path stays in use
-            _failed.update(GROUPS)
-            for event in _done.values():
-                event.set()
-            return
+    global _thread, _next, warm_seconds
+    if not _ensure_dispatchers():  # a broken numba install: the numpy path stays in use
+        _failed.update(GROUPS)
+        for event in _done.values():
+            event.set()
+        return
     while True:
         with _lock:
             if _next == len(_wanted):
@@ -759,7 +759,7 @@ def ready(*names: str) -> bool:
     """Whether the kernel groups ``names`` (default ``PRODUCT``) are usable now; asks for them if not yet."""
     if _usable.issuperset(names or PRODUCT):  # the common case, a few times per estimate
         return True
-    if not AVAILABLE:
+    if not AVAILABLE or _held:
         return False
     _request(names or PRODUCT)  # nothing new where they were asked for already (compiling, or failed)
     return False
@@ -789,3 +789,67 @@ def wait(timeout: float | None = None, names: tuple[str, ...] = PRODUCT) -> bool
         if not _done[name].wait(left):
             return False
     return not any(n in _failed for n in names)
+
+
+def _ensure_dispatchers() -> bool:
+    """Make the dispatchers once, in whichever thread comes first; False where numba or its cache is unusable."""
+    global _made, _make_failed, import_seconds, import_cpu_seconds
+    with _make_lock:
+        if not _made and not _make_failed:
+            begin, cpu = time.perf_counter(), time.thread_time()
+            try:
+                _make_dispatchers()  # raises RuntimeError where no cache folder is writable (cache=True)
+            except Exception:  # noqa: BLE001 - a broken numba install: the numpy path stays in use
+                _make_failed = True
+                return False
+            import_seconds, import_cpu_seconds = time.perf_counter() - begin, time.thread_time() - cpu
+            _made = True
+    return _made
+
+
+def hold(held: bool) -> None:
+    """While held, ``ready`` is False for groups not yet usable and asks for nothing: another process compiles
+    them into the cache (``kernel_warmup``), and this one must not compile them beside it (the GIL).
+    """
+    global _held
+    _held = held
+
+
+def _kernels_of(names: tuple[str, ...]) -> list[str]:
+    """The kernels the groups ``names`` call: every kernel but the entry points of the other groups."""
+    other = {"_" + group for group in GROUPS if group not in names}
+    return [k for k in _KERNELS if k not in other]
+
+
+def cached(names: tuple[str, ...] = PRODUCT) -> bool | None:
+    """Whether numba's on-disk cache holds every kernel of the groups ``names`` for this source, numba and CPU, so
+    that ``wait`` loads them rather than compiles; None where nothing can be cached (numba not importable, no
+    writable cache folder). Reads only the cache indexes: numba's own key (signature, CPU, bytecode hash) in the
+    index, which numba drops as a whole when the source file's content hash or numba's version differ.
+    """
+    if not AVAILABLE or not _ensure_dispatchers():
+        return None
+    from numba.core.registry import cpu_target
+
+    codegen = cpu_target.target_context.codegen()
+    for name in _kernels_of(tuple(names)):
+        cache = getattr(globals()[name], "_cache", None)
+        index_file = getattr(cache, "_cache_file", None)
+        if index_file is None:  # caching disabled (a NullCache)
+            return None
+        try:
+            cache._impl.locator.ensure_cache_path()
+        except OSError:
+            return None
+        if not any(key[1:] == cache._index_key(key[0], codegen)[1:] for key in index_file._load_index()):
+            return False
+    return True
+
+
+def cache_counts(names: tuple[str, ...] = PRODUCT) -> dict[str, int]:
+    """Signatures of the groups' kernels numba loaded from its cache (hits) and compiled (misses) in this process."""
+    if not _made:
+        return {"hits": 0, "misses": 0}
+    stats = [globals()[name].stats for name in _kernels_of(tuple(names))]
+    return {"hits": sum(sum(s.cache_hits.values()) for s in stats),
+            "misses": sum(sum(s.cache_misses.values()) for s in stats)}

@@ -12,6 +12,7 @@ association, so ``mvpose quality`` judges each person against exactly their dete
 ``/human_pose_3d`` (+ markers, confidence) as rpsm_node does; with nobody tracked ``/human_pose_3d``
 carries J NaN joints (nothing placed), so every set is answered. Latched ``/humans_3d/status``.
 A stamp before the previous one (a looping bag) starts tracks and filters afresh (``restarts``).
+The RPSM's numba kernels as in rpsm_node (``ros.kernel_start``: a cold cache compiles in a child process).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from mvpose_ros.core.skeleton import H36M17
 from mvpose_ros.errors import MvposeError
 from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.graph_params import node_rpsm_config
+from mvpose_ros.ros.kernel_start import start_kernels
 from mvpose_ros.ros.markers import PosePublishers
 from mvpose_ros.ros.node_shell import spin_main
 from mvpose_ros.ros.people_msgs import (
@@ -59,12 +61,14 @@ class PeopleNode(SetNode):
         try:
             sections = {name: cls.from_mapping(section_values(p, name)) for name, cls in SECTIONS.items()}
             priors = LimbPriors.load(p["limb_priors"]) if p["limb_priors"] else LimbPriors.default()
+            config = node_rpsm_config(p, wait_kernels=False)
             self.estimator = PeopleEstimator(p["method"], sections["people_tracker"], sections["people_filter"],
-                                             node_rpsm_config(p), priors, p["threshold_px"], p["min_views"],
+                                             config, priors, p["threshold_px"], p["min_views"],
                                              p["min_confidence"], (p["heatmap_width"], p["heatmap_height"]),
                                              p["sigma"])
         except MvposeError as exc:
             raise MvposeError(f"people_node: {exc}") from exc
+        self.kernels = start_kernels(self, config, p["method"])
         self.assemble(("people", "info"), (), 1)
         self.camera_cache = CameraCache()
         for cam in self.cameras:
@@ -119,9 +123,13 @@ class PeopleNode(SetNode):
     def publish_status(self) -> None:
         status = self.base_status() | {"sets_out": self.outputs, "people_out": self.people_out,
                                        "method": self.p["method"], "restarts": self.estimator.restarts,
-                                       "reports": self.reports.stats()}
+                                       "reports": self.reports.stats(), "kernels": self.kernels.summary()}
         self.status_pub.publish(String(data=json.dumps(status)))
         self.diagnostics.update(status)
+
+    def destroy_node(self) -> None:
+        self.kernels.close()
+        super().destroy_node()
 
 
 def main(args=None) -> int:

@@ -10,6 +10,8 @@ Publishes ``/human_pose_3d`` PoseArray, ``/human_pose_3d/markers`` MarkerArray,
 in the confidence's layout; formats: ``mvpose_ros.ros.markers``), all with the capture stamp, and
 ``/human_pose_3d/status`` (latched JSON counters); the markers are built only while somebody
 subscribes to them. Cameras are rebuilt from CameraInfo only when it changes (``CameraCache``).
+The RPSM's numba kernels load from numba's cache before it subscribes; with a cold cache a child process
+compiles them while the numpy path answers the sets (``core.pose3d.kernel_warmup``; the status' ``kernels``).
 Bad heatmaps (NaN/Inf, wrong shape) are logged naming their topic, counted in ``invalid`` and left
 out of their set.
 """
@@ -29,6 +31,7 @@ from mvpose_ros.core.pose3d.limb_priors import LimbPriors
 from mvpose_ros.ros.camera_cache import CameraCache
 from mvpose_ros.ros.graph_params import RPSM_PARAMS, node_rpsm_config
 from mvpose_ros.ros.heatmap_msgs import SETS_TOPIC, heatmap_topics, image_to_heatmaps
+from mvpose_ros.ros.kernel_start import start_kernels
 from mvpose_ros.ros.markers import PosePublishers
 from mvpose_ros.ros.node_shell import spin_main
 from mvpose_ros.ros.qos import output_qos, status_qos
@@ -44,7 +47,8 @@ class RpsmNode(SetNode):
     def __init__(self, **kwargs) -> None:
         super().__init__("rpsm_node", RPSM_PARAMS, **kwargs)
         p = self.p
-        self.config = node_rpsm_config(p)
+        self.config = node_rpsm_config(p, wait_kernels=False)
+        self.kernels = start_kernels(self, self.config, p["method"])
         self.priors = LimbPriors.load(p["limb_priors"]) if p["limb_priors"] else LimbPriors.default()
         self.limbs = LimbTracker(self.priors)  # the person's own limb lengths, online over the sets
         self.assemble(("maps", "info"), (), p["min_views"])
@@ -73,9 +77,14 @@ class RpsmNode(SetNode):
         self.outputs += 1
 
     def publish_status(self) -> None:
-        status = self.base_status() | {"poses_out": self.outputs, "method": self.p["method"]}
+        status = self.base_status() | {"poses_out": self.outputs, "method": self.p["method"],
+                                       "kernels": self.kernels.summary()}
         self.status_pub.publish(String(data=json.dumps(status)))
         self.diagnostics.update(status)
+
+    def destroy_node(self) -> None:
+        self.kernels.close()
+        super().destroy_node()
 
 
 def main(args=None) -> int:

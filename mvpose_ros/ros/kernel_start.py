@@ -1,0 +1,25 @@
+"""The RPSM kernels of a node that estimates with them: ``core.pose3d.kernel_warmup`` driven by a node timer."""
+
+from __future__ import annotations
+
+from mvpose_ros.core.pose3d.kernel_warmup import KernelWarmup
+from mvpose_ros.core.pose3d.pictorial import RpsmConfig
+from mvpose_ros.ros.graph_params import COMPILE_WAIT_S
+
+__all__ = ["start_kernels"]
+
+#: How often the node looks whether the compiling child has ended (s).
+POLL_PERIOD_S = 0.2
+
+
+def start_kernels(node, config: RpsmConfig, method: str) -> KernelWarmup:
+    """Kernels loaded now where numba's cache holds them, else compiled by a child while the numpy path serves.
+
+    Triangulation and ``compiled=False`` never call them: nothing is started. Call before subscribing.
+    """
+    logger = node.get_logger()
+    warmup = KernelWarmup(logger.info, logger.warning, wait_s=COMPILE_WAIT_S)
+    if config.compiled and method != "triangulation":
+        warmup.start()
+        node.create_timer(POLL_PERIOD_S, warmup.poll)
+    return warmup
