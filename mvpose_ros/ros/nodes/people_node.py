@@ -128,7 +128,8 @@ class PeopleNode(SetNode):
         self.diagnostics.update(status)
 
     def destroy_node(self) -> None:
-        self.kernels.close()
+        if getattr(self, "kernels", None) is not None:  # absent where the constructor failed
+            self.kernels.close()
         super().destroy_node()
 
 
