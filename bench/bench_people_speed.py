@@ -84,7 +84,7 @@ CONFIGS = {
 #: people_node overrides of a configuration (beside the yaml's).
 PEOPLE_OVERRIDES = {"thinned_2proc_t1": {"set_timeout": 1.0}}
 #: Configurations run unless --configs says otherwise (the lead's rerun: before / after this work).
-DEFAULT_CONFIGS = ["reduced_2proc", "backoff_2proc", "thinned_2proc"]
+DEFAULT_CONFIGS = ["reduced_2proc", "backoff_2proc", "thinned_2proc", "thinned_2proc_t1"]
 
 
 def cpu_seconds(pid: int) -> float:
