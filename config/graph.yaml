@@ -158,6 +158,9 @@ people_node:
       method: kalman       # kalman | one_euro | none
       acceleration_noise: 2.0
       measurement_std_m: 0.02
+      measurement_noise: solver  # solver: R per joint from the 3D stage's std (psm, rpsm) | fixed: measurement_std_m
+      std_scale: 2.0       # solver: factor on that std (bench/results/people_filter.json, solver part)
+      min_measurement_std_m: 0.005  # solver: floor of that std (m)
       initial_speed_std_mps: 1.0
       gate_sigma: 4.0
       max_gap_s: 0.25
