@@ -10,7 +10,11 @@ kernels serving; the node's own blocking pause at the switch (``switch_s``: the 
 thread) and the longest gap between answered sets seen here; sets sent after the first answer and those
 answered; numba's cache hits / misses in the node. Writes bench/results/rpsm_cold_start.json (or --output).
 
-    .venv/bin/python bench/bench_rpsm_cold_start.py [--rounds 2] [--rate 25] [--after 4] [--output PATH]
+With ``--before COMMIT`` each round first starts that commit's rpsm_node with an empty cache of its own (it
+compiled before subscribing): the baseline, in the same run.
+
+    .venv/bin/python bench/bench_rpsm_cold_start.py [--rounds 2] [--rate 25] [--after 4] [--before COMMIT]
+        [--output PATH]
 """
 
 from __future__ import annotations
@@ -54,8 +58,9 @@ def _sets(count: int):
     return [render_ground_truth(motion.joints[(5 * k) % len(motion.joints)], grids, 2.0) for k in range(count)], grids
 
 
-def run_once(cache: Path, sets, grids, rate: float, after: float, limit: float, folder: Path) -> dict:
-    """One node start with ``NUMBA_CACHE_DIR=cache``; the figures of the module docstring."""
+def run_once(cache: Path, sets, grids, rate: float, after: float, limit: float, folder: Path,
+             tree: Path = REPO) -> dict:
+    """One node start with ``NUMBA_CACHE_DIR=cache`` from the source ``tree``; the figures of the module docstring."""
     from mvpose_ros.ros.convert import camera_to_camera_info
     from mvpose_ros.ros.heatmap_msgs import heatmaps_to_image
     from mvpose_ros.ros.sync import ns_to_stamp, stamp_ns
@@ -76,7 +81,11 @@ def run_once(cache: Path, sets, grids, rate: float, after: float, limit: float, 
               "-p", "status_period:=0.1"]
     log = folder / f"rpsm_{time.monotonic_ns()}.log"
     spawn = time.perf_counter()
-    proc = start_node("rpsm_node", params, env, log)
+    if tree == REPO:
+        proc = start_node("rpsm_node", params, env, log)
+    else:  # another commit's tree: its package first on sys.path (python -m puts the cwd there)
+        proc = subprocess.Popen([sys.executable, "-m", "mvpose_ros.ros.nodes.rpsm_node", "--ros-args", *params],
+                                env=env, stdout=open(log, "w+"), stderr=subprocess.STDOUT, cwd=tree)
     sent: dict[int, float] = {}
     served_at = None
     try:
@@ -93,7 +102,8 @@ def run_once(cache: Path, sets, grids, rate: float, after: float, limit: float, 
                 sent[stamp_value] = now
                 k, next_send = k + 1, next_send + 1.0 / rate
             ros.executor.spin_once(timeout_sec=0.002)
-            if served_at is None and status and status[-1]["kernels"]["state"] in ("compiled", "failed"):
+            if served_at is None and status and status[-1].get("kernels", {"state": "compiled"})["state"] in (
+                    "compiled", "failed"):  # a tree without the warm-up serves the kernels from its first status
                 served_at = time.perf_counter()
             if served_at is not None and time.perf_counter() - served_at > after:
                 break
@@ -105,15 +115,22 @@ def run_once(cache: Path, sets, grids, rate: float, after: float, limit: float, 
     first = times[0] if times else None
     gaps = [b - a for a, b in zip(times, times[1:])]
     after_first = [s for s, t in sent.items() if first is not None and t >= first]
-    kernels = status[-1]["kernels"] if status else {}
+    kernels = status[-1].get("kernels", {}) if status else {}
+    lost = [t for s, t in sent.items() if first is not None and t >= first and s not in answered]
+    switch = served_at if kernels.get("switch_s") is not None else None
     return {"first_answer_s": None if first is None else round(first - spawn, 3),
             "kernels_serving_s": None if served_at is None else round(served_at - spawn, 3),
             "node_ready_after_start_s": kernels.get("ready_after_s"),
             "node_switch_pause_s": kernels.get("switch_s"), "node_start_wait_s": kernels.get("start_s"),
+            "node_cache_check_s": kernels.get("check_s"),
             "longest_gap_between_answers_s": round(max(gaps), 3) if gaps else None,
             "median_gap_s": round(statistics.median(gaps), 4) if gaps else None,
             "sets_sent_after_first_answer": len(after_first),
             "of_those_answered": sum(1 for s in after_first if s in answered),
+            "lost_before_switch": None if switch is None else sum(1 for t in lost if t < switch - 3.0),
+            "lost_within_3s_of_switch": None if switch is None else sum(1 for t in lost if t >= switch - 3.0),
+            "node_dropped": status[-1].get("dropped") if status else None,
+            "node_sets_dropped": status[-1].get("sets_dropped") if status else None,
             "state": kernels.get("state"), "cache_hits": kernels.get("hits"), "cache_misses": kernels.get("misses"),
             "returncode": proc.returncode,
             "log_kernel_lines": [line for line in log.read_text().splitlines() if "RPSM kernels" in line]}
@@ -125,13 +142,29 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=25.0, help="sets per second published")
     parser.add_argument("--after", type=float, default=4.0, help="s of sets after the kernels serve")
     parser.add_argument("--limit", type=float, default=180.0, help="s at most per run")
+    parser.add_argument("--before", default=None, help="also a cold start of this commit's rpsm_node (its own "
+                        "empty cache): the baseline that waits for its compile before subscribing")
     parser.add_argument("--output", type=Path, default=REPO / "bench" / "results" / "rpsm_cold_start.json")
     args = parser.parse_args()
+    if args.before:
+        args.before = subprocess.run(["git", "rev-parse", "--short", args.before], cwd=REPO, capture_output=True,
+                                     text=True, check=True).stdout.strip()
     sets, grids = _sets(50)
     uptime = [subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()]
-    runs = {"cold": [], "warm": []}
+    runs = {"cold": [], "warm": []} | ({f"before_cold ({args.before})": []} if args.before else {})
     with tempfile.TemporaryDirectory(prefix="rpsm_cold_start_") as tmp:
+        if args.before:
+            tree = Path(tmp) / "before"
+            tree.mkdir()
+            archive = subprocess.run(["git", "archive", args.before], cwd=REPO, capture_output=True, check=True)
+            subprocess.run(["tar", "-x", "-C", str(tree)], input=archive.stdout, check=True)
         for r in range(args.rounds):
+            if args.before:
+                cache = Path(tmp) / f"before_cache_{r}"
+                cache.mkdir()
+                key = f"before_cold ({args.before})"
+                runs[key].append(run_once(cache, sets, grids, args.rate, args.after, args.limit, Path(tmp), tree))
+                print(key, json.dumps(runs[key][-1]), flush=True)
             cache = Path(tmp) / f"cache_{r}"
             cache.mkdir()
             for kind in ("cold", "warm"):  # the warm run uses the cache its cold run's child filled
@@ -143,8 +176,9 @@ def main() -> None:
         values = [run[key] for run in runs[kind] if run[key] is not None]
         return round(statistics.median(values), 3) if values else None
 
-    keys = ("first_answer_s", "kernels_serving_s", "node_switch_pause_s", "node_start_wait_s",
-            "longest_gap_between_answers_s")
+    keys = ("first_answer_s", "kernels_serving_s", "node_switch_pause_s", "node_start_wait_s", "node_cache_check_s",
+            "longest_gap_between_answers_s", "sets_sent_after_first_answer", "of_those_answered",
+            "lost_before_switch", "lost_within_3s_of_switch")
     write_result(args.output, {
         "what": "rpsm_node over DDS from its spawn, NUMBA_CACHE_DIR empty (cold) vs filled by the cold run (warm); "
                 f"{args.rate:g} sets/s published from the spawn; medians over rounds",

@@ -41,6 +41,8 @@ class KernelWarmup:
         self.state = "numpy"
         self.child: subprocess.Popen | None = None
         self.started: float | None = None
+        #: Seconds ``compiled.cached`` took at start (numba's import and the cache indexes).
+        self.check_seconds = 0.0
         #: Seconds the process waited for the kernels at start (a cache load, or the fallback's compile).
         self.start_seconds = 0.0
         #: Seconds the serving thread blocked at the switch (the cache load after the child), None before it.
@@ -54,6 +56,7 @@ class KernelWarmup:
         """Load the kernels now where cached; else start the child and hold them (no wait)."""
         self.started = time.perf_counter()
         state = compiled.cached(self.names)
+        self.check_seconds = time.perf_counter() - self.started
         if state is None:
             self.warn("RPSM kernels: numba cannot cache here (not importable, or no writable cache folder, "
                      "NUMBA_CACHE_DIR): compiling in this process before serving (several seconds)")
@@ -105,7 +108,7 @@ class KernelWarmup:
 
     def summary(self) -> dict:
         """What a node's status reports."""
-        return {"state": self.state, "start_s": round(self.start_seconds, 3),
+        return {"state": self.state, "check_s": round(self.check_seconds, 3), "start_s": round(self.start_seconds, 3),
                 "switch_s": None if self.switch_seconds is None else round(self.switch_seconds, 3),
                 "ready_after_s": None if self.ready_after is None else round(self.ready_after, 3)} | self.counts
 
