@@ -12,7 +12,10 @@ Writes ``DIR/model.pt`` (never the shipped checkpoint) and ``DIR/train_summary.j
 ``eval``: the shipped backbone and the candidate on the same groups (held-out ``h36m_S11_walking_1``,
 120 groups, and the 643 training groups): pooled single-view JDR all / occluded, epipolar Sum / Max on
 each group's own crop cameras, per-joint single-view JDR, and the left/right swap diagnosis of
-``bench/fusion_crossing.py``. Writes ``bench/results/backbone_longer.json``.
+``bench/fusion_crossing.py``, and the held-out single-view JDR with the red and blue channels exchanged
+(does the backbone tell left from right by the limb colours?). ``train --occluded-weight 0`` drops the
+labels of occluder-hidden joints (the shipped recipe trains them at weight 1).
+Writes ``bench/results/backbone_longer.json``.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -32,6 +36,7 @@ import train_small_model as tsm  # noqa: E402
 from _common import environment  # noqa: E402
 
 from mvpose_ros.core.fusion.checkpoints import load_checkpoint  # noqa: E402
+from mvpose_ros.training.dataset import MultiViewDataset  # noqa: E402
 from mvpose_ros.training.fusion_fit import backbone_maps  # noqa: E402
 from mvpose_ros.training.train import train  # noqa: E402
 
@@ -41,13 +46,16 @@ OUT = fe.ROOT / "bench" / "results" / "backbone_longer.json"
 def run_train(args: argparse.Namespace) -> None:
     torch.set_num_threads(1)
     data = fe.train_groups(Path(args.work))
+    if args.occluded_weight != 1.0:  # label weight of joints an occluder hides (1: trained like visible ones)
+        data.weights = np.where(data.visibility, data.weights, args.occluded_weight * data.weights)
     steps_per_epoch = len(data) // args.batch
     lr_steps = [round(args.epochs * 2 / 3), round(args.epochs * 5 / 6)]
     cfg = tsm.stage_config(Path(args.out), {"kind": "none"}, args.epochs, steps_per_epoch, 1e-3, lr_steps,
                            args.batch, None)
     cfg["threads"] = 1
     result = train(cfg, dataset=data, resume=args.resume)
-    summary = {"groups": len(data), "batch_groups": args.batch, "epochs": args.epochs, "lr_steps": lr_steps,
+    summary = {"groups": len(data), "batch_groups": args.batch, "occluded_weight": args.occluded_weight,
+               "epochs": args.epochs, "lr_steps": lr_steps,
                "steps": result.steps, "seconds": round(result.seconds, 1), "final_loss": result.final_loss,
                "shipped_stage": "900 steps x 2 groups (bench/results/fusion_train.json)", **environment()}
     (Path(args.out) / "train_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
@@ -58,6 +66,16 @@ def left_right(per_joint: dict[str, float]) -> dict[str, list[float]]:
     """{pair: [left, right]} single-view JDR of the six left/right joint pairs."""
     return {n: [per_joint["l_" + n], per_joint["r_" + n]] for n in ("hip", "knee", "ankle", "shoulder", "elbow",
                                                                     "wrist")}
+
+
+def colour_swapped(data: MultiViewDataset) -> MultiViewDataset:
+    """The same groups with the red and blue channels exchanged: left limbs drawn red, right ones blue.
+
+    A backbone that tells left from right by the renderer's limb colours swaps its left/right predictions
+    on these; one that goes by the image layout (or body shape) scores about as on the rendered crops.
+    """
+    return MultiViewDataset(data.images[..., ::-1].copy(), data.crop_affines, data.heatmap_affines,
+                            data.keypoints_2d, data.weights, data.visibility, data.rigs, data.spec)
 
 
 def diagnose(backbone: torch.nn.Module, train_data, test) -> dict:
@@ -72,6 +90,11 @@ def diagnose(backbone: torch.nn.Module, train_data, test) -> dict:
         joints = fc.per_joint(data, maps)
         out[name] = {"jdr": table, "single_per_joint": joints, "single_left_right": left_right(joints),
                      "swaps": fc.swap_diagnosis(data, maps)}
+        if name == "held_out":
+            swapped = colour_swapped(data)
+            maps = backbone_maps(backbone, swapped).clamp(min=0)
+            out[name]["red_blue_swapped_input"] = {"single": fe.scores(swapped, maps),
+                                                   "single_left_right": left_right(fc.per_joint(swapped, maps))}
         print(name, json.dumps(out[name]["jdr"]), json.dumps(out[name]["single_left_right"]), flush=True)
     return out
 
@@ -93,8 +116,8 @@ def run_eval(args: argparse.Namespace) -> None:
                             "training": json.loads(summary_path.read_text()) if summary_path.is_file() else None,
                             **diagnose(load_checkpoint(candidate).backbone, train_data, test)},
               "eval_s": round(time.perf_counter() - t0, 1), **environment()}
-    OUT.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {OUT}")
+    Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
+    print(f"wrote {args.out}")
 
 
 def main() -> None:
@@ -105,9 +128,11 @@ def main() -> None:
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--batch", type=int, default=8, help="groups (of 4 views) per step")
     p.add_argument("--resume", action="store_true")
+    p.add_argument("--occluded-weight", type=float, default=1.0, help="label weight of occluded joints")
     e = sub.add_parser("eval")
     e.add_argument("--candidate", required=True, help="backbone checkpoint to compare with the shipped one")
     e.add_argument("--name", default="longer")
+    e.add_argument("--out", default=str(OUT), help="result JSON")
     for q in (p, e):
         q.add_argument("--work", default="/tmp/mvpose_fusion_exp", help="fusion_experiments data cache")
     args = parser.parse_args()
