@@ -140,6 +140,8 @@ def node_rpsm_config(values: dict, wait_kernels: bool = True) -> RpsmConfig:
 
     Compiling in the background while sets flow holds the GIL long enough that a node lost 2-4 of 20 sets
     (test_graph_processes); waiting here moves that cost to start-up, where replay waits for subscribers.
+    rpsm_node and people_node pass ``wait_kernels=False`` and use ``ros.kernel_start`` instead: the cache's kernels
+    load before they subscribe, a cold cache is compiled by a child process while the numpy path serves.
     Triangulation never calls the kernels, so a node running it does not wait for them. torch (the PSM samples
     its heatmaps with it) is imported here for the same reason, and only for the methods that sample: an
     import of seconds on a loaded host would otherwise land on the first set.
