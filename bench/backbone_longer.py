@@ -1,7 +1,7 @@
 """Issue 18: is the shipped backbone's left/right leg swapping underfitting? Train it longer and compare.
 
     nice -n 10 .venv/bin/python bench/backbone_longer.py train [--out DIR] [--epochs 30] [--batch 8]
-    nice -n 10 .venv/bin/python bench/backbone_longer.py eval --candidate DIR/model.pt [--name NAME]
+    nice -n 10 .venv/bin/python bench/backbone_longer.py eval --candidate DIR/model.pt [DIR2/model.pt ...]
 
 ``train``: the backbone stage of ``bench/train_small_model.py`` (same 643 training groups, same ResNet-18
 width 16, 128 px in / 32 px heatmaps, Adam 1e-3, no augmentation) with only the amount of training changed:
@@ -104,18 +104,21 @@ def run_eval(args: argparse.Namespace) -> None:
     t0 = time.perf_counter()
     work = Path(args.work)
     train_data, test = fe.train_groups(work), fe.held_out_groups(work)
-    candidate = Path(args.candidate)
-    summary_path = candidate.parent / "train_summary.json"
     result = {"script": "bench/backbone_longer.py",
               "data": "643 training groups (6 clips, H36M rig S9, 4 occluders), held-out h36m_S11_walking_1 "
                       "120 groups; JDR @ 0.5 head size, pooled over (group, view, joint); Sum / Max on each "
                       "group's own crop cameras",
               "shipped": {"checkpoint": str(fe.CHECKPOINT.relative_to(fe.ROOT)), "training": "900 steps x 2 groups",
                           **diagnose(fe.load_checkpoint(fe.CHECKPOINT).backbone, train_data, test)},
-              "candidate": {"checkpoint": str(candidate), "name": args.name,
-                            "training": json.loads(summary_path.read_text()) if summary_path.is_file() else None,
-                            **diagnose(load_checkpoint(candidate).backbone, train_data, test)},
-              "eval_s": round(time.perf_counter() - t0, 1), **environment()}
+              "candidates": {}}
+    for path in args.candidate:
+        candidate = Path(path)
+        summary = candidate.parent / "train_summary.json"
+        print(candidate, flush=True)
+        result["candidates"][candidate.parent.name] = {
+            "checkpoint": str(candidate), "training": json.loads(summary.read_text()) if summary.is_file() else None,
+            **diagnose(load_checkpoint(candidate).backbone, train_data, test)}
+    result.update({"eval_s": round(time.perf_counter() - t0, 1), **environment()})
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {args.out}")
 
@@ -130,8 +133,7 @@ def main() -> None:
     p.add_argument("--resume", action="store_true")
     p.add_argument("--occluded-weight", type=float, default=1.0, help="label weight of occluded joints")
     e = sub.add_parser("eval")
-    e.add_argument("--candidate", required=True, help="backbone checkpoint to compare with the shipped one")
-    e.add_argument("--name", default="longer")
+    e.add_argument("--candidate", nargs="+", required=True, help="backbone checkpoints (named by their folder)")
     e.add_argument("--out", default=str(OUT), help="result JSON")
     for q in (p, e):
         q.add_argument("--work", default="/tmp/mvpose_fusion_exp", help="fusion_experiments data cache")
