@@ -1,6 +1,7 @@
 """Issue 18: is the shipped backbone's left/right leg swapping underfitting? Train it longer and compare.
 
     nice -n 10 .venv/bin/python bench/backbone_longer.py train [--out DIR] [--epochs 30] [--batch 8]
+    nice -n 10 .venv/bin/python bench/backbone_longer.py band --candidate DIR/model.pt --dst CANDIDATE.pt
     nice -n 10 .venv/bin/python bench/backbone_longer.py eval --candidate DIR/model.pt [DIR2/model.pt ...]
 
 ``train``: the backbone stage of ``bench/train_small_model.py`` (same 643 training groups, same ResNet-18
@@ -60,6 +61,19 @@ def run_train(args: argparse.Namespace) -> None:
                "shipped_stage": "900 steps x 2 groups (bench/results/fusion_train.json)", **environment()}
     (Path(args.out) / "train_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     print(json.dumps(summary), flush=True)
+
+
+def run_band(args: argparse.Namespace) -> None:
+    """Stage 2 of ``bench/train_small_model.py`` (the band fusion) on a candidate backbone, saved in fp16."""
+    torch.set_num_threads(1)
+    data = fe.train_groups(Path(args.work))
+    band = {"kind": "epipolar_band", "sigma": 1.0, "max_sigma": 1.5, "cutoff": 2.0, "profile_bins": 4}
+    work = Path(args.candidate).parent / "band"
+    cfg = tsm.stage_config(work, band, 1, 60, 2e-2, [], 1, str(args.candidate))
+    cfg["threads"] = 1
+    result = train(cfg, dataset=data)
+    tsm.save_fp16(work / "model.pt", Path(args.dst))
+    print(f"band stage {result.steps} steps in {result.seconds:.0f} s -> {args.dst}", flush=True)
 
 
 def left_right(per_joint: dict[str, float]) -> dict[str, list[float]]:
@@ -135,10 +149,13 @@ def main() -> None:
     e = sub.add_parser("eval")
     e.add_argument("--candidate", nargs="+", required=True, help="backbone checkpoints (named by their folder)")
     e.add_argument("--out", default=str(OUT), help="result JSON")
-    for q in (p, e):
+    b = sub.add_parser("band", help="fit the band fusion on a candidate backbone (for bench/eval_fusion_jdr.py)")
+    b.add_argument("--candidate", required=True, help="backbone checkpoint (DIR/model.pt)")
+    b.add_argument("--dst", required=True, help="fp16 checkpoint to write (not the shipped one)")
+    for q in (p, e, b):
         q.add_argument("--work", default="/tmp/mvpose_fusion_exp", help="fusion_experiments data cache")
     args = parser.parse_args()
-    run_train(args) if args.command == "train" else run_eval(args)
+    {"train": run_train, "eval": run_eval, "band": run_band}[args.command](args)
 
 
 if __name__ == "__main__":

@@ -122,7 +122,8 @@ def main() -> None:
     unseen = evaluate(model, None, SyntheticScene(p2s, walk, place_occluders(4, walk, p2s, seed=101)), args.groups)
     result = {
         "date": datetime.now(UTC).isoformat(timespec="seconds"), "machine": platform.node(),
-        "cpu_count": os.cpu_count(), "python": platform.python_version(), "numpy": np.__version__,
+        "cpu_count": os.cpu_count(), "load_average_1min": os.getloadavg()[0],
+        "python": platform.python_version(), "numpy": np.__version__,
         "torch": torch.__version__, "checkpoint": checkpoint.name,
         "checkpoint_bytes": checkpoint.stat().st_size, "dense_model": str(dense_path) if dense else None,
         "metric": "JDR @ 0.5 head size (2 x neck-head, image px), per joint group (mean of l/r)",
