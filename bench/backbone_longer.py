@@ -92,15 +92,20 @@ def colour_swapped(data: MultiViewDataset) -> MultiViewDataset:
                             data.keypoints_2d, data.weights, data.visibility, data.rigs, data.spec)
 
 
-def diagnose(backbone: torch.nn.Module, train_data, test) -> dict:
-    """Every figure of one backbone on the held-out and the training groups."""
+def diagnose(backbone: torch.nn.Module, train_data, test, rpsm: bool = False) -> dict:
+    """Every figure of one backbone on the held-out and the training groups (+ MPJPE after the RPSM)."""
     out = {}
     for name, data in (("held_out", test), ("training_groups", train_data)):
         maps = backbone_maps(backbone, data).clamp(min=0)
         table = {"Single": fe.scores(data, maps)}
         if name == "held_out":
-            table["Sum"] = fe.scores(data, fe.per_group_fusion(data, maps, "sum"))
-            table["Max"] = fe.scores(data, fe.per_group_fusion(data, maps, "max"))
+            fused = {"Single": maps, "Sum": fe.per_group_fusion(data, maps, "sum"),
+                     "Max": fe.per_group_fusion(data, maps, "max")}
+            table.update({k: fe.scores(data, v) for k, v in fused.items() if k != "Single"})
+            if rpsm:
+                gt = fc.truth_3d(len(data))
+                for k, v in fused.items():
+                    table[k]["mpjpe_rpsm_mm"] = fc.mpjpe_rpsm(data, v, gt)
         joints = fc.per_joint(data, maps)
         out[name] = {"jdr": table, "single_per_joint": joints, "single_left_right": left_right(joints),
                      "swaps": fc.swap_diagnosis(data, maps)}
@@ -123,7 +128,7 @@ def run_eval(args: argparse.Namespace) -> None:
                       "120 groups; JDR @ 0.5 head size, pooled over (group, view, joint); Sum / Max on each "
                       "group's own crop cameras",
               "shipped": {"checkpoint": str(fe.CHECKPOINT.relative_to(fe.ROOT)), "training": "900 steps x 2 groups",
-                          **diagnose(fe.load_checkpoint(fe.CHECKPOINT).backbone, train_data, test)},
+                          **diagnose(fe.load_checkpoint(fe.CHECKPOINT).backbone, train_data, test, args.rpsm)},
               "candidates": {}}
     for path in args.candidate:
         candidate = Path(path)
@@ -131,7 +136,7 @@ def run_eval(args: argparse.Namespace) -> None:
         print(candidate, flush=True)
         result["candidates"][candidate.parent.name] = {
             "checkpoint": str(candidate), "training": json.loads(summary.read_text()) if summary.is_file() else None,
-            **diagnose(load_checkpoint(candidate).backbone, train_data, test)}
+            **diagnose(load_checkpoint(candidate).backbone, train_data, test, args.rpsm)}
     result.update({"eval_s": round(time.perf_counter() - t0, 1), **environment()})
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {args.out}")
@@ -149,6 +154,7 @@ def main() -> None:
     e = sub.add_parser("eval")
     e.add_argument("--candidate", nargs="+", required=True, help="backbone checkpoints (named by their folder)")
     e.add_argument("--out", default=str(OUT), help="result JSON")
+    e.add_argument("--rpsm", action="store_true", help="also MPJPE after the RPSM (held-out Single / Sum / Max)")
     b = sub.add_parser("band", help="fit the band fusion on a candidate backbone (for bench/eval_fusion_jdr.py)")
     b.add_argument("--candidate", required=True, help="backbone checkpoint (DIR/model.pt)")
     b.add_argument("--dst", required=True, help="fp16 checkpoint to write (not the shipped one)")
