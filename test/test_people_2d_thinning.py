@@ -73,9 +73,9 @@ def test_two_2d_nodes_drop_the_same_sets_and_people_node_goes_on(tmp_path):
         waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw/compressed", "camera_info")]
                          + ["/humans_3d/ground_truth=2", "/rig/calibration=3"])
         play = ["-p", f"bag:={bag}", "-p", "rate:=1.0", "-p", "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"]
-        replay = procs.start("replay", "replay_node", play)
-        ros.spin_until(lambda: replay.poll() is not None, 120)  # the bag played
-        ros.spin_until(lambda: sum(len(r) == 2 for r in got["reports"].values()) == FRAMES, 90)
+        procs.start("replay", "replay_node", play)
+        # replay_node stays up after the bag: wait for every set's two reports instead of its exit
+        ros.spin_until(lambda: sum(len(r) == 2 for r in got["reports"].values()) == FRAMES, 210, alive=procs.alive)
         ros.spin_until(quiet_for(2.0, lambda: len(got["ids"])), 30)
     finally:
         procs.stop()
