@@ -21,7 +21,7 @@ use_shm_profile()
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from ros_harness import REPO, NodeProcesses, RosDomain, quiet_for  # noqa: E402
 from std_msgs.msg import Int32MultiArray, String  # noqa: E402
-from test_people_graph import CAMS, keypoints_config, two_person_bag  # noqa: E402
+from test_people_graph import CAMS, replay_params, triangulation_keypoints_config, two_person_bag  # noqa: E402
 
 FRAMES = 12
 
@@ -32,10 +32,7 @@ def test_the_launch_plans_two_2d_processes_serve_their_groups_and_people_node_me
 
     bag = tmp_path / "two"
     two_person_bag(bag, FRAMES)
-    config = keypoints_config(tmp_path)
-    values = yaml.safe_load(config.read_text())
-    values["people_node"]["ros__parameters"]["method"] = "triangulation"  # this test is about the 2D split
-    config.write_text(yaml.safe_dump(values))
+    config, _ = triangulation_keypoints_config(tmp_path)  # this test is about the 2D split
     plan = people_2d_plan(config, 2)
     assert [name for name, _ in plan] == ["people_2d_node_0", "people_2d_node_1"]
     ros = RosDomain("people_2d_processes")
@@ -66,10 +63,7 @@ def test_the_launch_plans_two_2d_processes_serve_their_groups_and_people_node_me
         # four node processes start and match: slow on a loaded host
         assert ros.spin_until(lambda: all(node.count_publishers(t) for t in ready), 120, alive=procs.alive), \
             procs.logs()
-        waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw/compressed", "camera_info")]
-                         + ["/humans_3d/ground_truth=2", "/rig/calibration=3"])
-        play = ["-p", f"bag:={bag}", "-p", "rate:=2.0", "-p", "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"]
-        procs.start("replay", "replay_node", play)
+        procs.start("replay", "replay_node", replay_params(bag, 2.0, ground_truth=2, rig=3))
         # the bag played through both 2D processes and people_node (replay_node itself stays up at the end)
         ros.spin_until(lambda: len(got["ids"]) == FRAMES and (got["people"] or {}).get("sets_out") == FRAMES
                        and sorted(got["two_d"].values()) == [FRAMES, FRAMES], 180, alive=procs.alive)

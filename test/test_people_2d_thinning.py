@@ -23,7 +23,7 @@ use_shm_profile()
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from ros_harness import REPO, NodeProcesses, RosDomain, quiet_for  # noqa: E402
 from std_msgs.msg import Int32MultiArray, String  # noqa: E402
-from test_people_graph import CAMS, keypoints_config, two_person_bag  # noqa: E402
+from test_people_graph import CAMS, replay_params, triangulation_keypoints_config, two_person_bag  # noqa: E402
 
 FRAMES = 50  # 5 s at 10 fps: the level rises at most once a second
 GROUPS = (["cam_0", "cam_2"], ["cam_1", "cam_3"])
@@ -35,10 +35,7 @@ def test_two_2d_nodes_drop_the_same_sets_and_people_node_goes_on(tmp_path):
 
     bag = tmp_path / "two"
     two_person_bag(bag, FRAMES)
-    config = keypoints_config(tmp_path)
-    values = yaml.safe_load(config.read_text())
-    values["people_node"]["ros__parameters"]["method"] = "triangulation"  # this test is about the 2D stage
-    config.write_text(yaml.safe_dump(values))
+    config, values = triangulation_keypoints_config(tmp_path)  # this test is about the 2D stage
     two_d = values["people_2d_node"]["ros__parameters"]
     ros = RosDomain("people_2d_thinning")
     node = ros.node
@@ -70,10 +67,7 @@ def test_two_2d_nodes_drop_the_same_sets_and_people_node_goes_on(tmp_path):
         # five node processes start and match: slow on a loaded host
         assert ros.spin_until(lambda: all(node.count_publishers(t) for t in ready) and
                               node.count_subscribers("/people_2d/sets") >= 3, 120, alive=procs.alive), procs.logs()
-        waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw/compressed", "camera_info")]
-                         + ["/humans_3d/ground_truth=2", "/rig/calibration=3"])
-        play = ["-p", f"bag:={bag}", "-p", "rate:=1.0", "-p", "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"]
-        procs.start("replay", "replay_node", play)
+        procs.start("replay", "replay_node", replay_params(bag, 1.0, ground_truth=2, rig=3))
         # replay_node stays up after the bag: wait for every set's two reports instead of its exit
         ros.spin_until(lambda: sum(len(r) == 2 for r in got["reports"].values()) == FRAMES, 210, alive=procs.alive)
         ros.spin_until(quiet_for(2.0, lambda: len(got["ids"])), 30)

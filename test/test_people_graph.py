@@ -1,6 +1,7 @@
 """The people graph over real DDS: people_2d_node -> people_node, in `mvpose run` and as separate processes,
 on real two-person bags (rosbags); the people messages and their bad input."""
 
+import importlib.util
 import json
 
 import numpy as np
@@ -52,6 +53,22 @@ def keypoints_config(tmp_path, **people_2d):
     path = tmp_path / "people.yaml"
     path.write_text(yaml.safe_dump(config))
     return path
+
+
+def triangulation_keypoints_config(tmp_path):
+    """keypoints_config with people_node triangulating: for tests about the 2D stage. (path, its values)."""
+    path = keypoints_config(tmp_path)
+    values = yaml.safe_load(path.read_text())
+    values["people_node"]["ros__parameters"]["method"] = "triangulation"
+    path.write_text(yaml.safe_dump(values))
+    return path, values
+
+
+def replay_params(bag, rate: float, ground_truth: int = 1, rig: int = 2) -> list[str]:
+    """replay_node's parameters: play ``bag`` once every camera topic and the latched topics have their readers."""
+    waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw/compressed", "camera_info")]
+                     + [f"/humans_3d/ground_truth={ground_truth}", f"/rig/calibration={rig}"])
+    return ["-p", f"bag:={bag}", "-p", f"rate:={rate}", "-p", "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"]
 
 
 def test_people_2d_message_round_trip_and_bad_input():
@@ -150,10 +167,7 @@ def test_people_nodes_as_processes_keep_ids_over_dds(tmp_path):
         # three node processes start and match: slow on a loaded host
         assert ros.spin_until(lambda: all(node.count_publishers(t) for t in ready), 90, alive=procs.alive), \
             procs.logs()
-        waits = ",".join([f"/{c}/{t}" for c in CAMS for t in ("image_raw/compressed", "camera_info")]
-                         + ["/humans_3d/ground_truth=1", "/rig/calibration=2"])
-        play = ["-p", f"bag:={bag}", "-p", "rate:=2.0", "-p", "start_delay:=0.2", "-p", f"wait_subscribers:={waits}"]
-        procs.start("replay", "replay_node", play)
+        procs.start("replay", "replay_node", replay_params(bag, 2.0))
         assert ros.spin_until(lambda: got["finished"], 90, alive=procs.alive), procs.logs()  # the bag played
         ros.spin_until(quiet_for(3.0, lambda: len(got["ids"])), 90)  # and no new ids for 3 s
     finally:
@@ -177,25 +191,28 @@ def test_people_nodes_as_processes_keep_ids_over_dds(tmp_path):
 CLIP = REPO.parent / "shared" / "data" / "video" / "pose2sim_single"
 
 
+def convert_real_clip(bag, frames: int, capsys) -> None:
+    """Skip without the shared clip or the BlazePose models; else convert the clip's first ``frames`` into ``bag``."""
+    if not CLIP.is_dir():
+        pytest.skip(f"the real clip is not at {CLIP} (../shared missing)")
+    if not all(importlib.util.find_spec(m) for m in ("mediapipe", "ai_edge_litert")):
+        pytest.skip("mediapipe (holds the .tflite models) or ai-edge-litert is not installed: pip install .[blazepose]")
+    assert main(["convert", "video", "--calibration", str(REPO / "mvpose_ros" / "data" / "rigs" /
+                                                         "pose2sim_single.yaml"),
+                 "--videos", *[str(CLIP / f"cam0{i}.mp4") for i in range(1, 5)], "--max-frames", str(frames),
+                 "--out", str(bag), "--quiet"]) == 0
+    capsys.readouterr()
+
+
 def test_blazepose_multi_people_graph_on_the_real_clip(tmp_path, monkeypatch, capsys):
     """The real 4-camera clip (a performer and a bystander): BlazePose's own models per camera -> people_node."""
-    import importlib.util
-
     from rosbags.rosbag2 import Reader
 
     from mvpose_ros.core.skeleton import H36M17
     from mvpose_ros.io.bag_schema import typestore
 
-    if not CLIP.is_dir():
-        pytest.skip(f"the real clip is not at {CLIP} (../shared missing)")
-    if not all(importlib.util.find_spec(m) for m in ("mediapipe", "ai_edge_litert")):
-        pytest.skip("mediapipe (holds the .tflite models) or ai-edge-litert is not installed: pip install .[blazepose]")
     bag, record = tmp_path / "clip", tmp_path / "out"
-    assert main(["convert", "video", "--calibration", str(REPO / "mvpose_ros" / "data" / "rigs" /
-                                                         "pose2sim_single.yaml"),
-                 "--videos", *[str(CLIP / f"cam0{i}.mp4") for i in range(1, 5)], "--max-frames", "8",
-                 "--out", str(bag), "--quiet"]) == 0
-    capsys.readouterr()
+    convert_real_clip(bag, 8, capsys)
     free_domain(monkeypatch, "people_real_clip")
     config = yaml.safe_load((REPO / "config" / "graph_real_multi.yaml").read_text())
     # slow sets are waited for (as `mvpose demo` does for a network): BlazePose on a loaded host (CI) can take

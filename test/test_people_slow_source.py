@@ -1,7 +1,6 @@
 """`mvpose run` on the people graph: a pixel-reading 2D source (blazepose_multi) gets replay's SLOW_SET_TIMEOUT in
 flight, as a network / BlazePose fusion_node does; the ground-truth keypoints source keeps the 2 s."""
 
-import importlib.util
 import json
 
 import pytest
@@ -9,7 +8,7 @@ import pytest
 pytest.importorskip("rclpy", reason="rclpy is not installed")
 
 from test_graph_run import free_domain  # noqa: E402
-from test_people_graph import CLIP, keypoints_config, two_person_bag  # noqa: E402
+from test_people_graph import convert_real_clip, keypoints_config, two_person_bag  # noqa: E402
 
 from mvpose_ros.cli import main  # noqa: E402
 from mvpose_ros.ros.graph import SLOW_SET_TIMEOUT  # noqa: E402
@@ -26,16 +25,8 @@ def run_json(argv, capsys) -> dict:
 def test_blazepose_people_graph_waits_for_slow_sets(tmp_path, monkeypatch, capsys):
     from test_sync_node import REPO
 
-    if not CLIP.is_dir():
-        pytest.skip(f"the real clip is not at {CLIP} (../shared missing)")
-    if not all(importlib.util.find_spec(m) for m in ("mediapipe", "ai_edge_litert")):
-        pytest.skip("mediapipe (holds the .tflite models) or ai-edge-litert is not installed: pip install .[blazepose]")
     bag = tmp_path / "clip"
-    assert main(["convert", "video", "--calibration", str(REPO / "mvpose_ros" / "data" / "rigs" /
-                                                         "pose2sim_single.yaml"),
-                 "--videos", *[str(CLIP / f"cam0{i}.mp4") for i in range(1, 5)], "--max-frames", "6",
-                 "--out", str(bag), "--quiet"]) == 0
-    capsys.readouterr()
+    convert_real_clip(bag, 6, capsys)
     free_domain(monkeypatch, "people_slow_source")
     # the shipped file, which sets no in_flight_timeout: the run chooses it
     summary = run_json(["run", "--config", str(REPO / "config" / "graph_real_multi.yaml"), "--bag", str(bag),
