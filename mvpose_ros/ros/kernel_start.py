@@ -21,5 +21,10 @@ def start_kernels(node, config: RpsmConfig, method: str) -> KernelWarmup:
     warmup = KernelWarmup(logger.info, logger.warning, wait_s=COMPILE_WAIT_S)
     if config.compiled and method != "triangulation":
         warmup.start()
-        node.create_timer(POLL_PERIOD_S, warmup.poll)
+        if warmup.child is not None:  # a child compiles: look for its end until the switch, then stop looking
+            def poll() -> None:
+                if warmup.poll():
+                    node.destroy_timer(timer)
+
+            timer = node.create_timer(POLL_PERIOD_S, poll)
     return warmup
